@@ -1,0 +1,15 @@
+//! The `kinevo.v1` protocol: the `WorkQueue` service that workers call and the `Monitor`
+//! service that users call, generated from `kinevo/v1/*.proto` by tonic and prost.
+//!
+//! Only the wire types live here; converting them to domain types is the master's and the
+//! worker's business.
+
+#![allow(missing_debug_implementations, clippy::all)]
+
+/// The generated `kinevo.v1` package.
+pub mod v1 {
+    tonic::include_proto!("kinevo.v1");
+}
+
+/// The encoded file descriptor set of `kinevo.v1`, for gRPC server reflection.
+pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("kinevo_descriptor");

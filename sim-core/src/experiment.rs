@@ -1,0 +1,539 @@
+//! The experiment schema: one serde type per concern, loaded from TOML with unknown fields
+//! rejected. Every number of an experiment lives here, with its default documented, so that a
+//! preset file says everything that differs from the thesis and nothing else.
+//!
+//! ```
+//! let e = kinevo_sim::Experiment::from_toml_str(r#"
+//!     name = "doc"
+//!     [task]
+//!     kind = "grasp"
+//!     [fitness]
+//!     formula = "0.1*dist + 0.2*touch + 0.5*grasp + 0.2*grasp_succ"
+//! "#).unwrap();
+//! assert_eq!(e.task.steps(), 320);
+//! assert_eq!(e.evolution.parents, 20);
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+/// What can be wrong with an experiment file.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error("cannot read experiment file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("experiment file {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("experiment {name:?}: {message}")]
+    Invalid { name: String, message: String },
+}
+
+/// A whole experiment: which task, which network, how it evolves and how it is scored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Experiment {
+    /// Short name, shown in logs and status (e.g. `grasp-combined-small`).
+    pub name: String,
+    /// One line for people; not used by the program.
+    #[serde(default)]
+    pub description: String,
+    /// Seeds the master's RNG (initial genes, mutations) and every trial placement. Default 1.
+    #[serde(default = "defaults::seed")]
+    pub seed: u64,
+    pub task: TaskConfig,
+    #[serde(default)]
+    pub network: NetworkConfig,
+    #[serde(default)]
+    pub evolution: EvolutionConfig,
+    pub fitness: FitnessConfig,
+    #[serde(default)]
+    pub teaching: TeachingConfig,
+}
+
+/// Which of the thesis' tasks a trial runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskKind {
+    /// Bring the palm to the ball (thesis §4.5).
+    Reach,
+    /// Reach, close the fingers and hold the ball when the table vanishes (§4.6).
+    Grasp,
+    /// Grasp, carry the ball to the table centre and lay it down (§4.7).
+    Move,
+}
+
+/// Trial timing; every `None` takes the default of its task, filled in by [`Experiment::resolve`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    pub kind: TaskKind,
+    /// Control steps (0.01 s each) per trial. Default: reach 300, grasp 320, move 370.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps: Option<u32>,
+    /// Grasp: the table is off for this many final steps to test the hold. Default 20.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub table_off_steps: Option<u32>,
+    /// Move: the step at which the table goes off. Default 200.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub table_off_at: Option<u32>,
+    /// Move: the step at which the table comes back. Default 220.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub table_on_at: Option<u32>,
+    /// `grasp_succ` needs the ball within this distance of the palm, in metres. Default 0.08.
+    #[serde(default = "defaults::grasp_success_distance")]
+    pub grasp_success_distance: f64,
+}
+
+impl TaskConfig {
+    /// Control steps per trial.
+    pub fn steps(&self) -> u32 {
+        self.steps.unwrap_or(match self.kind {
+            TaskKind::Reach => 300,
+            TaskKind::Grasp => 320,
+            TaskKind::Move => 370,
+        })
+    }
+}
+
+/// Hidden-layer sizes; the inputs and outputs follow from the task ([`crate::NetworkShape`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// Hidden units fitted by kinesthetic teaching. Default 8 (thesis Fig. 4.4); unused in pure mode.
+    #[serde(default = "defaults::kinesthetic_hidden")]
+    pub kinesthetic_hidden: usize,
+    /// Hidden units whose weights evolve. Default 8 (the pure experiment uses 14).
+    #[serde(default = "defaults::genetic_hidden")]
+    pub genetic_hidden: usize,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        NetworkConfig {
+            kinesthetic_hidden: defaults::kinesthetic_hidden(),
+            genetic_hidden: defaults::genetic_hidden(),
+        }
+    }
+}
+
+/// Which weights a run evolves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Every weight evolved from random genes; no kinesthetic group.
+    Pure,
+    /// Kinesthetic weights fixed from the teaching file; only the genetic group evolves.
+    Combined,
+    /// Teaching only: nothing evolves (the reaching experiment).
+    Taught,
+}
+
+/// Initial genes of the genetic group in combined mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Init {
+    /// Uniform in [0, 255].
+    Random,
+    /// The gene closest to weight 0, so the network starts as taught (used with small mutations).
+    Zero,
+}
+
+/// Which mutation operator makes offspring.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MutationKind {
+    /// Each bit of each gene flips with a decaying probability.
+    Bitflip,
+    /// Each gene moves by a uniform integer in [-step, step].
+    Small,
+    /// Each offspring is made by `bitflip` or `small`, chosen with probability 0.5.
+    Mixed,
+}
+
+/// The genetic algorithm (SPEC §3).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvolutionConfig {
+    /// Default `combined`.
+    #[serde(default = "defaults::mode")]
+    pub mode: Mode,
+    /// Default `random`.
+    #[serde(default = "defaults::init")]
+    pub init: Init,
+    /// μ: parents kept each generation; each makes one offspring. Default 20.
+    #[serde(default = "defaults::parents")]
+    pub parents: usize,
+    /// Generations a run lasts. Default 100.
+    #[serde(default = "defaults::generations")]
+    pub generations: u32,
+    /// Default `bitflip`.
+    #[serde(default = "defaults::mutation")]
+    pub mutation: MutationKind,
+    #[serde(default)]
+    pub bitflip: BitflipConfig,
+    #[serde(default)]
+    pub small: SmallConfig,
+    /// `mixed`: probability that an offspring is made by `bitflip`. Default 0.5.
+    #[serde(default = "defaults::mixed_bitflip_probability")]
+    pub mixed_bitflip_probability: f64,
+    #[serde(default)]
+    pub trials: TrialScheduleConfig,
+}
+
+impl Default for EvolutionConfig {
+    fn default() -> Self {
+        EvolutionConfig {
+            mode: defaults::mode(),
+            init: defaults::init(),
+            parents: defaults::parents(),
+            generations: defaults::generations(),
+            mutation: defaults::mutation(),
+            bitflip: BitflipConfig::default(),
+            small: SmallConfig::default(),
+            mixed_bitflip_probability: defaults::mixed_bitflip_probability(),
+            trials: TrialScheduleConfig::default(),
+        }
+    }
+}
+
+/// `p_g = max(floor, initial · decay^g)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BitflipConfig {
+    /// Default 0.5.
+    #[serde(default = "defaults::bitflip_initial")]
+    pub initial: f64,
+    /// Default 0.99 per generation.
+    #[serde(default = "defaults::bitflip_decay")]
+    pub decay: f64,
+    /// Default 0.025.
+    #[serde(default = "defaults::bitflip_floor")]
+    pub floor: f64,
+}
+
+impl Default for BitflipConfig {
+    fn default() -> Self {
+        BitflipConfig {
+            initial: defaults::bitflip_initial(),
+            decay: defaults::bitflip_decay(),
+            floor: defaults::bitflip_floor(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SmallConfig {
+    /// Largest change of one gene. Default 10.
+    #[serde(default = "defaults::small_step")]
+    pub step: u8,
+}
+
+impl Default for SmallConfig {
+    fn default() -> Self {
+        SmallConfig {
+            step: defaults::small_step(),
+        }
+    }
+}
+
+/// Trials per individual: start at `initial`; each time a generation's best fitness passes the
+/// next threshold, every later generation uses `increment` more. Never lowered.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialScheduleConfig {
+    /// Default 4.
+    #[serde(default = "defaults::trials_initial")]
+    pub initial: u32,
+    /// Default 4.
+    #[serde(default = "defaults::trials_increment")]
+    pub increment: u32,
+    /// Increasing best-fitness thresholds. Default [0.5, 0.6, 0.7] (so 4 → 8 → 12 → 16).
+    #[serde(default = "defaults::trials_thresholds")]
+    pub thresholds: Vec<f64>,
+}
+
+impl Default for TrialScheduleConfig {
+    fn default() -> Self {
+        TrialScheduleConfig {
+            initial: defaults::trials_initial(),
+            increment: defaults::trials_increment(),
+            thresholds: defaults::trials_thresholds(),
+        }
+    }
+}
+
+/// How the master scores a trial from its components.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitnessConfig {
+    /// An arithmetic expression over component names, as written in the thesis, e.g.
+    /// `0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ`.
+    pub formula: String,
+}
+
+/// Where the kinesthetic weights of a combined run come from.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeachingConfig {
+    /// The teaching file written by `kinevo teach`, relative to the experiment file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<PathBuf>,
+}
+
+mod defaults {
+    use super::{Init, Mode, MutationKind};
+    pub fn seed() -> u64 {
+        1
+    }
+    pub fn grasp_success_distance() -> f64 {
+        0.08
+    }
+    pub fn kinesthetic_hidden() -> usize {
+        8
+    }
+    pub fn genetic_hidden() -> usize {
+        8
+    }
+    pub fn mode() -> Mode {
+        Mode::Combined
+    }
+    pub fn init() -> Init {
+        Init::Random
+    }
+    pub fn parents() -> usize {
+        20
+    }
+    pub fn generations() -> u32 {
+        100
+    }
+    pub fn mutation() -> MutationKind {
+        MutationKind::Bitflip
+    }
+    pub fn mixed_bitflip_probability() -> f64 {
+        0.5
+    }
+    pub fn bitflip_initial() -> f64 {
+        0.5
+    }
+    pub fn bitflip_decay() -> f64 {
+        0.99
+    }
+    pub fn bitflip_floor() -> f64 {
+        0.025
+    }
+    pub fn small_step() -> u8 {
+        10
+    }
+    pub fn trials_initial() -> u32 {
+        4
+    }
+    pub fn trials_increment() -> u32 {
+        4
+    }
+    pub fn trials_thresholds() -> Vec<f64> {
+        vec![0.5, 0.6, 0.7]
+    }
+}
+
+impl Experiment {
+    /// Parses and validates an experiment; `origin` names the source in error messages.
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self, ExperimentError> {
+        let experiment: Experiment = toml::from_str(text).map_err(|e| ExperimentError::Parse {
+            path: origin.to_owned(),
+            // toml's messages span several lines with a source excerpt; keep the first, which
+            // names the field and the position.
+            message: one_line(&e.to_string()),
+        })?;
+        experiment.validate()?;
+        Ok(experiment.resolve())
+    }
+
+    /// [`Experiment::from_toml`] for text without a file name.
+    pub fn from_toml_str(text: &str) -> Result<Self, ExperimentError> {
+        Self::from_toml(text, Path::new("<text>"))
+    }
+
+    /// Reads, parses and validates an experiment file.
+    pub fn load(path: &Path) -> Result<Self, ExperimentError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// The same experiment with every task default written out, as stored in a run directory.
+    pub fn resolve(mut self) -> Self {
+        let t = &mut self.task;
+        t.steps = Some(t.steps());
+        match t.kind {
+            TaskKind::Reach => {}
+            TaskKind::Grasp => {
+                t.table_off_steps.get_or_insert(20);
+            }
+            TaskKind::Move => {
+                t.table_off_at.get_or_insert(200);
+                t.table_on_at.get_or_insert(220);
+            }
+        }
+        self
+    }
+
+    /// The canonical TOML text of the resolved experiment.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("an experiment always serialises to TOML")
+    }
+
+    /// Hex SHA-256 over the canonical TOML and the fixed kinesthetic weights: what a worker must
+    /// hold to be given jobs.
+    pub fn content_hash(&self, kinesthetic_weights: &[f64]) -> String {
+        let mut h = Sha256::new();
+        h.update(self.to_toml().as_bytes());
+        for w in kinesthetic_weights {
+            h.update(w.to_bits().to_le_bytes());
+        }
+        hex::encode(h.finalize())
+    }
+
+    fn invalid(&self, message: impl Into<String>) -> ExperimentError {
+        ExperimentError::Invalid {
+            name: self.name.clone(),
+            message: message.into(),
+        }
+    }
+
+    /// Checks what serde cannot: ranges and consistency. Formula names are checked by the master,
+    /// which owns the formula grammar.
+    pub fn validate(&self) -> Result<(), ExperimentError> {
+        let t = &self.task;
+        if t.steps() == 0 {
+            return Err(self.invalid("task.steps must be at least 1"));
+        }
+        if t.table_off_steps.is_some_and(|s| s > t.steps()) {
+            return Err(self.invalid("task.table_off_steps must not exceed task.steps"));
+        }
+        if let (Some(off), Some(on)) = (t.table_off_at, t.table_on_at)
+            && !(off < on && on <= t.steps())
+        {
+            return Err(self.invalid("need task.table_off_at < task.table_on_at <= task.steps"));
+        }
+        if !(t.grasp_success_distance > 0.0) {
+            return Err(self.invalid("task.grasp_success_distance must be positive (metres)"));
+        }
+        let ev = &self.evolution;
+        if ev.parents == 0 {
+            return Err(self.invalid("evolution.parents must be at least 1"));
+        }
+        if ev.trials.initial == 0 {
+            return Err(self.invalid("evolution.trials.initial must be at least 1"));
+        }
+        if ev.trials.thresholds.windows(2).any(|w| !(w[0] < w[1])) {
+            return Err(self.invalid("evolution.trials.thresholds must be increasing"));
+        }
+        let b = &ev.bitflip;
+        for (name, p) in [("initial", b.initial), ("floor", b.floor), ("decay", b.decay)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(self.invalid(format!("evolution.bitflip.{name} must be in [0, 1]")));
+            }
+        }
+        if !(0.0..=1.0).contains(&ev.mixed_bitflip_probability) {
+            return Err(self.invalid("evolution.mixed_bitflip_probability must be in [0, 1]"));
+        }
+        let n = &self.network;
+        match ev.mode {
+            Mode::Pure if n.genetic_hidden == 0 => {
+                return Err(self.invalid("pure mode needs network.genetic_hidden >= 1"));
+            }
+            Mode::Combined if n.kinesthetic_hidden == 0 || n.genetic_hidden == 0 => {
+                return Err(self.invalid(
+                    "combined mode needs network.kinesthetic_hidden and network.genetic_hidden >= 1",
+                ));
+            }
+            Mode::Taught if n.kinesthetic_hidden == 0 => {
+                return Err(self.invalid("taught mode needs network.kinesthetic_hidden >= 1"));
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+/// toml's messages span several lines with a source excerpt; fold them into one line that keeps
+/// the position, the offending source line and the reason ("unknown field `x`, expected ...").
+fn one_line(message: &str) -> String {
+    let lines: Vec<&str> = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let Some((first, rest)) = lines.split_first() else {
+        return String::new();
+    };
+    let first = first.trim_start_matches("TOML parse error at ");
+    let source = rest
+        .iter()
+        .find_map(|l| l.split_once(" | ").filter(|(n, _)| n.trim().parse::<u32>().is_ok()))
+        .map(|(_, text)| text.trim());
+    let reason = rest.last().filter(|l| !l.starts_with('|') && !l.contains(" | "));
+    match (source, reason) {
+        (Some(source), Some(reason)) => format!("{first} (`{source}`): {reason}"),
+        (None, Some(reason)) => format!("{first}: {reason}"),
+        _ => first.to_owned(),
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    pub(crate) fn minimal(kind: &str, mode: &str) -> Experiment {
+        Experiment::from_toml_str(&format!(
+            "name = \"t\"\n[task]\nkind = \"{kind}\"\n[evolution]\nmode = \"{mode}\"\n\
+             [fitness]\nformula = \"dist\"\n"
+        ))
+        .unwrap()
+    }
+
+    #[test]
+    fn defaults_follow_the_thesis() {
+        let e = minimal("move", "combined");
+        assert_eq!(e.task.steps, Some(370));
+        assert_eq!(e.task.table_off_at, Some(200));
+        assert_eq!(e.task.table_on_at, Some(220));
+        assert_eq!(e.evolution.trials.thresholds, vec![0.5, 0.6, 0.7]);
+        assert_eq!(e.evolution.bitflip.floor, 0.025);
+    }
+
+    #[test]
+    fn unknown_field_is_rejected_with_its_name() {
+        let err = Experiment::from_toml_str(
+            "name = \"t\"\n[task]\nkind = \"grasp\"\nstepz = 3\n[fitness]\nformula = \"dist\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("stepz"), "{err}");
+        assert!(!err.contains('\n'), "{err}");
+    }
+
+    #[test]
+    fn negative_trials_are_rejected() {
+        let err = Experiment::from_toml_str(
+            "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution.trials]\ninitial = -4\n\
+             [fitness]\nformula = \"dist\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("initial"), "{err}");
+    }
+
+    #[test]
+    fn resolved_toml_round_trips_and_hash_covers_weights() {
+        let e = minimal("grasp", "combined");
+        let again = Experiment::from_toml_str(&e.to_toml()).unwrap();
+        assert_eq!(e, again);
+        assert_eq!(e.content_hash(&[]), again.content_hash(&[]));
+        assert_ne!(e.content_hash(&[]), e.content_hash(&[0.5]));
+    }
+}
