@@ -1,0 +1,283 @@
+//! Checkpoints (SPEC §7): everything needed to continue a run bit-identically, written
+//! atomically (temporary file, fsync, rename, fsync of the folder), with a format version and a
+//! SHA-256 checksum; the last few are kept, and resume takes the newest one that decodes.
+//!
+//! File layout: `KINEVOCK` · format version (u32 LE) · payload length (u64 LE) · payload
+//! (postcard) · SHA-256 of everything before it.
+
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::evolution::EvolutionState;
+
+const MAGIC: &[u8; 8] = b"KINEVOCK";
+/// The checkpoint format this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+const HEADER: usize = 8 + 4 + 8;
+const DIGEST: usize = 32;
+
+/// The state of a run between two generations.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// The experiment this state belongs to; resume refuses another.
+    pub experiment_hash: String,
+    /// Lines of `history.jsonl` this state follows from (= generations finished).
+    pub history_len: u32,
+    pub evolution: EvolutionState,
+}
+
+/// What can go wrong reading or writing checkpoints.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a kinevo checkpoint (bad magic)")]
+    BadMagic { path: PathBuf },
+    #[error("{path}: checkpoint format {found}, this kinevo reads format {FORMAT_VERSION}")]
+    Version { path: PathBuf, found: u32 },
+    #[error("{path}: truncated ({len} bytes, header says {expected})")]
+    Truncated {
+        path: PathBuf,
+        len: usize,
+        expected: usize,
+    },
+    #[error("{path}: checksum mismatch (the file is corrupt)")]
+    Checksum { path: PathBuf },
+    #[error("{path}: cannot decode: {message}")]
+    Decode { path: PathBuf, message: String },
+}
+
+impl Checkpoint {
+    /// The file's bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        let payload = postcard::to_stdvec(self).expect("checkpoints always serialise");
+        let mut bytes = Vec::with_capacity(HEADER + payload.len() + DIGEST);
+        bytes.extend_from_slice(MAGIC);
+        bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&payload);
+        let digest = Sha256::digest(&bytes);
+        bytes.extend_from_slice(&digest);
+        bytes
+    }
+
+    /// Decodes and verifies a checkpoint; `path` is only for messages.
+    pub fn decode(bytes: &[u8], path: &Path) -> Result<Self, CheckpointError> {
+        let path = path.to_owned();
+        if bytes.len() < HEADER + DIGEST {
+            return Err(if bytes.len() >= 8 && &bytes[..8] != MAGIC {
+                CheckpointError::BadMagic { path }
+            } else {
+                CheckpointError::Truncated {
+                    path,
+                    len: bytes.len(),
+                    expected: HEADER + DIGEST,
+                }
+            });
+        }
+        if &bytes[..8] != MAGIC {
+            return Err(CheckpointError::BadMagic { path });
+        }
+        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+        if version != FORMAT_VERSION {
+            return Err(CheckpointError::Version { path, found: version });
+        }
+        let payload_len = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes"));
+        let expected = usize::try_from(payload_len)
+            .ok()
+            .and_then(|p| p.checked_add(HEADER + DIGEST))
+            .unwrap_or(usize::MAX);
+        if bytes.len() != expected {
+            return Err(CheckpointError::Truncated {
+                path,
+                len: bytes.len(),
+                expected,
+            });
+        }
+        let (body, digest) = bytes.split_at(bytes.len() - DIGEST);
+        if Sha256::digest(body).as_slice() != digest {
+            return Err(CheckpointError::Checksum { path });
+        }
+        postcard::from_bytes(&body[HEADER..]).map_err(|e| CheckpointError::Decode {
+            path,
+            message: e.to_string(),
+        })
+    }
+}
+
+/// The `checkpoints/` folder of a run directory.
+#[derive(Debug, Clone)]
+pub struct CheckpointStore {
+    dir: PathBuf,
+    keep: usize,
+}
+
+/// The newest checkpoint that decoded, and the newer files that did not.
+#[derive(Debug)]
+pub struct Restored {
+    pub checkpoint: Checkpoint,
+    pub path: PathBuf,
+    pub skipped: Vec<CheckpointError>,
+}
+
+impl CheckpointStore {
+    /// Keeps the newest `keep` checkpoints (at least 1).
+    pub fn new(dir: PathBuf, keep: usize) -> Self {
+        CheckpointStore { dir, keep: keep.max(1) }
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+        move |source| CheckpointError::Io {
+            path: path.to_owned(),
+            source,
+        }
+    }
+
+    /// Writes the checkpoint of the state after `history_len` generations, then prunes old ones.
+    pub fn write(&self, checkpoint: &Checkpoint) -> Result<PathBuf, CheckpointError> {
+        fs::create_dir_all(&self.dir).map_err(Self::io(&self.dir))?;
+        let path = self.dir.join(format!("checkpoint-{:06}.kvck", checkpoint.history_len));
+        let tmp = self.dir.join(format!(".checkpoint-{:06}.kvck.tmp", checkpoint.history_len));
+        write_atomically(&tmp, &path, &checkpoint.encode()).map_err(Self::io(&path))?;
+        for old in self.list()?.into_iter().rev().skip(self.keep) {
+            // Pruning is housekeeping: a file that cannot be removed costs only disk.
+            if let Err(e) = fs::remove_file(&old) {
+                tracing::warn!(path = %old.display(), error = %e, "cannot remove old checkpoint");
+            }
+        }
+        Ok(path)
+    }
+
+    /// Checkpoint files, oldest first.
+    pub fn list(&self) -> Result<Vec<PathBuf>, CheckpointError> {
+        let entries = match fs::read_dir(&self.dir) {
+            Ok(e) => e,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(Self::io(&self.dir)(e)),
+        };
+        let mut files: Vec<(u32, PathBuf)> = entries
+            .filter_map(Result::ok)
+            .filter_map(|e| {
+                let name = e.file_name().into_string().ok()?;
+                let n = name.strip_prefix("checkpoint-")?.strip_suffix(".kvck")?.parse().ok()?;
+                Some((n, e.path()))
+            })
+            .collect();
+        files.sort();
+        Ok(files.into_iter().map(|(_, p)| p).collect())
+    }
+
+    /// The newest checkpoint that decodes; `Ok(None)` when there is none at all.
+    pub fn newest_valid(&self) -> Result<Option<Restored>, CheckpointError> {
+        let mut skipped = Vec::new();
+        for path in self.list()?.into_iter().rev() {
+            let decoded = fs::read(&path)
+                .map_err(Self::io(&path))
+                .and_then(|bytes| Checkpoint::decode(&bytes, &path));
+            match decoded {
+                Ok(checkpoint) => {
+                    return Ok(Some(Restored {
+                        checkpoint,
+                        path,
+                        skipped,
+                    }));
+                }
+                Err(e) => skipped.push(e),
+            }
+        }
+        if let Some(last) = skipped.pop() {
+            // Every file is bad: that is an error to show, not an empty run to start over.
+            return Err(last);
+        }
+        Ok(None)
+    }
+}
+
+/// Writes `bytes` to `tmp`, syncs it, renames it over `path` and syncs the folder, so `path` holds
+/// either the old content or the whole new one, even across a crash.
+pub fn write_atomically(tmp: &Path, path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let result = (|| {
+        let mut file = File::create(tmp)?;
+        file.write_all(bytes)?;
+        file.sync_all()?;
+        fs::rename(tmp, path)?;
+        if let Some(dir) = path.parent() {
+            File::open(dir)?.sync_all()?;
+        }
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(tmp);
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evolution::{Evolution, RngState};
+    use kinevo_sim::Experiment;
+
+    fn checkpoint(n: u32) -> Checkpoint {
+        let e = Experiment::from_toml_str(
+            "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"pure\"\nparents = 3\n\
+             [fitness]\nformula = \"dist\"\n",
+        )
+        .unwrap();
+        Checkpoint {
+            experiment_hash: "abc".into(),
+            history_len: n,
+            evolution: Evolution::new(&e).state(),
+        }
+    }
+
+    #[test]
+    fn round_trips() {
+        let c = checkpoint(3);
+        assert_eq!(Checkpoint::decode(&c.encode(), Path::new("x")).unwrap(), c);
+        let _: &RngState = &c.evolution.rng;
+    }
+
+    #[test]
+    fn truncated_and_bit_flipped_files_are_refused() {
+        let bytes = checkpoint(1).encode();
+        let p = Path::new("x");
+        for cut in [0, 7, 20, bytes.len() - 1] {
+            assert!(Checkpoint::decode(&bytes[..cut], p).is_err(), "cut at {cut}");
+        }
+        for at in [0, 9, 15, 30, bytes.len() / 2, bytes.len() - 1] {
+            let mut bad = bytes.clone();
+            bad[at] ^= 0x10;
+            assert!(Checkpoint::decode(&bad, p).is_err(), "flip at {at}");
+        }
+    }
+
+    #[test]
+    fn keeps_the_last_n_and_falls_back_past_a_corrupt_newest() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = CheckpointStore::new(dir.path().join("checkpoints"), 2);
+        for n in 0..4 {
+            store.write(&checkpoint(n)).unwrap();
+        }
+        let files = store.list().unwrap();
+        assert_eq!(files.len(), 2);
+        let newest = files.last().unwrap();
+        let bytes = fs::read(newest).unwrap();
+        fs::write(newest, &bytes[..bytes.len() / 2]).unwrap();
+        let restored = store.newest_valid().unwrap().unwrap();
+        assert_eq!(restored.checkpoint.history_len, 2);
+        assert_eq!(restored.skipped.len(), 1);
+        assert!(restored.skipped[0].to_string().contains("truncated"));
+    }
+}

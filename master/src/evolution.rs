@@ -1,0 +1,368 @@
+//! The genetic algorithm's state from one generation to the next: the 2μ candidates (parents
+//! first, then one offspring each), the trial schedule and the seeded RNG. It knows nothing of
+//! jobs, leases or files: [`crate::run::Run`] feeds it finished evaluations.
+
+use kinevo_sim::experiment::{Init, Mode};
+use kinevo_sim::placement::placement_seed;
+use kinevo_sim::{Component, Experiment, FitnessComponents, NetworkShape};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::formula::FitnessFormula;
+use crate::genotype::Genotype;
+use crate::history::{GenerationRecord, IndividualRecord, TrialRecord};
+use crate::mutation::{Mutation, Origin};
+use crate::schedule::TrialSchedule;
+use crate::selection::select_survivors;
+
+/// One individual to evaluate this generation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    /// Lineage id: kept while the individual survives, new for every offspring.
+    pub id: u64,
+    pub parent: Option<u64>,
+    pub origin: Origin,
+    pub genotype: Genotype,
+}
+
+/// One trial of a generation: which ball placement.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TrialSpec {
+    pub index: u32,
+    pub placement_seed: u64,
+}
+
+/// What a worker measured in one trial.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrialOutcome {
+    pub components: FitnessComponents,
+    /// Why the simulation was abandoned (NaN, runaway velocities); such a trial scores 0.
+    pub failure: Option<String>,
+}
+
+/// The portable state of the ChaCha generator: seed, stream and position.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RngState {
+    pub seed: [u8; 32],
+    pub stream: u64,
+    pub word_pos: u128,
+}
+
+impl RngState {
+    fn of(rng: &ChaCha8Rng) -> Self {
+        RngState {
+            seed: rng.get_seed(),
+            stream: rng.get_stream(),
+            word_pos: rng.get_word_pos(),
+        }
+    }
+
+    fn restore(&self) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::from_seed(self.seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(self.word_pos);
+        rng
+    }
+}
+
+/// Everything a checkpoint needs to continue the evolution bit-identically.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvolutionState {
+    /// The generation the candidates belong to (not yet evaluated).
+    pub generation: u32,
+    pub trial_level: usize,
+    pub next_id: u64,
+    pub candidates: Vec<Candidate>,
+    pub rng: RngState,
+}
+
+/// The population and its schedule.
+#[derive(Clone, Debug)]
+pub struct Evolution {
+    seed: u64,
+    parents: usize,
+    generations: u32,
+    mutation: Mutation,
+    schedule: TrialSchedule,
+    rng: ChaCha8Rng,
+    generation: u32,
+    next_id: u64,
+    candidates: Vec<Candidate>,
+}
+
+impl Evolution {
+    /// Generation 0 of `experiment`: μ initial parents and one offspring of each.
+    pub fn new(experiment: &Experiment) -> Self {
+        let ev = &experiment.evolution;
+        let genes = NetworkShape::of(experiment).genetic_weights();
+        let mut rng = ChaCha8Rng::seed_from_u64(experiment.seed);
+        let initial: Vec<Candidate> = (0..ev.parents as u64)
+            .map(|id| Candidate {
+                id,
+                parent: None,
+                origin: Origin::Initial,
+                genotype: match (ev.mode, ev.init) {
+                    (Mode::Combined, Init::Zero) => Genotype::zero(genes),
+                    _ => Genotype::random(genes, &mut rng),
+                },
+            })
+            .collect();
+        let mut evolution = Evolution {
+            seed: experiment.seed,
+            parents: ev.parents,
+            generations: ev.generations,
+            mutation: Mutation::new(ev),
+            schedule: TrialSchedule::new(&ev.trials),
+            rng,
+            generation: 0,
+            next_id: ev.parents as u64,
+            candidates: Vec::new(),
+        };
+        evolution.candidates = evolution.with_offspring(initial);
+        evolution
+    }
+
+    /// Continues from a checkpoint's state.
+    pub fn restore(experiment: &Experiment, state: &EvolutionState) -> Self {
+        let ev = &experiment.evolution;
+        Evolution {
+            seed: experiment.seed,
+            parents: ev.parents,
+            generations: ev.generations,
+            mutation: Mutation::new(ev),
+            schedule: TrialSchedule::new(&ev.trials).with_level(state.trial_level),
+            rng: state.rng.restore(),
+            generation: state.generation,
+            next_id: state.next_id,
+            candidates: state.candidates.clone(),
+        }
+    }
+
+    /// The state to checkpoint.
+    pub fn state(&self) -> EvolutionState {
+        EvolutionState {
+            generation: self.generation,
+            trial_level: self.schedule.level(),
+            next_id: self.next_id,
+            candidates: self.candidates.clone(),
+            rng: RngState::of(&self.rng),
+        }
+    }
+
+    /// The generation whose candidates are waiting to be evaluated.
+    pub fn generation(&self) -> u32 {
+        self.generation
+    }
+
+    /// Generations the run lasts.
+    pub fn generations(&self) -> u32 {
+        self.generations
+    }
+
+    /// True once every generation has been evaluated.
+    pub fn is_finished(&self) -> bool {
+        self.generation >= self.generations
+    }
+
+    /// Parents first, then their offspring in the same order.
+    pub fn candidates(&self) -> &[Candidate] {
+        &self.candidates
+    }
+
+    /// Trials per individual this generation.
+    pub fn trials_per_individual(&self) -> u32 {
+        self.schedule.trials()
+    }
+
+    /// This generation's placements: the same for every candidate.
+    pub fn trials(&self) -> Vec<TrialSpec> {
+        (0..self.schedule.trials())
+            .map(|index| TrialSpec {
+                index,
+                placement_seed: placement_seed(self.seed, self.generation, index),
+            })
+            .collect()
+    }
+
+    /// Scores the finished generation, selects the survivors, makes the next generation's
+    /// offspring and returns the generation's history record. `outcomes[i]` are candidate `i`'s
+    /// trials, in trial order.
+    pub fn advance(
+        &mut self,
+        formula: &FitnessFormula,
+        outcomes: &[Vec<TrialOutcome>],
+    ) -> GenerationRecord {
+        assert_eq!(outcomes.len(), self.candidates.len(), "one outcome list per candidate");
+        let fitness: Vec<f64> = outcomes.iter().map(|trials| individual_fitness(formula, trials)).collect();
+        let survivors = select_survivors(&fitness, self.parents);
+        let record = self.record(&fitness, &survivors, outcomes);
+
+        self.schedule.observe(record.best_fitness);
+        let parents: Vec<Candidate> = survivors
+            .iter()
+            .map(|&i| Candidate {
+                origin: Origin::Survivor,
+                ..self.candidates[i].clone()
+            })
+            .collect();
+        self.generation += 1;
+        self.candidates = self.with_offspring(parents);
+        record
+    }
+
+    fn with_offspring(&mut self, parents: Vec<Candidate>) -> Vec<Candidate> {
+        let mut all = parents.clone();
+        for parent in &parents {
+            let (genotype, origin) = self.mutation.offspring(&parent.genotype, self.generation, &mut self.rng);
+            all.push(Candidate {
+                id: self.next_id,
+                parent: Some(parent.id),
+                origin,
+                genotype,
+            });
+            self.next_id += 1;
+        }
+        all
+    }
+
+    fn record(&self, fitness: &[f64], survivors: &[usize], outcomes: &[Vec<TrialOutcome>]) -> GenerationRecord {
+        let mut sums = [0.0f64; Component::COUNT];
+        let mut trials = 0usize;
+        let mut failed_trials = 0u32;
+        for outcome in outcomes.iter().flatten() {
+            for (sum, v) in sums.iter_mut().zip(outcome.components.as_slice()) {
+                *sum += v;
+            }
+            trials += 1;
+            failed_trials += u32::from(outcome.failure.is_some());
+        }
+        let component_means = sums.iter().map(|s| s / trials.max(1) as f64).collect();
+        let individuals = self
+            .candidates
+            .iter()
+            .zip(outcomes)
+            .enumerate()
+            .map(|(i, (c, trials))| IndividualRecord {
+                candidate: i as u32,
+                id: c.id,
+                parent: c.parent,
+                origin: c.origin,
+                genes: hex::encode(&c.genotype.0),
+                fitness: fitness[i],
+                selected: survivors.contains(&i),
+                trials: trials
+                    .iter()
+                    .map(|t| TrialRecord {
+                        components: t.components.as_slice().to_vec(),
+                        failure: t.failure.clone(),
+                    })
+                    .collect(),
+            })
+            .collect();
+        GenerationRecord {
+            generation: self.generation,
+            trials_per_individual: self.schedule.trials(),
+            placement_seeds: self.trials().iter().map(|t| t.placement_seed).collect(),
+            mutation_rate: self.mutation.reported_rate(self.generation),
+            best_fitness: fitness.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            mean_fitness: fitness.iter().sum::<f64>() / fitness.len() as f64,
+            worst_fitness: fitness.iter().copied().fold(f64::INFINITY, f64::min),
+            component_names: Component::names().iter().map(|n| n.to_string()).collect(),
+            component_means,
+            failed_trials,
+            individuals,
+        }
+    }
+}
+
+/// The mean over trials of the formula's score; a failed trial scores 0.
+pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> f64 {
+    if trials.is_empty() {
+        return 0.0;
+    }
+    let total: f64 = trials
+        .iter()
+        .map(|t| if t.failure.is_some() { 0.0 } else { formula.evaluate(&t.components) })
+        .sum();
+    total / trials.len() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn experiment(extra: &str) -> Experiment {
+        Experiment::from_toml_str(&format!(
+            "name = \"t\"\nseed = 9\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"pure\"\nparents = 4\n{extra}\n\
+             [fitness]\nformula = \"dist\"\n"
+        ))
+        .unwrap()
+    }
+
+    fn outcomes_from(e: &Evolution, score: impl Fn(&Candidate) -> f64) -> Vec<Vec<TrialOutcome>> {
+        e.candidates()
+            .iter()
+            .map(|c| {
+                let mut comps = FitnessComponents::default();
+                comps.set(Component::Dist, score(c));
+                vec![TrialOutcome { components: comps, failure: None }; e.trials_per_individual() as usize]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn parents_come_first_and_each_has_one_offspring() {
+        let e = Evolution::new(&experiment(""));
+        let c = e.candidates();
+        assert_eq!(c.len(), 8);
+        for i in 0..4 {
+            assert_eq!(c[i].origin, Origin::Initial);
+            assert_eq!(c[4 + i].parent, Some(c[i].id));
+        }
+    }
+
+    #[test]
+    fn survivors_are_re_evaluated_and_the_best_mu_survive() {
+        let formula = FitnessFormula::parse("dist").unwrap();
+        let mut e = Evolution::new(&experiment(""));
+        let score = |c: &Candidate| f64::from(c.genotype.0[0]) / 255.0;
+        let outcomes = outcomes_from(&e, score);
+        let mut best: Vec<(f64, u64)> = e.candidates().iter().map(|c| (score(c), c.id)).collect();
+        best.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let record = e.advance(&formula, &outcomes);
+        assert_eq!(record.individuals.iter().filter(|i| i.selected).count(), 4);
+        let kept: Vec<u64> = e.candidates()[..4].iter().map(|c| c.id).collect();
+        assert_eq!(kept, best[..4].iter().map(|b| b.1).collect::<Vec<_>>());
+        assert!(e.candidates()[..4].iter().all(|c| c.origin == Origin::Survivor));
+        assert_eq!(e.generation(), 1);
+    }
+
+    #[test]
+    fn restore_continues_bit_identically() {
+        let formula = FitnessFormula::parse("dist").unwrap();
+        let score = |c: &Candidate| f64::from(c.genotype.0[1]) / 255.0;
+        let mut a = Evolution::new(&experiment(""));
+        let o = outcomes_from(&a, score);
+        a.advance(&formula, &o);
+        let mut b = Evolution::restore(&experiment(""), &a.state());
+        for _ in 0..3 {
+            let (oa, ob) = (outcomes_from(&a, score), outcomes_from(&b, score));
+            assert_eq!(a.advance(&formula, &oa), b.advance(&formula, &ob));
+        }
+        assert_eq!(a.state(), b.state());
+    }
+
+    #[test]
+    fn zero_init_starts_at_the_zero_gene() {
+        let e = Evolution::new(
+            &Experiment::from_toml_str(
+                "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\ninit = \"zero\"\nparents = 2\n\
+                 mutation = \"small\"\n[fitness]\nformula = \"dist\"\n",
+            )
+            .unwrap(),
+        );
+        assert!(e.candidates()[..2].iter().all(|c| c.genotype == Genotype::zero(c.genotype.len())));
+        assert_eq!(e.candidates()[0].genotype.len(), 23 * 8 + 8 * 10);
+    }
+}

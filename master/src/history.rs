@@ -1,0 +1,67 @@
+//! The generation history: one JSON line per finished generation in `history.jsonl`, with every
+//! component of every trial of every candidate, so a run can be re-scored under another formula
+//! without simulating. The file holds only what the experiment and seed determine; wall times,
+//! which differ between runs, are kept apart (`timing.jsonl`).
+
+use serde::{Deserialize, Serialize};
+
+use crate::mutation::Origin;
+
+/// One finished generation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GenerationRecord {
+    pub generation: u32,
+    pub trials_per_individual: u32,
+    pub placement_seeds: Vec<u64>,
+    /// The bit-flip probability of this generation's offspring (0 for `small` mutation).
+    pub mutation_rate: f64,
+    pub best_fitness: f64,
+    pub mean_fitness: f64,
+    pub worst_fitness: f64,
+    /// Component names, the order of `component_means` and of every trial's `components`.
+    pub component_names: Vec<String>,
+    /// Mean of each component over every trial of every candidate.
+    pub component_means: Vec<f64>,
+    pub failed_trials: u32,
+    /// Parents first, then offspring.
+    pub individuals: Vec<IndividualRecord>,
+}
+
+/// One candidate of a generation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IndividualRecord {
+    pub candidate: u32,
+    pub id: u64,
+    pub parent: Option<u64>,
+    pub origin: Origin,
+    /// Genes as hex, two digits each.
+    pub genes: String,
+    pub fitness: f64,
+    /// Survived into the next generation's parents.
+    pub selected: bool,
+    pub trials: Vec<TrialRecord>,
+}
+
+/// One trial of one candidate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialRecord {
+    pub components: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
+}
+
+/// How long a generation took, kept beside the history.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GenerationTiming {
+    pub generation: u32,
+    pub wall_time_s: f64,
+}
+
+impl GenerationRecord {
+    /// The JSON line for `history.jsonl`, newline included.
+    pub fn to_line(&self) -> String {
+        let mut line = serde_json::to_string(self).expect("history records always serialise");
+        line.push('\n');
+        line
+    }
+}

@@ -1,0 +1,298 @@
+//! The job board of one generation: which candidates wait, which are leased to whom until when,
+//! and which are done. A job is one candidate on all of the generation's trials.
+//!
+//! Leases expire: an expired job goes back to the queue. A report is accepted while its job is
+//! still open, whoever holds the lease (results are deterministic, so any copy is the same), and
+//! is ignored once the job is done: reports are idempotent by job id.
+
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, VecDeque};
+use std::time::{Duration, Instant};
+
+use crate::evolution::TrialOutcome;
+
+/// Identifies a job within a run: generation in the high 32 bits, candidate in the low ones, so
+/// the same job keeps its id across lease expiries and master restarts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct JobId(pub u64);
+
+impl JobId {
+    pub fn new(generation: u32, candidate: u32) -> Self {
+        JobId((u64::from(generation) << 32) | u64::from(candidate))
+    }
+
+    pub fn generation(self) -> u32 {
+        (self.0 >> 32) as u32
+    }
+
+    pub fn candidate(self) -> u32 {
+        self.0 as u32
+    }
+}
+
+impl std::fmt::Display for JobId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} (generation {}, candidate {})", self.0, self.generation(), self.candidate())
+    }
+}
+
+#[derive(Clone, Debug)]
+enum Slot {
+    Waiting,
+    Leased { worker: String, lease: u64 },
+    Done(Vec<TrialOutcome>),
+}
+
+/// What a lease request gets.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Leased {
+    /// Run this candidate; the lease lasts `lease` unless renewed.
+    Job { candidate: u32, lease: Duration },
+    /// Every open job is leased: ask again after this long.
+    Wait(Duration),
+    /// Every job of the generation is done.
+    Drained,
+}
+
+/// What happened to a report.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reported {
+    Accepted,
+    /// The job was already done; nothing changed.
+    Duplicate,
+}
+
+/// Why a renewal failed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RenewRefused {
+    /// Another worker holds the job now.
+    HeldByOther(String),
+    /// The job is already reported.
+    Done,
+}
+
+/// One generation's jobs.
+#[derive(Debug)]
+pub struct JobBoard {
+    generation: u32,
+    lease_duration: Duration,
+    slots: Vec<Slot>,
+    queue: VecDeque<u32>,
+    /// Lease deadlines, earliest first; entries whose lease number no longer matches are stale.
+    deadlines: BinaryHeap<Reverse<(Instant, u64, u32)>>,
+    next_lease: u64,
+    done: usize,
+    expired: u64,
+}
+
+impl JobBoard {
+    /// `jobs` candidates, all waiting.
+    pub fn new(generation: u32, jobs: usize, lease_duration: Duration) -> Self {
+        JobBoard {
+            generation,
+            lease_duration,
+            slots: vec![Slot::Waiting; jobs],
+            queue: (0..jobs as u32).collect(),
+            deadlines: BinaryHeap::new(),
+            next_lease: 0,
+            done: 0,
+            expired: 0,
+        }
+    }
+
+    pub fn generation(&self) -> u32 {
+        self.generation
+    }
+
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    pub fn is_complete(&self) -> bool {
+        self.done == self.slots.len()
+    }
+
+    /// (done, leased, waiting).
+    pub fn counts(&self) -> (usize, usize, usize) {
+        let leased = self.slots.iter().filter(|s| matches!(s, Slot::Leased { .. })).count();
+        (self.done, leased, self.slots.len() - self.done - leased)
+    }
+
+    /// Leases that ran out so far in this generation.
+    pub fn expired_leases(&self) -> u64 {
+        self.expired
+    }
+
+    /// Puts every job whose lease ran out by `now` back in the queue.
+    pub fn reclaim_expired(&mut self, now: Instant) {
+        while let Some(&Reverse((deadline, lease, candidate))) = self.deadlines.peek() {
+            if deadline > now {
+                break;
+            }
+            self.deadlines.pop();
+            let slot = &mut self.slots[candidate as usize];
+            if matches!(slot, Slot::Leased { lease: l, .. } if *l == lease) {
+                *slot = Slot::Waiting;
+                self.queue.push_back(candidate);
+                self.expired += 1;
+            }
+        }
+    }
+
+    /// Hands the next waiting job to `worker`.
+    pub fn lease(&mut self, worker: &str, now: Instant) -> Leased {
+        self.reclaim_expired(now);
+        while let Some(candidate) = self.queue.pop_front() {
+            // A queued job may have been reported (or re-leased by renewal) meanwhile.
+            if matches!(self.slots[candidate as usize], Slot::Waiting) {
+                let lease = self.next_lease;
+                self.next_lease += 1;
+                let deadline = now + self.lease_duration;
+                self.slots[candidate as usize] = Slot::Leased {
+                    worker: worker.to_owned(),
+                    lease,
+                };
+                self.deadlines.push(Reverse((deadline, lease, candidate)));
+                return Leased::Job {
+                    candidate,
+                    lease: self.lease_duration,
+                };
+            }
+        }
+        if self.is_complete() {
+            return Leased::Drained;
+        }
+        // Come back about when the earliest lease could expire, but not so rarely that a freed
+        // job waits long for a worker.
+        let earliest = self
+            .deadlines
+            .peek()
+            .map(|Reverse((d, _, _))| d.saturating_duration_since(now))
+            .unwrap_or(self.lease_duration);
+        Leased::Wait(earliest.clamp(Duration::from_millis(10), Duration::from_millis(500)))
+    }
+
+    /// Records a job's results if it is still open.
+    pub fn report(&mut self, candidate: u32, outcomes: Vec<TrialOutcome>) -> Reported {
+        let slot = &mut self.slots[candidate as usize];
+        if matches!(slot, Slot::Done(_)) {
+            return Reported::Duplicate;
+        }
+        *slot = Slot::Done(outcomes);
+        self.done += 1;
+        Reported::Accepted
+    }
+
+    /// Extends `worker`'s lease on `candidate`; a lease that expired but was not yet handed to
+    /// anyone else is taken back.
+    pub fn renew(&mut self, candidate: u32, worker: &str, now: Instant) -> Result<Duration, RenewRefused> {
+        self.reclaim_expired(now);
+        let slot = &mut self.slots[candidate as usize];
+        match slot {
+            Slot::Done(_) => return Err(RenewRefused::Done),
+            Slot::Leased { worker: holder, .. } if holder != worker => {
+                return Err(RenewRefused::HeldByOther(holder.clone()));
+            }
+            _ => {}
+        }
+        let lease = self.next_lease;
+        self.next_lease += 1;
+        let deadline = now + self.lease_duration;
+        *slot = Slot::Leased {
+            worker: worker.to_owned(),
+            lease,
+        };
+        self.deadlines.push(Reverse((deadline, lease, candidate)));
+        Ok(self.lease_duration)
+    }
+
+    /// The results of every job, in candidate order, once the board is complete.
+    pub fn outcomes(&self) -> Option<Vec<Vec<TrialOutcome>>> {
+        if !self.is_complete() {
+            return None;
+        }
+        Some(
+            self.slots
+                .iter()
+                .map(|s| match s {
+                    Slot::Done(o) => o.clone(),
+                    _ => unreachable!("a complete board has only done slots"),
+                })
+                .collect(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kinevo_sim::FitnessComponents;
+
+    fn outcome() -> Vec<TrialOutcome> {
+        vec![TrialOutcome {
+            components: FitnessComponents::default(),
+            failure: None,
+        }]
+    }
+
+    const LEASE: Duration = Duration::from_secs(10);
+
+    #[test]
+    fn job_ids_round_trip() {
+        let id = JobId::new(7, 39);
+        assert_eq!((id.generation(), id.candidate()), (7, 39));
+    }
+
+    #[test]
+    fn leases_every_job_once_then_waits_then_drains() {
+        let t0 = Instant::now();
+        let mut b = JobBoard::new(0, 2, LEASE);
+        assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 0, .. }));
+        assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 1, .. }));
+        assert!(matches!(b.lease("b", t0), Leased::Wait(_)));
+        assert_eq!(b.report(0, outcome()), Reported::Accepted);
+        assert_eq!(b.report(1, outcome()), Reported::Accepted);
+        assert_eq!(b.lease("b", t0), Leased::Drained);
+        assert!(b.outcomes().is_some());
+    }
+
+    #[test]
+    fn an_expired_lease_is_requeued_and_a_late_report_changes_nothing() {
+        let t0 = Instant::now();
+        let mut b = JobBoard::new(0, 1, LEASE);
+        assert!(matches!(b.lease("slow", t0), Leased::Job { candidate: 0, .. }));
+        assert!(matches!(b.lease("fast", t0 + LEASE / 2), Leased::Wait(_)));
+        assert!(matches!(b.lease("fast", t0 + LEASE), Leased::Job { candidate: 0, .. }));
+        assert_eq!(b.expired_leases(), 1);
+        assert_eq!(b.report(0, outcome()), Reported::Accepted);
+        assert_eq!(b.report(0, outcome()), Reported::Duplicate);
+        assert_eq!(b.counts(), (1, 0, 0));
+    }
+
+    #[test]
+    fn a_report_for_a_requeued_job_still_counts_and_the_queue_skips_it() {
+        let t0 = Instant::now();
+        let mut b = JobBoard::new(0, 2, LEASE);
+        b.lease("slow", t0);
+        b.reclaim_expired(t0 + LEASE);
+        assert_eq!(b.report(0, outcome()), Reported::Accepted);
+        assert!(matches!(b.lease("x", t0 + LEASE), Leased::Job { candidate: 1, .. }));
+        assert!(matches!(b.lease("x", t0 + LEASE), Leased::Wait(_)));
+    }
+
+    #[test]
+    fn renewal_keeps_a_lease_alive() {
+        let t0 = Instant::now();
+        let mut b = JobBoard::new(0, 1, LEASE);
+        b.lease("a", t0);
+        assert_eq!(b.renew(0, "a", t0 + LEASE / 2), Ok(LEASE));
+        assert!(matches!(b.lease("b", t0 + LEASE), Leased::Wait(_)), "renewed lease holds");
+        assert_eq!(b.renew(0, "b", t0 + LEASE), Err(RenewRefused::HeldByOther("a".into())));
+        b.report(0, outcome());
+        assert_eq!(b.renew(0, "a", t0 + LEASE), Err(RenewRefused::Done));
+    }
+}

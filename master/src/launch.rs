@@ -1,0 +1,106 @@
+//! Starting a master: open (or resume) the run in its directory, bind the port, serve. Shared
+//! by `kinevo master`, `kinevo run` and the benchmarks, so they all take the same path.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use kinevo_sim::Experiment;
+use tokio::net::TcpListener;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+use crate::error::RunError;
+use crate::run::{ResumeReport, Run, RunOptions, load_teaching, stored_experiment, stored_teaching};
+use crate::service::{MasterHandle, serve};
+
+/// Opens the run in `run_dir`: a new one from `experiment_file`, or with `resume` the newest
+/// valid checkpoint (of `experiment_file`, or of the copy in the run directory when none is
+/// given).
+pub fn open_run(
+    experiment_file: Option<&Path>,
+    run_dir: &Path,
+    resume: bool,
+    options: RunOptions,
+) -> Result<(Run, Option<ResumeReport>), RunError> {
+    let (experiment, teaching) = match experiment_file {
+        Some(path) => {
+            let experiment = Experiment::load(path)?;
+            let dir = path.parent().unwrap_or(Path::new("."));
+            let teaching = if resume {
+                // The run keeps its own copy of the teaching file: resume uses exactly that.
+                match stored_teaching(run_dir, &experiment)? {
+                    Some(t) => Some(t),
+                    None => load_teaching(&experiment, dir)?,
+                }
+            } else {
+                load_teaching(&experiment, dir)?
+            };
+            (experiment, teaching)
+        }
+        None if resume => {
+            let experiment = stored_experiment(run_dir)?;
+            let teaching = stored_teaching(run_dir, &experiment)?;
+            (experiment, teaching)
+        }
+        None => {
+            return Err(RunError::NothingToResume {
+                dir: run_dir.to_owned(),
+            });
+        }
+    };
+    if resume {
+        let (run, report) = Run::resume(experiment, teaching, run_dir, options)?;
+        Ok((run, Some(report)))
+    } else {
+        Ok((Run::create(experiment, teaching, run_dir, options)?, None))
+    }
+}
+
+/// A master serving on a port.
+#[derive(Debug)]
+pub struct RunningMaster {
+    pub handle: MasterHandle,
+    pub addr: SocketAddr,
+    shutdown: Option<oneshot::Sender<()>>,
+    server: JoinHandle<Result<(), tonic::transport::Error>>,
+}
+
+impl RunningMaster {
+    /// Binds `listen` (port 0 picks a free one) and serves `run` there. The bound address is
+    /// also written to `master.addr` in the run directory, for scripts and batch jobs.
+    pub async fn start(run: Run, listen: SocketAddr) -> std::io::Result<RunningMaster> {
+        let addr_file: PathBuf = run.run_dir().join("master.addr");
+        let listener = TcpListener::bind(listen).await?;
+        let addr = listener.local_addr()?;
+        std::fs::write(&addr_file, format!("{addr}\n"))?;
+        let handle = MasterHandle::new(run);
+        let (tx, rx) = oneshot::channel::<()>();
+        let server = tokio::spawn(serve(listener, handle.clone(), async {
+            let _ = rx.await;
+        }));
+        Ok(RunningMaster {
+            handle,
+            addr,
+            shutdown: Some(tx),
+            server,
+        })
+    }
+
+    /// `http://ADDR`, for clients.
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Stops serving (open calls finish first) and waits for the server to end. Everything a
+    /// resume needs is already on disk: checkpoints are written as each generation finishes.
+    pub async fn stop(mut self) -> Result<(), tonic::transport::Error> {
+        self.handle.close();
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        match self.server.await {
+            Ok(result) => result,
+            Err(join) => panic!("the gRPC server task panicked: {join}"),
+        }
+    }
+}

@@ -1,0 +1,746 @@
+//! One run of an experiment: the evolution, the current generation's job board, the run
+//! directory (resolved experiment, teaching file, history, checkpoints) and the figures shown to
+//! users. Plain synchronous Rust with the clock passed in: the gRPC services convert and call.
+//!
+//! Finishing a generation is a transaction: the next state is computed aside, the history line
+//! and the checkpoint are written, and only then does the run move on. If the disk refuses, the
+//! run stays at the finished generation (its results kept in memory) and tries again on the next
+//! call, so no work is lost and no file is half-written.
+
+use std::collections::{HashMap, VecDeque};
+use std::fs::{self, OpenOptions};
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use kinevo_sim::experiment::Mode;
+use kinevo_sim::teaching::TeachingFile;
+use kinevo_sim::{Component, Experiment, FitnessComponents, NetworkShape};
+
+use crate::checkpoint::{Checkpoint, CheckpointStore, write_atomically};
+use crate::error::RunError;
+use crate::evolution::{Candidate, Evolution, TrialOutcome, TrialSpec};
+use crate::formula::FitnessFormula;
+use crate::history::{GenerationRecord, GenerationTiming};
+use crate::jobs::{JobBoard, JobId, Leased, RenewRefused, Reported};
+
+/// Operational settings of a run: they change nothing of its results.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// How long a worker may hold a job before it goes back to the queue.
+    pub lease: Duration,
+    /// Checkpoints kept in `checkpoints/`.
+    pub keep_checkpoints: usize,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            lease: Duration::from_secs(60),
+            keep_checkpoints: 3,
+        }
+    }
+}
+
+/// The experiment as workers receive it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExperimentDefinition {
+    pub hash: String,
+    pub toml: String,
+    pub kinesthetic_weights: Vec<f64>,
+}
+
+/// A job handed to a worker.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JobSpec {
+    pub job_id: JobId,
+    pub generation: u32,
+    pub candidate: u32,
+    pub genes: Vec<u8>,
+    pub trials: Vec<TrialSpec>,
+    pub lease: Duration,
+}
+
+/// The answer to a lease request.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LeaseGrant {
+    Job(JobSpec),
+    Wait(Duration),
+    Stop(String),
+}
+
+/// One trial's results as a worker reports them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReportedTrial {
+    pub index: u32,
+    pub components: Vec<f64>,
+    pub failure: Option<String>,
+}
+
+/// What a report did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReportOutcome {
+    Accepted,
+    Duplicate,
+    /// The job belongs to a generation already finished.
+    Stale,
+}
+
+/// A finished generation with its wall time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GenerationSummary {
+    pub record: GenerationRecord,
+    pub wall_time_s: f64,
+}
+
+/// What `GetStatus` shows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunStatus {
+    pub run_name: String,
+    pub experiment_hash: String,
+    pub generation: u32,
+    pub generations: u32,
+    pub trials_per_individual: u32,
+    pub last: Option<(f64, f64, f64)>,
+    pub evaluations_per_second: f64,
+    pub connected_workers: usize,
+    pub finished: bool,
+    pub jobs: (usize, usize, usize),
+}
+
+/// One candidate of a finished generation, for `GetIndividual`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IndividualView {
+    pub generation: u32,
+    pub candidate: u32,
+    pub id: u64,
+    pub parent: Option<u64>,
+    pub origin: &'static str,
+    pub genes: Vec<u8>,
+    pub fitness: f64,
+    pub selected: bool,
+    pub trials: Vec<(Vec<f64>, bool)>,
+}
+
+/// What resume found.
+#[derive(Clone, Debug)]
+pub struct ResumeReport {
+    pub checkpoint: PathBuf,
+    pub generation: u32,
+    /// Newer checkpoint files that were corrupt or truncated, with the reason.
+    pub skipped: Vec<String>,
+}
+
+/// The files of a run.
+#[derive(Debug)]
+struct RunDirectory {
+    root: PathBuf,
+    checkpoints: CheckpointStore,
+    /// Bytes of `history.jsonl` that belong to committed generations.
+    history_bytes: u64,
+}
+
+const EXPERIMENT_FILE: &str = "experiment.toml";
+const TEACHING_FILE: &str = "teaching.json";
+const HISTORY_FILE: &str = "history.jsonl";
+const TIMING_FILE: &str = "timing.jsonl";
+
+impl RunDirectory {
+    fn history_path(&self) -> PathBuf {
+        self.root.join(HISTORY_FILE)
+    }
+
+    fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
+        move |source| RunError::Io {
+            path: path.to_owned(),
+            source,
+        }
+    }
+
+    /// Appends one line after the committed bytes, cutting off whatever a failed attempt left.
+    fn append(path: &Path, committed: u64, line: &str) -> Result<(), RunError> {
+        let mut file = OpenOptions::new()
+            .create(true)
+            .write(true)
+            .truncate(false)
+            .open(path)
+            .map_err(Self::io(path))?;
+        file.set_len(committed).map_err(Self::io(path))?;
+        use std::io::Seek;
+        file.seek(std::io::SeekFrom::End(0)).map_err(Self::io(path))?;
+        file.write_all(line.as_bytes()).map_err(Self::io(path))?;
+        file.sync_all().map_err(Self::io(path))
+    }
+}
+
+/// A run in progress.
+#[derive(Debug)]
+pub struct Run {
+    experiment: Experiment,
+    definition: ExperimentDefinition,
+    formula: FitnessFormula,
+    genes: usize,
+    evolution: Evolution,
+    board: JobBoard,
+    dir: RunDirectory,
+    options: RunOptions,
+    history: Vec<GenerationRecord>,
+    timings: Vec<f64>,
+    timing_bytes: u64,
+    generation_started: Option<Instant>,
+    workers: HashMap<String, Instant>,
+    evaluations: VecDeque<Instant>,
+    first_evaluation: Option<Instant>,
+    /// The last failure to commit a finished generation, shown until a commit succeeds.
+    commit_error: Option<String>,
+}
+
+/// Checks an experiment the way the master needs it: formula names and the teaching file.
+pub fn check_experiment(experiment: &Experiment) -> Result<FitnessFormula, RunError> {
+    FitnessFormula::parse(&experiment.fitness.formula).map_err(|source| RunError::Formula {
+        name: experiment.name.clone(),
+        source,
+    })
+}
+
+/// The kinesthetic weights a combined experiment uses: its teaching file, resolved against the
+/// folder of the experiment file. Empty in pure mode.
+pub fn load_teaching(experiment: &Experiment, experiment_dir: &Path) -> Result<Option<TeachingFile>, RunError> {
+    if experiment.evolution.mode == Mode::Pure {
+        return Ok(None);
+    }
+    let Some(file) = &experiment.teaching.file else {
+        return Err(RunError::NoTeachingFile {
+            name: experiment.name.clone(),
+        });
+    };
+    let path = experiment_dir.join(file);
+    Ok(Some(TeachingFile::load(&path, &NetworkShape::of(experiment))?))
+}
+
+impl Run {
+    /// Starts a new run in `dir` (created if needed); refuses a directory that already holds one.
+    pub fn create(
+        experiment: Experiment,
+        teaching: Option<TeachingFile>,
+        dir: &Path,
+        options: RunOptions,
+    ) -> Result<Run, RunError> {
+        let formula = check_experiment(&experiment)?;
+        let store = CheckpointStore::new(dir.join("checkpoints"), options.keep_checkpoints);
+        if !store.list()?.is_empty() {
+            return Err(RunError::AlreadyStarted { dir: dir.to_owned() });
+        }
+        fs::create_dir_all(dir).map_err(RunDirectory::io(dir))?;
+        let experiment_path = dir.join(EXPERIMENT_FILE);
+        write_atomically(
+            &dir.join(".experiment.toml.tmp"),
+            &experiment_path,
+            experiment.to_toml().as_bytes(),
+        )
+        .map_err(RunDirectory::io(&experiment_path))?;
+        if let Some(t) = &teaching {
+            let path = dir.join(TEACHING_FILE);
+            let text = serde_json::to_string_pretty(t).expect("teaching files serialise");
+            write_atomically(&dir.join(".teaching.json.tmp"), &path, text.as_bytes())
+                .map_err(RunDirectory::io(&path))?;
+        }
+        for name in [HISTORY_FILE, TIMING_FILE] {
+            let path = dir.join(name);
+            fs::write(&path, b"").map_err(RunDirectory::io(&path))?;
+        }
+        let evolution = Evolution::new(&experiment);
+        let run = Self::assemble(experiment, teaching, formula, evolution, store, dir, options, Vec::new(), Vec::new());
+        run.dir.checkpoints.write(&run.checkpoint())?;
+        Ok(run)
+    }
+
+    /// Continues the run in `dir` from its newest valid checkpoint. `experiment` must be the one
+    /// the run started with (by content hash).
+    pub fn resume(
+        experiment: Experiment,
+        teaching: Option<TeachingFile>,
+        dir: &Path,
+        options: RunOptions,
+    ) -> Result<(Run, ResumeReport), RunError> {
+        let formula = check_experiment(&experiment)?;
+        let store = CheckpointStore::new(dir.join("checkpoints"), options.keep_checkpoints);
+        let Some(restored) = store.newest_valid()? else {
+            return Err(RunError::NothingToResume { dir: dir.to_owned() });
+        };
+        let weights = teaching.as_ref().map(|t| t.kinesthetic_weights.clone()).unwrap_or_default();
+        let hash = experiment.content_hash(&weights);
+        let ck = &restored.checkpoint;
+        if ck.experiment_hash != hash {
+            return Err(RunError::ExperimentMismatch {
+                dir: dir.to_owned(),
+                checkpoint: ck.experiment_hash.clone(),
+                experiment: hash,
+            });
+        }
+        let damaged = |message: String| RunError::Damaged {
+            dir: dir.to_owned(),
+            message,
+        };
+        let state = &ck.evolution;
+        let genes = NetworkShape::of(&experiment).genetic_weights();
+        if state.candidates.len() != 2 * experiment.evolution.parents
+            || state.candidates.iter().any(|c| c.genotype.len() != genes)
+            || state.generation != ck.history_len
+        {
+            return Err(damaged(format!("checkpoint {} does not fit the experiment", restored.path.display())));
+        }
+        let (history, history_bytes) = read_history(&dir.join(HISTORY_FILE), ck.history_len as usize).map_err(damaged)?;
+        let timings = read_timings(&dir.join(TIMING_FILE), ck.history_len as usize);
+        let evolution = Evolution::restore(&experiment, state);
+        let report = ResumeReport {
+            checkpoint: restored.path.clone(),
+            generation: state.generation,
+            skipped: restored.skipped.iter().map(ToString::to_string).collect(),
+        };
+        let mut run = Self::assemble(experiment, teaching, formula, evolution, store, dir, options, history, timings);
+        // Cut both files back to exactly the committed generations: a crash between the history
+        // line and the checkpoint leaves one line too many. The committed bytes stay as written.
+        let path = run.dir.history_path();
+        truncate_synced(&path, history_bytes).map_err(RunDirectory::io(&path))?;
+        run.dir.history_bytes = history_bytes;
+        let timing: String = run.timing_lines();
+        let path = dir.join(TIMING_FILE);
+        write_atomically(&dir.join(".timing.jsonl.tmp"), &path, timing.as_bytes()).map_err(RunDirectory::io(&path))?;
+        run.timing_bytes = timing.len() as u64;
+        Ok((run, report))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn assemble(
+        experiment: Experiment,
+        teaching: Option<TeachingFile>,
+        formula: FitnessFormula,
+        evolution: Evolution,
+        checkpoints: CheckpointStore,
+        dir: &Path,
+        options: RunOptions,
+        history: Vec<GenerationRecord>,
+        timings: Vec<f64>,
+    ) -> Run {
+        let kinesthetic_weights = teaching.map(|t| t.kinesthetic_weights).unwrap_or_default();
+        let definition = ExperimentDefinition {
+            hash: experiment.content_hash(&kinesthetic_weights),
+            toml: experiment.to_toml(),
+            kinesthetic_weights,
+        };
+        let board = JobBoard::new(evolution.generation(), evolution.candidates().len(), options.lease);
+        let genes = NetworkShape::of(&experiment).genetic_weights();
+        Run {
+            experiment,
+            definition,
+            formula,
+            genes,
+            evolution,
+            board,
+            dir: RunDirectory {
+                root: dir.to_owned(),
+                checkpoints,
+                history_bytes: 0,
+            },
+            options,
+            history,
+            timings,
+            timing_bytes: 0,
+            generation_started: None,
+            workers: HashMap::new(),
+            evaluations: VecDeque::new(),
+            first_evaluation: None,
+            commit_error: None,
+        }
+    }
+
+    fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            experiment_hash: self.definition.hash.clone(),
+            history_len: self.evolution.generation(),
+            evolution: self.evolution.state(),
+        }
+    }
+
+    fn timing_lines(&self) -> String {
+        self.timings
+            .iter()
+            .enumerate()
+            .map(|(g, &t)| {
+                let mut line = serde_json::to_string(&GenerationTiming {
+                    generation: g as u32,
+                    wall_time_s: t,
+                })
+                .expect("timings serialise");
+                line.push('\n');
+                line
+            })
+            .collect()
+    }
+
+    pub fn experiment(&self) -> &Experiment {
+        &self.experiment
+    }
+
+    pub fn definition(&self) -> &ExperimentDefinition {
+        &self.definition
+    }
+
+    pub fn formula(&self) -> &FitnessFormula {
+        &self.formula
+    }
+
+    pub fn run_dir(&self) -> &Path {
+        &self.dir.root
+    }
+
+    /// Genes per genotype.
+    pub fn genes(&self) -> usize {
+        self.genes
+    }
+
+    pub fn is_finished(&self) -> bool {
+        self.evolution.is_finished()
+    }
+
+    /// The generation being evaluated.
+    pub fn generation(&self) -> u32 {
+        self.evolution.generation()
+    }
+
+    /// The candidates of the generation being evaluated, parents first.
+    pub fn candidates(&self) -> &[Candidate] {
+        self.evolution.candidates()
+    }
+
+    /// Finished generations.
+    pub fn history(&self) -> &[GenerationRecord] {
+        &self.history
+    }
+
+    /// Why the last finished generation could not be committed, while that lasts.
+    pub fn commit_error(&self) -> Option<&str> {
+        self.commit_error.as_deref()
+    }
+
+    fn check_hash(&self, hash: &str) -> Result<(), RunError> {
+        if hash != self.definition.hash {
+            return Err(RunError::StaleExperiment {
+                worker: if hash.is_empty() { "(none)".into() } else { hash.to_owned() },
+                master: self.definition.hash.clone(),
+            });
+        }
+        Ok(())
+    }
+
+    fn saw_worker(&mut self, worker: &str, now: Instant) {
+        if let Some(seen) = self.workers.get_mut(worker) {
+            *seen = now;
+        } else {
+            self.workers.insert(worker.to_owned(), now);
+        }
+    }
+
+    /// Hands out the next job, or says to wait or stop.
+    pub fn lease(&mut self, worker: &str, experiment_hash: &str, now: Instant) -> Result<LeaseGrant, RunError> {
+        self.check_hash(experiment_hash)?;
+        self.saw_worker(worker, now);
+        if self.board.is_complete() && !self.is_finished() {
+            // A generation whose commit failed earlier: try again before anything else.
+            self.commit(now);
+        }
+        if self.is_finished() {
+            return Ok(LeaseGrant::Stop(format!(
+                "run finished: {} generations",
+                self.evolution.generations()
+            )));
+        }
+        match self.board.lease(worker, now) {
+            Leased::Job { candidate, lease } => {
+                self.generation_started.get_or_insert(now);
+                let generation = self.evolution.generation();
+                Ok(LeaseGrant::Job(JobSpec {
+                    job_id: JobId::new(generation, candidate),
+                    generation,
+                    candidate,
+                    genes: self.evolution.candidates()[candidate as usize].genotype.0.clone(),
+                    trials: self.evolution.trials(),
+                    lease,
+                }))
+            }
+            Leased::Wait(d) => Ok(LeaseGrant::Wait(d)),
+            // Complete but not committed: the disk refused; come back later.
+            Leased::Drained => Ok(LeaseGrant::Wait(Duration::from_secs(1))),
+        }
+    }
+
+    /// Records a job's results. Returns the generation record when this report finished (and
+    /// committed) a generation.
+    pub fn report(
+        &mut self,
+        worker: &str,
+        experiment_hash: &str,
+        job: JobId,
+        trials: Vec<ReportedTrial>,
+        now: Instant,
+    ) -> Result<(ReportOutcome, Option<GenerationSummary>), RunError> {
+        self.check_hash(experiment_hash)?;
+        self.saw_worker(worker, now);
+        let current = self.evolution.generation();
+        if job.generation() < current {
+            return Ok((ReportOutcome::Stale, None));
+        }
+        if job.generation() > current || job.candidate() as usize >= self.board.len() || self.is_finished() {
+            return Err(RunError::UnknownJob(job));
+        }
+        let outcomes = self.validate(job, trials)?;
+        match self.board.report(job.candidate(), outcomes) {
+            Reported::Duplicate => Ok((ReportOutcome::Duplicate, None)),
+            Reported::Accepted => {
+                self.first_evaluation.get_or_insert(now);
+                self.evaluations.push_back(now);
+                while self.evaluations.front().is_some_and(|t| now.duration_since(*t) > RATE_WINDOW) {
+                    self.evaluations.pop_front();
+                }
+                let finished = if self.board.is_complete() { self.commit(now) } else { None };
+                Ok((ReportOutcome::Accepted, finished))
+            }
+        }
+    }
+
+    fn validate(&self, job: JobId, mut trials: Vec<ReportedTrial>) -> Result<Vec<TrialOutcome>, RunError> {
+        let expected = self.evolution.trials_per_individual();
+        trials.sort_by_key(|t| t.index);
+        if trials.len() != expected as usize || trials.iter().enumerate().any(|(i, t)| t.index as usize != i) {
+            return Err(RunError::WrongTrials {
+                job,
+                expected,
+                got: format!("{:?}", trials.iter().map(|t| t.index).collect::<Vec<_>>()),
+            });
+        }
+        trials
+            .into_iter()
+            .map(|t| {
+                let components = FitnessComponents::from_slice(&t.components).ok_or(RunError::WrongComponentCount {
+                    job,
+                    trial: t.index,
+                    expected: Component::COUNT,
+                    got: t.components.len(),
+                })?;
+                if let Some(c) = Component::ALL.into_iter().find(|&c| !components.get(c).is_finite()) {
+                    return Err(RunError::NonFinite {
+                        job,
+                        trial: t.index,
+                        component: c.name(),
+                        value: components.get(c),
+                    });
+                }
+                Ok(TrialOutcome {
+                    components,
+                    failure: t.failure,
+                })
+            })
+            .collect()
+    }
+
+    /// Extends a lease.
+    pub fn renew(&mut self, worker: &str, job: JobId, now: Instant) -> Result<Duration, RunError> {
+        self.saw_worker(worker, now);
+        if job.generation() != self.evolution.generation() || job.candidate() as usize >= self.board.len() {
+            return Err(RunError::UnknownJob(job));
+        }
+        self.board.renew(job.candidate(), worker, now).map_err(|refused| match refused {
+            RenewRefused::Done => RunError::AlreadyReported { job },
+            RenewRefused::HeldByOther(holder) => RunError::LeaseLost { job, holder },
+        })
+    }
+
+    /// Commits the complete board: history line, checkpoint, next generation. On a storage
+    /// error the run stays where it is and the error is kept for status and logs.
+    fn commit(&mut self, now: Instant) -> Option<GenerationSummary> {
+        let outcomes = self.board.outcomes()?;
+        let mut next = self.evolution.clone();
+        let record = next.advance(&self.formula, &outcomes);
+        let line = record.to_line();
+        let checkpoint = Checkpoint {
+            experiment_hash: self.definition.hash.clone(),
+            history_len: next.generation(),
+            evolution: next.state(),
+        };
+        let written = RunDirectory::append(&self.dir.history_path(), self.dir.history_bytes, &line)
+            .and_then(|()| self.dir.checkpoints.write(&checkpoint).map_err(RunError::from));
+        if let Err(e) = written {
+            let message = format!(
+                "cannot save generation {}: {e:#}; the run waits at this generation and retries",
+                record.generation
+            );
+            tracing::error!("{message}");
+            self.commit_error = Some(message);
+            return None;
+        }
+        self.commit_error = None;
+        self.dir.history_bytes += line.len() as u64;
+        let wall_time_s = self
+            .generation_started
+            .take()
+            .map_or(0.0, |t| now.duration_since(t).as_secs_f64());
+        self.timings.push(wall_time_s);
+        let timing = serde_json::to_string(&GenerationTiming {
+            generation: record.generation,
+            wall_time_s,
+        })
+        .expect("timings serialise")
+            + "\n";
+        // Timings are informative only: losing one costs no result.
+        match RunDirectory::append(&self.dir.root.join(TIMING_FILE), self.timing_bytes, &timing) {
+            Ok(()) => self.timing_bytes += timing.len() as u64,
+            Err(e) => tracing::warn!(error = %e, "cannot append to timing.jsonl"),
+        }
+        self.evolution = next;
+        self.board = JobBoard::new(self.evolution.generation(), self.evolution.candidates().len(), self.options.lease);
+        self.history.push(record.clone());
+        Some(GenerationSummary { record, wall_time_s })
+    }
+
+    /// The run at a glance.
+    pub fn status(&mut self, now: Instant) -> RunStatus {
+        self.board.reclaim_expired(now);
+        let connected = self
+            .workers
+            .values()
+            .filter(|&&seen| now.duration_since(seen) <= self.options.lease)
+            .count();
+        let window = self
+            .first_evaluation
+            .map_or(RATE_WINDOW, |first| now.duration_since(first).min(RATE_WINDOW));
+        let recent = self.evaluations.iter().filter(|t| now.duration_since(**t) <= RATE_WINDOW).count();
+        let rate = if window.is_zero() { 0.0 } else { recent as f64 / window.as_secs_f64() };
+        RunStatus {
+            run_name: self.experiment.name.clone(),
+            experiment_hash: self.definition.hash.clone(),
+            generation: self.evolution.generation(),
+            generations: self.evolution.generations(),
+            trials_per_individual: self.evolution.trials_per_individual(),
+            last: self.history.last().map(|r| (r.best_fitness, r.mean_fitness, r.worst_fitness)),
+            evaluations_per_second: rate,
+            connected_workers: connected,
+            finished: self.is_finished(),
+            jobs: self.board.counts(),
+        }
+    }
+
+    /// Finished generations `from..=to` (to the last one when `to` is `None`).
+    pub fn generations(&self, from: u32, to: Option<u32>) -> Result<Vec<GenerationSummary>, RunError> {
+        let finished = self.history.len() as u32;
+        if from >= finished {
+            return Err(RunError::UnknownGeneration { generation: from, finished });
+        }
+        let to = to.unwrap_or(finished - 1).min(finished - 1);
+        Ok((from..=to)
+            .map(|g| GenerationSummary {
+                record: self.history[g as usize].clone(),
+                wall_time_s: self.timings.get(g as usize).copied().unwrap_or(0.0),
+            })
+            .collect())
+    }
+
+    /// A candidate of a finished generation; the best one when `candidate` is `None`.
+    pub fn individual(&self, generation: u32, candidate: Option<u32>) -> Result<IndividualView, RunError> {
+        let record = self.history.get(generation as usize).ok_or(RunError::UnknownGeneration {
+            generation,
+            finished: self.history.len() as u32,
+        })?;
+        let index = match candidate {
+            Some(c) => c as usize,
+            None => crate::selection::select_survivors(
+                &record.individuals.iter().map(|i| i.fitness).collect::<Vec<_>>(),
+                1,
+            )[0],
+        };
+        let ind = record.individuals.get(index).ok_or(RunError::UnknownCandidate {
+            generation,
+            candidate: index as u32,
+            count: record.individuals.len(),
+        })?;
+        Ok(IndividualView {
+            generation,
+            candidate: ind.candidate,
+            id: ind.id,
+            parent: ind.parent,
+            origin: ind.origin.name(),
+            genes: hex::decode(&ind.genes).unwrap_or_default(),
+            fitness: ind.fitness,
+            selected: ind.selected,
+            trials: ind.trials.iter().map(|t| (t.components.clone(), t.failure.is_some())).collect(),
+        })
+    }
+}
+
+/// Evaluations per second are counted over this window.
+const RATE_WINDOW: Duration = Duration::from_secs(60);
+
+/// The first `generations` records of a history file and the bytes they take.
+fn read_history(path: &Path, generations: usize) -> Result<(Vec<GenerationRecord>, u64), String> {
+    let file = fs::File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut reader = BufReader::new(file);
+    let mut records = Vec::with_capacity(generations);
+    let mut bytes = 0u64;
+    let mut line = String::new();
+    for i in 0..generations {
+        line.clear();
+        let n = reader.read_line(&mut line).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        if n == 0 || !line.ends_with('\n') {
+            break;
+        }
+        bytes += n as u64;
+        let record: GenerationRecord = serde_json::from_str(&line)
+            .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
+        if record.generation as usize != i {
+            return Err(format!("{} line {} holds generation {}", path.display(), i + 1, record.generation));
+        }
+        records.push(record);
+    }
+    if records.len() < generations {
+        return Err(format!(
+            "{} holds {} generations but the checkpoint follows from {generations}",
+            path.display(),
+            records.len()
+        ));
+    }
+    Ok((records, bytes))
+}
+
+fn truncate_synced(path: &Path, len: u64) -> std::io::Result<()> {
+    let file = OpenOptions::new().write(true).open(path)?;
+    file.set_len(len)?;
+    file.sync_all()
+}
+
+fn read_timings(path: &Path, generations: usize) -> Vec<f64> {
+    let mut timings = vec![0.0; generations];
+    if let Ok(file) = fs::File::open(path) {
+        for line in BufReader::new(file).lines().map_while(Result::ok) {
+            if let Ok(t) = serde_json::from_str::<GenerationTiming>(&line)
+                && (t.generation as usize) < generations
+            {
+                timings[t.generation as usize] = t.wall_time_s;
+            }
+        }
+    }
+    timings
+}
+
+/// Reads the resolved experiment stored in a run directory.
+pub fn stored_experiment(dir: &Path) -> Result<Experiment, RunError> {
+    Ok(Experiment::load(&dir.join(EXPERIMENT_FILE))?)
+}
+
+/// Reads the teaching file copied into a run directory, if the run has one.
+pub fn stored_teaching(dir: &Path, experiment: &Experiment) -> Result<Option<TeachingFile>, RunError> {
+    let path = dir.join(TEACHING_FILE);
+    if experiment.evolution.mode == Mode::Pure || !path.exists() {
+        return Ok(None);
+    }
+    Ok(Some(TeachingFile::load(&path, &NetworkShape::of(experiment))?))
+}

@@ -1,0 +1,82 @@
+//! protobuf ↔ domain conversions.
+
+use kinevo_proto::v1 as pb;
+
+use crate::genotype::gene_weight;
+use crate::run::{GenerationSummary, IndividualView, ReportedTrial, RunStatus};
+
+pub(super) fn generation_record(s: &GenerationSummary) -> pb::GenerationRecord {
+    let r = &s.record;
+    pb::GenerationRecord {
+        generation: r.generation,
+        trials_per_individual: r.trials_per_individual,
+        best_fitness: r.best_fitness,
+        mean_fitness: r.mean_fitness,
+        worst_fitness: r.worst_fitness,
+        component_means: r
+            .component_names
+            .iter()
+            .zip(&r.component_means)
+            .map(|(name, &mean)| pb::ComponentMean { name: name.clone(), mean })
+            .collect(),
+        mutation_rate: r.mutation_rate,
+        wall_time_s: s.wall_time_s,
+        failed_trials: r.failed_trials,
+    }
+}
+
+pub(super) fn status(s: RunStatus) -> pb::GetStatusResponse {
+    let state = if s.finished { pb::RunState::Finished } else { pb::RunState::Running };
+    pb::GetStatusResponse {
+        run_name: s.run_name,
+        experiment_hash: s.experiment_hash,
+        generation: s.generation,
+        generations: s.generations,
+        trials_per_individual: s.trials_per_individual,
+        best_fitness: s.last.map(|l| l.0),
+        mean_fitness: s.last.map(|l| l.1),
+        worst_fitness: s.last.map(|l| l.2),
+        evaluations_per_second: s.evaluations_per_second,
+        connected_workers: s.connected_workers as u32,
+        state: state as i32,
+        jobs_done: s.jobs.0 as u32,
+        jobs_leased: s.jobs.1 as u32,
+        jobs_waiting: s.jobs.2 as u32,
+    }
+}
+
+pub(super) fn individual(v: IndividualView) -> pb::Individual {
+    pb::Individual {
+        generation: v.generation,
+        candidate: v.candidate,
+        id: v.id,
+        parent: v.parent,
+        mutation: v.origin.to_owned(),
+        weights: v.genes.iter().copied().map(gene_weight).collect(),
+        genes: v.genes,
+        fitness: v.fitness,
+        component_names: kinevo_sim::Component::names().iter().map(|n| n.to_string()).collect(),
+        trials: v
+            .trials
+            .into_iter()
+            .enumerate()
+            .map(|(i, (components, failed))| pb::TrialComponents {
+                index: i as u32,
+                components,
+                failed,
+            })
+            .collect(),
+        selected: v.selected,
+    }
+}
+
+pub(super) fn reported_trials(trials: Vec<pb::TrialResult>) -> Vec<ReportedTrial> {
+    trials
+        .into_iter()
+        .map(|t| ReportedTrial {
+            index: t.index,
+            components: t.components,
+            failure: t.failed.then(|| if t.failure.is_empty() { "failed".to_owned() } else { t.failure }),
+        })
+        .collect()
+}

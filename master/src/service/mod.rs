@@ -1,0 +1,134 @@
+//! The master's network face: `kinevo.v1.WorkQueue`, `kinevo.v1.Monitor`, `grpc.health.v1.Health`
+//! and server reflection (v1 and v1alpha) on one port. Handlers only convert protobuf ↔ domain
+//! types and call the [`Run`] behind a [`MasterHandle`]; the lock is never held across `.await`.
+
+mod convert;
+mod monitor;
+mod status;
+mod work_queue;
+
+use std::future::Future;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+
+use kinevo_proto::v1::{monitor_server::MonitorServer, work_queue_server::WorkQueueServer};
+use tokio::net::TcpListener;
+use tokio::sync::{broadcast, watch};
+use tokio_stream::wrappers::TcpListenerStream;
+
+use crate::run::{GenerationSummary, Run};
+
+pub use monitor::MonitorService;
+pub use work_queue::WorkQueueService;
+
+/// Largest request accepted: a report of 64 trials is a few kilobytes, so anything near this
+/// is abuse, refused before it is decoded.
+pub const MAX_REQUEST_BYTES: usize = 1 << 20;
+
+/// A cheap, clonable handle to the run, shared by every handler.
+#[derive(Clone, Debug)]
+pub struct MasterHandle {
+    shared: Arc<Shared>,
+}
+
+#[derive(Debug)]
+struct Shared {
+    run: Mutex<Run>,
+    generations: broadcast::Sender<GenerationSummary>,
+    finished: watch::Sender<bool>,
+    /// Set when the server is stopping: open streams end so shutdown does not wait on them.
+    closing: watch::Sender<bool>,
+}
+
+impl MasterHandle {
+    pub fn new(run: Run) -> Self {
+        let finished = watch::Sender::new(run.is_finished());
+        MasterHandle {
+            shared: Arc::new(Shared {
+                run: Mutex::new(run),
+                generations: broadcast::Sender::new(64),
+                finished,
+                closing: watch::Sender::new(false),
+            }),
+        }
+    }
+
+    /// Locks the run. Callers keep the guard for a plain synchronous call and drop it before
+    /// any `.await`.
+    pub fn lock(&self) -> MutexGuard<'_, Run> {
+        // A panic while holding the lock would be a bug; the run's state is still consistent
+        // (every mutation is committed last), so keep serving rather than poison every call.
+        self.shared.run.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// Applies a report-like call and announces a generation it finished.
+    pub(crate) fn announce(&self, finished: Option<GenerationSummary>) {
+        if let Some(summary) = finished {
+            // No subscribers is fine: nobody is watching.
+            let _ = self.shared.generations.send(summary);
+            if self.lock().is_finished() {
+                self.shared.finished.send_replace(true);
+            }
+        }
+    }
+
+    /// Finished generations from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<GenerationSummary> {
+        self.shared.generations.subscribe()
+    }
+
+    /// Resolves once every generation of the run is finished.
+    pub async fn finished(&self) {
+        let mut rx = self.shared.finished.subscribe();
+        // The sender lives in `self`, so this cannot fail while we wait.
+        let _ = rx.wait_for(|done| *done).await;
+    }
+
+    /// Asks open streams to end: the server is going down.
+    pub fn close(&self) {
+        self.shared.closing.send_replace(true);
+    }
+
+    /// Resolves when the run has finished or the server is going down: nothing more to stream.
+    pub async fn done_streaming(&self) {
+        let mut closing = self.shared.closing.subscribe();
+        tokio::select! {
+            () = self.finished() => {}
+            _ = closing.wait_for(|c| *c) => {}
+        }
+    }
+
+    pub(crate) fn now() -> Instant {
+        Instant::now()
+    }
+}
+
+/// Serves every service of the master on `listener` until `shutdown` resolves.
+pub async fn serve(
+    listener: TcpListener,
+    handle: MasterHandle,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), tonic::transport::Error> {
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter.set_serving::<WorkQueueServer<WorkQueueService>>().await;
+    health_reporter.set_serving::<MonitorServer<MonitorService>>().await;
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(kinevo_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_v1 = reflection().build_v1().expect("kinevo's own descriptors are valid");
+    let reflection_v1alpha = reflection().build_v1alpha().expect("kinevo's own descriptors are valid");
+    let work_queue = WorkQueueServer::new(WorkQueueService::new(handle.clone()))
+        .max_decoding_message_size(MAX_REQUEST_BYTES);
+    let monitor = MonitorServer::new(MonitorService::new(handle)).max_decoding_message_size(MAX_REQUEST_BYTES);
+    tonic::transport::Server::builder()
+        .tcp_nodelay(true)
+        .add_service(health)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
+        .add_service(work_queue)
+        .add_service(monitor)
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        .await
+}

@@ -1,0 +1,108 @@
+//! `kinevo.v1.Monitor`: what users call.
+
+use std::pin::Pin;
+
+use kinevo_proto::v1::{self as pb, monitor_server::Monitor};
+use tokio::sync::{broadcast, mpsc};
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status};
+
+use super::{MasterHandle, convert};
+use crate::error::RunError;
+
+#[derive(Debug, Clone)]
+pub struct MonitorService {
+    handle: MasterHandle,
+}
+
+impl MonitorService {
+    pub fn new(handle: MasterHandle) -> Self {
+        MonitorService { handle }
+    }
+}
+
+type RecordStream = Pin<Box<dyn Stream<Item = Result<pb::GenerationRecord, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl Monitor for MonitorService {
+    async fn get_status(&self, _: Request<pb::GetStatusRequest>) -> Result<Response<pb::GetStatusResponse>, Status> {
+        let status = self.handle.lock().status(MasterHandle::now());
+        Ok(Response::new(convert::status(status)))
+    }
+
+    async fn list_generations(
+        &self,
+        request: Request<pb::ListGenerationsRequest>,
+    ) -> Result<Response<pb::ListGenerationsResponse>, Status> {
+        let r = request.into_inner();
+        let summaries = self.handle.lock().generations(r.from, r.to)?;
+        Ok(Response::new(pb::ListGenerationsResponse {
+            generations: summaries.iter().map(convert::generation_record).collect(),
+        }))
+    }
+
+    type WatchGenerationsStream = RecordStream;
+
+    async fn watch_generations(
+        &self,
+        request: Request<pb::WatchGenerationsRequest>,
+    ) -> Result<Response<Self::WatchGenerationsStream>, Status> {
+        let from = request.into_inner().from;
+        // Subscribe before reading the finished ones, so no generation falls between the two.
+        let mut live = self.handle.subscribe();
+        let past = match self.handle.lock().generations(from, None) {
+            Ok(past) => past,
+            Err(RunError::UnknownGeneration { .. }) => Vec::new(),
+            Err(e) => return Err(e.into()),
+        };
+        let (tx, rx) = mpsc::channel(16);
+        let handle = self.handle.clone();
+        tokio::spawn(async move {
+            let mut next = from;
+            for s in &past {
+                if tx.send(Ok(convert::generation_record(s))).await.is_err() {
+                    return;
+                }
+                next = s.record.generation + 1;
+            }
+            // A finished run (or a stopping server) has nothing more to send: end the stream so
+            // clients, and a graceful shutdown, are not left waiting.
+            let done = handle.done_streaming();
+            tokio::pin!(done);
+            loop {
+                let item = tokio::select! {
+                    item = live.recv() => item,
+                    () = &mut done => {
+                        // Generations that finished just before the end are still sent.
+                        match live.try_recv() {
+                            Ok(s) => Ok(s),
+                            Err(_) => return,
+                        }
+                    }
+                };
+                let message = match item {
+                    Ok(s) if s.record.generation < next => continue,
+                    Ok(s) => {
+                        next = s.record.generation + 1;
+                        Ok(convert::generation_record(&s))
+                    }
+                    Err(broadcast::error::RecvError::Lagged(n)) => Err(Status::data_loss(format!(
+                        "the watcher fell {n} generations behind; call ListGenerations and watch again"
+                    ))),
+                    Err(broadcast::error::RecvError::Closed) => return,
+                };
+                if tx.send(message).await.is_err() {
+                    return; // the client went away
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    async fn get_individual(&self, request: Request<pb::GetIndividualRequest>) -> Result<Response<pb::Individual>, Status> {
+        let r = request.into_inner();
+        let view = self.handle.lock().individual(r.generation, r.candidate)?;
+        Ok(Response::new(convert::individual(view)))
+    }
+}

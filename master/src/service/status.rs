@@ -1,0 +1,30 @@
+//! The one place where run errors become gRPC status codes.
+
+use tonic::{Code, Status};
+
+use crate::error::RunError;
+
+impl From<RunError> for Status {
+    fn from(error: RunError) -> Status {
+        let code = match &error {
+            RunError::StaleExperiment { .. } | RunError::LeaseLost { .. } | RunError::AlreadyReported { .. } => {
+                Code::FailedPrecondition
+            }
+            RunError::WrongTrials { .. } | RunError::WrongComponentCount { .. } | RunError::NonFinite { .. } => {
+                Code::InvalidArgument
+            }
+            RunError::UnknownJob(_) | RunError::UnknownGeneration { .. } | RunError::UnknownCandidate { .. } => {
+                Code::NotFound
+            }
+            RunError::Io { .. } | RunError::Checkpoint(_) | RunError::Damaged { .. } => Code::Internal,
+            RunError::Experiment(_)
+            | RunError::Formula { .. }
+            | RunError::Teaching(_)
+            | RunError::NoTeachingFile { .. }
+            | RunError::AlreadyStarted { .. }
+            | RunError::NothingToResume { .. }
+            | RunError::ExperimentMismatch { .. } => Code::FailedPrecondition,
+        };
+        Status::new(code, error.to_string())
+    }
+}

@@ -1,0 +1,155 @@
+//! Stop and resume: a run stopped after k generations and resumed to N is byte-identical to an
+//! uninterrupted N-generation run; damaged checkpoints are reported, skipped and survived.
+
+mod support;
+
+use std::fs;
+use std::path::Path;
+use std::time::Duration;
+
+use kinevo_master::{Run, RunningMaster};
+use support::*;
+
+const PARENTS: usize = 3;
+const GENERATIONS: u32 = 8;
+const LEASE: Duration = Duration::from_secs(30);
+
+/// Runs to the end with `workers` stand-in workers.
+async fn run_to_end(master: RunningMaster, workers: usize) {
+    let handles: Vec<_> = (0..workers)
+        .map(|i| tokio::spawn(stand_in_worker(master.url(), format!("w{i}"))))
+        .collect();
+    master.handle.finished().await;
+    for h in handles {
+        h.await.unwrap();
+    }
+    master.stop().await.unwrap();
+}
+
+/// Runs until `k` generations are finished, then stops the master (workers lose it mid-job).
+async fn run_until(master: RunningMaster, k: u32) {
+    let mut finished = master.handle.subscribe();
+    let worker = tokio::spawn(stand_in_worker(master.url(), "w".into()));
+    loop {
+        let s = finished.recv().await.unwrap();
+        if s.record.generation + 1 == k {
+            break;
+        }
+    }
+    master.stop().await.unwrap();
+    worker.abort();
+}
+
+async fn resume(dir: &Path) -> (RunningMaster, kinevo_master::run::ResumeReport) {
+    let (run, report) = Run::resume(experiment(PARENTS, GENERATIONS), None, dir, options(LEASE)).unwrap();
+    (RunningMaster::start(run, "127.0.0.1:0".parse().unwrap()).await.unwrap(), report)
+}
+
+/// Byte equality, reported by the first differing line rather than by dumping both files.
+fn assert_same(actual: &[u8], expected: &[u8], what: &str) {
+    if actual == expected {
+        return;
+    }
+    let (a, e) = (String::from_utf8_lossy(actual), String::from_utf8_lossy(expected));
+    let line = a.lines().zip(e.lines()).position(|(x, y)| x != y);
+    panic!(
+        "{what} differs: {} vs {} bytes, {} vs {} lines, first differing line {:?}",
+        actual.len(),
+        expected.len(),
+        a.lines().count(),
+        e.lines().count(),
+        line
+    );
+}
+
+fn newest_checkpoint(dir: &Path) -> Vec<u8> {
+    let mut files: Vec<_> = fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "kvck"))
+        .collect();
+    files.sort();
+    fs::read(files.last().unwrap()).unwrap()
+}
+
+async fn uninterrupted() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    run_to_end(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 1).await;
+    dir
+}
+
+#[tokio::test]
+async fn stop_and_resume_is_byte_identical_to_an_uninterrupted_run() {
+    let reference = uninterrupted().await;
+    let history = fs::read(reference.path().join("history.jsonl")).unwrap();
+    assert_eq!(history.iter().filter(|&&b| b == b'\n').count(), GENERATIONS as usize);
+
+    let dir = tempfile::tempdir().unwrap();
+    run_until(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 3).await;
+    let (master, report) = resume(dir.path()).await;
+    assert_eq!(report.generation, 3);
+    assert!(report.skipped.is_empty());
+    run_to_end(master, 2).await;
+
+    assert_same(&fs::read(dir.path().join("history.jsonl")).unwrap(), &history, "history");
+    assert_same(&newest_checkpoint(dir.path()), &newest_checkpoint(reference.path()), "final population");
+}
+
+#[tokio::test]
+async fn the_worker_count_does_not_change_the_results() {
+    let reference = uninterrupted().await;
+    let dir = tempfile::tempdir().unwrap();
+    run_to_end(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 4).await;
+    assert_same(
+        &fs::read(dir.path().join("history.jsonl")).unwrap(),
+        &fs::read(reference.path().join("history.jsonl")).unwrap(),
+        "history",
+    );
+}
+
+#[tokio::test]
+async fn a_truncated_or_bit_flipped_checkpoint_is_skipped_for_the_previous_one() {
+    let reference = uninterrupted().await;
+    let history = fs::read(reference.path().join("history.jsonl")).unwrap();
+
+    for damage in ["truncate", "flip"] {
+        let dir = tempfile::tempdir().unwrap();
+        run_until(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 4).await;
+        let newest = dir.path().join("checkpoints/checkpoint-000004.kvck");
+        let mut bytes = fs::read(&newest).unwrap();
+        match damage {
+            "truncate" => bytes.truncate(bytes.len() - 10),
+            _ => {
+                let mid = bytes.len() / 2;
+                bytes[mid] ^= 0x01;
+            }
+        }
+        fs::write(&newest, bytes).unwrap();
+
+        let (master, report) = resume(dir.path()).await;
+        assert_eq!(report.generation, 3, "{damage}: falls back to the previous checkpoint");
+        assert_eq!(report.skipped.len(), 1, "{damage}");
+        assert!(report.skipped[0].contains("checkpoint-000004"), "{damage}: {:?}", report.skipped);
+        run_to_end(master, 1).await;
+        assert_same(&fs::read(dir.path().join("history.jsonl")).unwrap(), &history, damage);
+    }
+}
+
+#[test]
+fn a_second_start_in_the_same_directory_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    Run::create(experiment(PARENTS, GENERATIONS), None, dir.path(), options(LEASE)).unwrap();
+    let err = Run::create(experiment(PARENTS, GENERATIONS), None, dir.path(), options(LEASE)).unwrap_err();
+    assert!(err.to_string().contains("--resume"), "{err}");
+}
+
+#[test]
+fn resume_with_another_experiment_is_refused_naming_both_hashes() {
+    let dir = tempfile::tempdir().unwrap();
+    Run::create(experiment(PARENTS, GENERATIONS), None, dir.path(), options(LEASE)).unwrap();
+    let err = Run::resume(experiment(PARENTS, GENERATIONS + 1), None, dir.path(), options(LEASE)).unwrap_err();
+    let a = experiment(PARENTS, GENERATIONS).content_hash(&[]);
+    let b = experiment(PARENTS, GENERATIONS + 1).content_hash(&[]);
+    let msg = err.to_string();
+    assert!(msg.contains(&a) && msg.contains(&b), "{msg}");
+}
