@@ -1,1 +1,30 @@
-fn main(){}
+//! `kinevo`: the one command-line tool. It parses arguments and calls the libraries; every
+//! command lives in `cli/`.
+
+mod cli;
+mod logging;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let args = cli::Cli::parse();
+    logging::init(&args.log);
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(cli::dispatch(args.command)) {
+        Ok(code) => code,
+        Err(e) => {
+            // One line with the whole chain; no backtrace for a user's mistake, even with
+            // RUST_BACKTRACE set.
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

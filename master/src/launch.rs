@@ -10,7 +10,7 @@ use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
 use crate::error::RunError;
-use crate::run::{ResumeReport, Run, RunOptions, load_teaching, stored_experiment, stored_teaching};
+use crate::run::{ResumeReport, Run, RunOptions, check_experiment, load_teaching, stored_experiment, stored_teaching};
 use crate::service::{MasterHandle, serve};
 
 /// Opens the run in `run_dir`: a new one from `experiment_file`, or with `resume` the newest
@@ -25,6 +25,8 @@ pub fn open_run(
     let (experiment, teaching) = match experiment_file {
         Some(path) => {
             let experiment = Experiment::load(path)?;
+            // The formula first: it is the likeliest mistake and needs no other file.
+            check_experiment(&experiment)?;
             let dir = path.parent().unwrap_or(Path::new("."));
             let teaching = if resume {
                 // The run keeps its own copy of the teaching file: resume uses exactly that.

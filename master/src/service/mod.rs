@@ -14,7 +14,7 @@ use std::time::Instant;
 use kinevo_proto::v1::{monitor_server::MonitorServer, work_queue_server::WorkQueueServer};
 use tokio::net::TcpListener;
 use tokio::sync::{broadcast, watch};
-use tokio_stream::wrappers::TcpListenerStream;
+use tonic::transport::server::TcpIncoming;
 
 use crate::run::{GenerationSummary, Run};
 
@@ -123,12 +123,14 @@ pub async fn serve(
         .max_decoding_message_size(MAX_REQUEST_BYTES);
     let monitor = MonitorServer::new(MonitorService::new(handle)).max_decoding_message_size(MAX_REQUEST_BYTES);
     tonic::transport::Server::builder()
-        .tcp_nodelay(true)
         .add_service(health)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(work_queue)
         .add_service(monitor)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        // Small request/response pairs over a custom listener: without TCP_NODELAY on each
+        // accepted socket (Server::tcp_nodelay covers only sockets tonic binds itself), every
+        // lease waits ~40 ms for a delayed ACK.
+        .serve_with_incoming_shutdown(TcpIncoming::from(listener).with_nodelay(Some(true)), shutdown)
         .await
 }

@@ -1,0 +1,156 @@
+//! `kinevo bench`: throughput figures, measured here rather than in timed tests.
+
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use kinevo_master::{Run, RunOptions, RunningMaster};
+use kinevo_proto::v1::{self as pb, work_queue_client::WorkQueueClient};
+use kinevo_sim::{Component, Experiment};
+use tonic::transport::Channel;
+
+#[derive(Debug, clap::Subcommand)]
+pub enum BenchCommand {
+    /// Lease → report throughput of a master on loopback with many concurrent worker
+    /// connections. The clients report synthetic components (no physics): this measures the
+    /// service, not the simulation.
+    Service(ServiceArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ServiceArgs {
+    /// Concurrent worker connections, each doing lease → report in a loop.
+    #[arg(long, default_value_t = 64)]
+    pub clients: usize,
+    /// Jobs to complete in all (rounded up to whole generations).
+    #[arg(long, default_value_t = 40_000)]
+    pub jobs: usize,
+    /// Trials per job.
+    #[arg(long, default_value_t = 4)]
+    pub trials: u32,
+}
+
+pub async fn bench(command: BenchCommand) -> anyhow::Result<ExitCode> {
+    match command {
+        BenchCommand::Service(args) => service(args).await,
+    }
+}
+
+async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(args.clients > 0 && args.jobs > 0 && args.trials > 0, "--clients, --jobs and --trials must be at least 1");
+    // Generations large enough that every client has a job to hold.
+    let parents = args.clients.max(500);
+    let generations = args.jobs.div_ceil(2 * parents) as u32;
+    let experiment = Experiment::from_toml_str(&format!(
+        "name = \"bench-service\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"pure\"\n\
+         parents = {parents}\ngenerations = {generations}\n[evolution.trials]\ninitial = {}\nthresholds = []\n\
+         [fitness]\nformula = \"0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ\"\n",
+        args.trials
+    ))?;
+    let dir = tempfile::tempdir().context("cannot make a temporary run directory")?;
+    let options = RunOptions {
+        lease: Duration::from_secs(60),
+        keep_checkpoints: 2,
+    };
+    let run = Run::create(experiment, None, dir.path(), options)?;
+    let master = RunningMaster::start(run, "127.0.0.1:0".parse()?).await?;
+    let url = master.url();
+    eprintln!(
+        "bench service: {} clients, {generations} generations × {} jobs × {} trials on {url}",
+        args.clients,
+        2 * parents,
+        args.trials
+    );
+
+    let reported = Arc::new(AtomicUsize::new(0));
+    let started = Instant::now();
+    let mut clients = Vec::with_capacity(args.clients);
+    for i in 0..args.clients {
+        let channel = Channel::from_shared(url.clone())?.connect().await?;
+        clients.push(tokio::spawn(client_loop(channel, format!("bench-{i}"), reported.clone())));
+    }
+    let mut latencies = Vec::new();
+    for c in clients {
+        latencies.extend(c.await.context("a bench client panicked")??);
+    }
+    let elapsed = started.elapsed();
+    master.handle.finished().await;
+    let history_lines = std::fs::read_to_string(dir.path().join("history.jsonl"))?.lines().count();
+    master.stop().await?;
+
+    let jobs = reported.load(Ordering::Relaxed);
+    latencies.sort();
+    let pct = |p: f64| latencies[((latencies.len() - 1) as f64 * p) as usize];
+    println!("clients             {}", args.clients);
+    println!("jobs reported       {jobs} (expected {})", generations as usize * 2 * parents);
+    println!("generations         {history_lines}");
+    println!("wall time           {:.2} s", elapsed.as_secs_f64());
+    println!("jobs/s              {:.0}", jobs as f64 / elapsed.as_secs_f64());
+    println!("lease latency p50   {:.3} ms", pct(0.50).as_secs_f64() * 1e3);
+    println!("lease latency p99   {:.3} ms", pct(0.99).as_secs_f64() * 1e3);
+    let complete = jobs == generations as usize * 2 * parents && history_lines == generations as usize;
+    Ok(if complete { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+/// One connection's lease → report loop; returns its lease latencies.
+async fn client_loop(channel: Channel, id: String, reported: Arc<AtomicUsize>) -> anyhow::Result<Vec<Duration>> {
+    let mut client = WorkQueueClient::new(channel);
+    let worker = Some(pb::WorkerIdentity {
+        worker_id: id,
+        build: env!("CARGO_PKG_VERSION").into(),
+    });
+    let hash = client
+        .get_experiment(pb::GetExperimentRequest { worker: worker.clone() })
+        .await?
+        .into_inner()
+        .experiment_hash;
+    let mut latencies = Vec::new();
+    loop {
+        let t = Instant::now();
+        let reply = client
+            .lease(pb::LeaseRequest {
+                worker: worker.clone(),
+                experiment_hash: hash.clone(),
+            })
+            .await?
+            .into_inner();
+        latencies.push(t.elapsed());
+        match reply.outcome {
+            Some(pb::lease_response::Outcome::Job(job)) => {
+                let trials = job
+                    .trials
+                    .iter()
+                    .map(|t| pb::TrialResult {
+                        index: t.index,
+                        components: synthetic_components(&job.genes, t.placement_seed),
+                        failed: false,
+                        failure: String::new(),
+                    })
+                    .collect();
+                client
+                    .report(pb::ReportRequest {
+                        worker: worker.clone(),
+                        experiment_hash: hash.clone(),
+                        job_id: job.job_id,
+                        trials,
+                        elapsed_s: 0.0,
+                    })
+                    .await?;
+                reported.fetch_add(1, Ordering::Relaxed);
+            }
+            Some(pb::lease_response::Outcome::Wait(w)) => {
+                tokio::time::sleep(Duration::from_millis(w.retry_after_ms)).await;
+            }
+            Some(pb::lease_response::Outcome::Stop(_)) | None => return Ok(latencies),
+        }
+    }
+}
+
+/// Cheap, deterministic stand-in values in [0, 1]: the benchmark loads the service only.
+fn synthetic_components(genes: &[u8], seed: u64) -> Vec<f64> {
+    let g = f64::from(genes.first().copied().unwrap_or(0)) / 255.0;
+    let s = (seed % 997) as f64 / 997.0;
+    (0..Component::COUNT).map(|i| (g + s * i as f64) % 1.0).collect()
+}

@@ -1,0 +1,40 @@
+//! The commands of `kinevo`.
+
+mod bench;
+mod master;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use crate::logging::LogArgs;
+
+/// Kinesthetic teaching and evolution of an iCub-like reach/grasp controller, as a distributed
+/// master/worker service.
+#[derive(Debug, Parser)]
+#[command(name = "kinevo", version, about, propagate_version = true)]
+pub struct Cli {
+    #[command(flatten)]
+    pub log: LogArgs,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// The evolution master: holds the population and hands jobs to workers over gRPC.
+    Master(master::MasterArgs),
+    /// The main job on this machine: a master on loopback, ready for workers.
+    Run(master::RunArgs),
+    /// Throughput benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+pub async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
+    match command {
+        Command::Master(args) => master::master(args).await,
+        Command::Run(args) => master::run(args).await,
+        Command::Bench(args) => bench::bench(args).await,
+    }
+}

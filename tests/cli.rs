@@ -1,0 +1,129 @@
+//! The `kinevo` binary as a user meets it: real processes, real files, real ports on loopback.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn kinevo() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_kinevo"));
+    // A user's mistake must read as one line even with backtraces switched on.
+    c.env("RUST_BACKTRACE", "1").stdin(Stdio::null());
+    c
+}
+
+const GOOD: &str = "name = \"cli\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"pure\"\nparents = 2\n\
+                    generations = 2\n[fitness]\nformula = \"0.5*dist + 0.5*grasp\"\n";
+
+fn master_with(experiment: &str) -> (Output, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, experiment).unwrap();
+    let out = kinevo()
+        .args(["master", "--listen", "127.0.0.1:0", "--experiment"])
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(dir.path().join("run"))
+        .output()
+        .unwrap();
+    (out, dir)
+}
+
+fn assert_one_clear_line(out: &Output, mentions: &str) {
+    assert!(!out.status.success(), "must fail");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "one line, got: {stderr}");
+    assert!(lines[0].starts_with("error: "), "{stderr}");
+    assert!(lines[0].contains(mentions), "should mention {mentions:?}: {stderr}");
+    assert!(!stderr.contains("panicked") && !stderr.contains("backtrace"), "{stderr}");
+}
+
+#[test]
+fn a_bad_experiment_file_stops_the_master_with_one_clear_line() {
+    let unknown_field = GOOD.replace("parents = 2", "parents = 2\npopulation = 40");
+    let (out, dir) = master_with(&unknown_field);
+    assert_one_clear_line(&out, "population");
+    assert!(!dir.path().join("run/checkpoints").exists(), "nothing written for a bad file");
+
+    let bad_formula = GOOD.replace("0.5*grasp", "0.5*grsap");
+    assert_one_clear_line(&master_with(&bad_formula).0, "grsap");
+
+    let negative = GOOD.replace("[fitness]", "[evolution.trials]\ninitial = -4\n[fitness]");
+    assert_one_clear_line(&master_with(&negative).0, "initial = -4");
+
+    let zero = GOOD.replace("[fitness]", "[evolution.trials]\ninitial = 0\n[fitness]");
+    assert_one_clear_line(&master_with(&zero).0, "evolution.trials.initial");
+}
+
+#[test]
+fn a_missing_experiment_file_is_named() {
+    let out = kinevo()
+        .args(["master", "--experiment", "/nonexistent/e.toml", "--run-dir", "/tmp/kinevo-none"])
+        .output()
+        .unwrap();
+    assert_one_clear_line(&out, "/nonexistent/e.toml");
+}
+
+fn wait_for_file(path: &Path) -> String {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(path)
+            && text.ends_with('\n')
+        {
+            return text.trim().to_owned();
+        }
+        assert!(Instant::now() < deadline, "{} never appeared", path.display());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn master_serves_until_sigterm_then_refuses_a_fresh_start_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let run_dir = dir.path().join("run");
+    let master = kinevo()
+        .args(["master", "--listen", "127.0.0.1:0", "--experiment"])
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let addr = wait_for_file(&run_dir.join("master.addr"));
+    assert!(addr.starts_with("127.0.0.1:"), "{addr}");
+    assert!(run_dir.join("experiment.toml").exists());
+    assert!(run_dir.join("checkpoints/checkpoint-000000.kvck").exists());
+
+    let kill = Command::new("kill").args(["-TERM", &master.id().to_string()]).status().unwrap();
+    assert!(kill.success());
+    let out = master.wait_with_output().unwrap();
+    assert!(out.status.success(), "SIGTERM is a clean stop: {}", String::from_utf8_lossy(&out.stderr));
+
+    // Starting again over the same run would lose it: refused, with the way out named.
+    let again = kinevo()
+        .args(["master", "--listen", "127.0.0.1:0", "--experiment"])
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .output()
+        .unwrap();
+    assert_one_clear_line(&again, "--resume");
+
+    // --resume without --experiment takes the run directory's own copy.
+    std::fs::remove_file(run_dir.join("master.addr")).unwrap();
+    let mut resumed = kinevo()
+        .args(["master", "--listen", "127.0.0.1:0", "--resume", "--run-dir"])
+        .arg(&run_dir)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_file(&run_dir.join("master.addr"));
+    Command::new("kill").args(["-TERM", &resumed.id().to_string()]).status().unwrap();
+    let status = resumed.wait().unwrap();
+    let mut log = String::new();
+    std::io::Read::read_to_string(resumed.stderr.as_mut().unwrap(), &mut log).unwrap();
+    assert!(status.success(), "{log}");
+    assert!(log.contains("resuming at generation 0"), "{log}");
+}
