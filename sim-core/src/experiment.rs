@@ -47,6 +47,8 @@ pub struct Experiment {
     pub seed: u64,
     pub task: TaskConfig,
     #[serde(default)]
+    pub scene: SceneConfig,
+    #[serde(default)]
     pub network: NetworkConfig,
     #[serde(default)]
     pub evolution: EvolutionConfig,
@@ -97,6 +99,67 @@ impl TaskConfig {
             TaskKind::Grasp => 320,
             TaskKind::Move => 370,
         })
+    }
+}
+
+/// The physical scene (SPEC §4, ICUB.md, PHYSICS.md). Lengths in metres, masses in kg, angles in
+/// degrees, gains in N·m/rad and N·m·s/rad. Defaults are the settings PHYSICS.md measured to hold
+/// the ball.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SceneConfig {
+    /// Physics sub-steps per 0.01 s control step (rapier's `num_solver_iterations`). Default 4.
+    pub solver_iterations: usize,
+    /// rapier's `num_internal_pgs_iterations`. Default 2: with 1 the hand slips at friction 0.5.
+    pub pgs_iterations: usize,
+    /// Friction of every contact (iCub_SIM used 1). Default 1.0.
+    pub friction: f64,
+    /// Ball diameter 0.07 m, mass 0.25 kg.
+    pub ball_diameter: f64,
+    pub ball_mass: f64,
+    /// Table top height in the robot's root frame (iCub_SIM: −0.0826).
+    pub table_top: f64,
+    /// Table extent in the root frame: x from `table_x[0]` to `table_x[1]` (x points behind the
+    /// robot), y likewise.
+    pub table_x: [f64; 2],
+    pub table_y: [f64; 2],
+    /// The four placement areas on the robot's right, each `[x_min, x_max, y_min, y_max]`, all
+    /// inside the patch the palm reaches facing down (PHYSICS.md).
+    pub areas: [[f64; 4]; 4],
+    /// Arm PD gains (every one of the 9 joints; the torso carries ≈ 12 kg).
+    pub arm_stiffness: f64,
+    pub arm_damping: f64,
+    /// Finger PD gains of the impulse-joint phalanges.
+    pub finger_stiffness: f64,
+    pub finger_damping: f64,
+    /// Angle of each finger joint at full closure. Default 75°: the fingers meet the ball near
+    /// 50°, and the grip comes from aiming past it.
+    pub finger_closure: f64,
+}
+
+impl Default for SceneConfig {
+    fn default() -> Self {
+        SceneConfig {
+            solver_iterations: 4,
+            pgs_iterations: 2,
+            friction: 1.0,
+            ball_diameter: 0.07,
+            ball_mass: 0.25,
+            table_top: -0.0826,
+            table_x: [-0.676, -0.276],
+            table_y: [-0.35, 0.35],
+            areas: [
+                [-0.37, -0.33, -0.04, 0.04],
+                [-0.37, -0.33, 0.10, 0.18],
+                [-0.33, -0.30, -0.04, 0.04],
+                [-0.33, -0.30, 0.10, 0.18],
+            ],
+            arm_stiffness: 1000.0,
+            arm_damping: 20.0,
+            finger_stiffness: 20.0,
+            finger_damping: 0.5,
+            finger_closure: 75.0,
+        }
     }
 }
 

@@ -10,8 +10,10 @@
 
 pub mod components;
 pub mod experiment;
+pub mod kinematics;
 pub mod network;
 pub mod placement;
+pub mod scene;
 pub mod teaching;
 
 pub use components::{Component, FitnessComponents};

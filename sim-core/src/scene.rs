@@ -1,0 +1,508 @@
+//! The physical scene in rapier3d: an iCub-like torso and right arm fixed in front of a table, a
+//! hand with real phalanges, and a ball. Built as PHYSICS.md measured it to hold a ball:
+//!
+//! - the torso + arm as one **multibody** (reduced coordinates, exact joints) from the iKin DH
+//!   table, every joint a `ForceBased` PD position motor (k = 1000 N·m/rad, d = 20);
+//! - the fingers as **impulse revolute joints** hanging off the hand link, capsule phalanges with
+//!   `ForceBased` motors (k = 20, d = 0.5), a truly opposing two-phalanx thumb;
+//! - 4 sub-steps and 2 internal PGS iterations per 0.01 s control step, friction 1;
+//! - robot–robot contacts off; only the hand collides (with the ball and the table), the arm's
+//!   links carry mass only. The table's collider can be switched off and on.
+//!
+//! The palm frame is the DH chain's last frame: x towards the fingers, z out of the palm face.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+
+use crate::experiment::SceneConfig;
+use crate::kinematics::{ARM_DOF, ARM_JOINTS, RIGHT_ARM, TORSO_ROLL, h0};
+
+/// The control step.
+pub const DT: f64 = 0.01;
+
+const ROBOT: Group = Group::GROUP_1;
+const TABLE: Group = Group::GROUP_2;
+const OBJECT: Group = Group::GROUP_3;
+const FLOOR: Group = Group::GROUP_4;
+
+fn robot_groups() -> InteractionGroups {
+    InteractionGroups::new(ROBOT, TABLE | OBJECT, InteractionTestMode::And)
+}
+fn table_groups() -> InteractionGroups {
+    InteractionGroups::new(TABLE, ROBOT | OBJECT, InteractionTestMode::And)
+}
+fn object_groups() -> InteractionGroups {
+    InteractionGroups::new(OBJECT, ROBOT | TABLE | FLOOR, InteractionTestMode::And)
+}
+fn floor_groups() -> InteractionGroups {
+    InteractionGroups::new(FLOOR, OBJECT, InteractionTestMode::And)
+}
+
+/// Masses of the arm's links (URDF iCubGazeboV2_5, ICUB.md A3), by DH link; the locked torso
+/// roll's mass goes to the pitch link, the chest's to the yaw link.
+const LINK_MASS: [f32; 10] = [0.671 + 0.426, 0.0, 7.638, 0.115, 0.238, 0.359 + 0.745, 0.268, 0.635, 0.036, 0.248];
+
+/// Number of fingers (thumb last) and of touch patches on the palm.
+pub const FINGERS: usize = 5;
+pub const PALM_PATCHES: usize = 4;
+
+/// Palm box half-extents: 7 cm long, 7.2 cm wide (four 18 mm fingers), 2 cm thick.
+const PALM_HALF: [f32; 3] = [0.035, 0.036, 0.01];
+/// Finger phalanges (length, radius, mass): PHYSICS.md's hand that held the ball.
+const FINGER_PHALANGES: [(f32, f32, f32); 3] = [(0.035, 0.009, 0.03), (0.025, 0.009, 0.02), (0.020, 0.009, 0.015)];
+const THUMB_PHALANGES: [(f32, f32, f32); 2] = [(0.035, 0.011, 0.03), (0.030, 0.011, 0.02)];
+
+pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
+    let t = iso.translation.vector;
+    let q = iso.rotation.quaternion();
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+pub(crate) fn to_iso(pose: &Pose) -> Isometry3<f64> {
+    let t = pose.translation;
+    let r = pose.rotation;
+    Isometry3::from_parts(
+        Translation3::new(f64::from(t.x), f64::from(t.y), f64::from(t.z)),
+        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+            f64::from(r.w),
+            f64::from(r.x),
+            f64::from(r.y),
+            f64::from(r.z),
+        )),
+    )
+}
+
+fn vec3(v: Vector) -> Vector3<f64> {
+    Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z))
+}
+
+/// One finger: its joints (base first) and phalanx colliders (tip last).
+#[derive(Debug)]
+struct Finger {
+    joints: Vec<ImpulseJointHandle>,
+    colliders: Vec<ColliderHandle>,
+}
+
+/// What the hand feels in one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Contacts {
+    /// Palm patches touching anything but the robot (force > 0).
+    pub palm_patches: [bool; PALM_PATCHES],
+    /// Fingertips (thumb last) touching anything but the robot.
+    pub fingertips: [bool; FINGERS],
+    /// Some palm patch presses on the ball.
+    pub palm_on_ball: bool,
+    /// Fingertips pressing on the ball.
+    pub fingertips_on_ball: [bool; FINGERS],
+    /// Sum of the normal contact forces between the hand and anything else, in newtons.
+    pub hand_force: f64,
+}
+
+/// The whole scene of one trial.
+pub struct Scene {
+    world: PhysicsWorld,
+    config: SceneConfig,
+    arm: [MultibodyJointHandle; ARM_DOF],
+    hand: RigidBodyHandle,
+    palm: [ColliderHandle; PALM_PATCHES],
+    fingers: Vec<Finger>,
+    ball: RigidBodyHandle,
+    ball_collider: ColliderHandle,
+    table: ColliderHandle,
+    closure: f64,
+    arm_free: bool,
+}
+
+impl std::fmt::Debug for Scene {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scene")
+            .field("bodies", &self.world.bodies.len())
+            .field("closure", &self.closure)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Scene {
+    /// The robot at `home` (9 arm angles), fingers open, the ball resting on the table at
+    /// (x, y) in the root frame.
+    pub fn new(config: &SceneConfig, home: &[f64; ARM_DOF], ball_xy: [f64; 2]) -> Scene {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        let ip = &mut world.integration_parameters;
+        ip.dt = DT as f32;
+        ip.num_solver_iterations = config.solver_iterations.max(1);
+        ip.num_internal_pgs_iterations = config.pgs_iterations.max(1);
+        let friction = config.friction as f32;
+
+        // Table and floor.
+        let [x0, x1] = config.table_x;
+        let [y0, y1] = config.table_y;
+        let thickness = 0.03;
+        let table = world.insert_collider(
+            ColliderBuilder::cuboid(((x1 - x0) / 2.0) as f32, ((y1 - y0) / 2.0) as f32, thickness / 2.0)
+                .translation(Vector::new(((x0 + x1) / 2.0) as f32, ((y0 + y1) / 2.0) as f32, config.table_top as f32 - thickness / 2.0))
+                .friction(friction)
+                .collision_groups(table_groups()),
+            None,
+        );
+        world.insert_collider(
+            ColliderBuilder::cuboid(2.0, 2.0, 0.05)
+                .translation(Vector::new(0.0, 0.0, -0.65))
+                .friction(friction)
+                .collision_groups(floor_groups()),
+            None,
+        );
+
+        // Ball.
+        let r = (config.ball_diameter / 2.0) as f32;
+        let ball = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(ball_xy[0] as f32, ball_xy[1] as f32, config.table_top as f32 + r))
+                .can_sleep(false),
+        );
+        let ball_collider = world.insert_collider(
+            ColliderBuilder::ball(r)
+                .mass(config.ball_mass as f32)
+                .friction(friction)
+                .collision_groups(object_groups()),
+            Some(ball),
+        );
+
+        // Arm: the fixed base at H0, then one body per moving DH link; the locked torso roll
+        // is folded into the yaw joint's parent frame.
+        let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(&h0())));
+        let mut parent = base;
+        let mut parent_extra = Isometry3::identity();
+        let mut arm = Vec::with_capacity(ARM_DOF);
+        let mut hand = base;
+        let x_to_z = Isometry3::rotation(Vector3::y() * -std::f64::consts::FRAC_PI_2);
+        for (i, l) in RIGHT_ARM.iter().enumerate() {
+            if i == TORSO_ROLL {
+                parent_extra = l.transform(0.0);
+                continue;
+            }
+            let body = world.insert_body(RigidBodyBuilder::dynamic().can_sleep(false));
+            let mass = LINK_MASS[i];
+            // Mass only: the arm's links do not collide (only the hand does).
+            world.insert_collider(
+                ColliderBuilder::ball(if mass > 1.0 { 0.08 } else { 0.03 })
+                    .mass(mass)
+                    .collision_groups(InteractionGroups::none()),
+                Some(body),
+            );
+            let frame1 = parent_extra * l.rotation(0.0) * x_to_z;
+            let frame2 = l.fixed().inverse() * x_to_z;
+            let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                .local_frame1(to_pose(&frame1))
+                .local_frame2(to_pose(&frame2))
+                .limits(JointAxis::AngX, [l.min as f32, l.max as f32])
+                .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+                .motor_position(JointAxis::AngX, 0.0, config.arm_stiffness as f32, config.arm_damping as f32)
+                .contacts_enabled(false)
+                .build();
+            let handle = world
+                .insert_multibody_joint(parent, body, joint)
+                .expect("a DH chain is a tree");
+            arm.push(handle);
+            parent = body;
+            parent_extra = Isometry3::identity();
+            hand = body;
+        }
+        let arm: [MultibodyJointHandle; ARM_DOF] = arm.try_into().expect("nine arm joints");
+
+        let mut scene = Scene {
+            world,
+            config: config.clone(),
+            arm,
+            hand,
+            palm: [ColliderHandle::invalid(); PALM_PATCHES],
+            fingers: Vec::new(),
+            ball,
+            ball_collider,
+            table,
+            closure: 0.0,
+            arm_free: false,
+        };
+        scene.place_arm(home);
+        scene.set_arm_targets(home);
+        scene.build_hand();
+        scene
+    }
+
+    /// Moves the multibody to `q` (a non-zero start needs displacements + forward kinematics).
+    fn place_arm(&mut self, q: &[f64; ARM_DOF]) {
+        let links: Vec<usize> = self
+            .arm
+            .iter()
+            .map(|&h| self.world.multibody_joints.get(h).expect("arm").1)
+            .collect();
+        let (mb, _) = self.world.multibody_joints.get_mut(self.arm[0]).expect("arm");
+        let mut disp = vec![0.0f32; mb.ndofs()];
+        for (i, &link) in links.iter().enumerate() {
+            let id = mb.link(link).expect("arm link").assembly_id();
+            disp[id] = q[i] as f32;
+        }
+        mb.apply_displacements(&disp);
+        mb.forward_kinematics(&self.world.bodies, true);
+        mb.update_rigid_bodies(&mut self.world.bodies, true);
+    }
+
+    fn build_hand(&mut self) {
+        let friction = self.config.friction as f32;
+        let hand_pose = *self.world.bodies[self.hand].position();
+        let [hx, hy, hz] = PALM_HALF;
+        // Four palm patches (2 × 2 over the face), their faces flush with the palm frame's z = 0.
+        for (k, patch) in self.palm.iter_mut().enumerate() {
+            let sx = if k % 2 == 0 { -0.5 } else { 0.5 };
+            let sy = if k / 2 == 0 { -0.5 } else { 0.5 };
+            *patch = self.world.insert_collider(
+                ColliderBuilder::cuboid(hx / 2.0, hy / 2.0, hz)
+                    .translation(Vector::new(sx * hx, sy * hy, -hz))
+                    .mass(0.0)
+                    .friction(friction)
+                    .collision_groups(robot_groups()),
+                Some(self.hand),
+            );
+        }
+        let closure_max = self.config.finger_closure.to_radians() as f32;
+        // Four fingers at the palm's front edge, curling towards the face (+z): joint axis −y.
+        let spacing = 2.0 * hy / 4.0;
+        for f in 0..4 {
+            let y = -hy + spacing * (f as f32 + 0.5);
+            let base = Vector::new(hx, y, -0.009);
+            let finger = self.chain(hand_pose, base, 1.0, Vector::NEG_Y, &FINGER_PHALANGES, closure_max, friction);
+            self.fingers.push(finger);
+        }
+        // The thumb at the wrist edge pointing back, curling towards the face: it opposes the
+        // fingers across the ball.
+        let base = Vector::new(-hx, 0.0, -0.011);
+        let thumb = self.chain(hand_pose, base, -1.0, Vector::Y, &THUMB_PHALANGES, closure_max, friction);
+        self.fingers.push(thumb);
+    }
+
+    /// A finger of capsules from `base` (palm frame) along `direction`·x, hinged about `axis`.
+    #[allow(clippy::too_many_arguments)]
+    fn chain(
+        &mut self,
+        hand_pose: Pose,
+        base: Vector,
+        direction: f32,
+        axis: Vector,
+        phalanges: &[(f32, f32, f32)],
+        closure_max: f32,
+        friction: f32,
+    ) -> Finger {
+        let mut parent = self.hand;
+        let mut anchor = base;
+        let mut joints = Vec::new();
+        let mut colliders = Vec::new();
+        let mut offset = base;
+        for &(length, radius, mass) in phalanges {
+            // Each phalanx body's origin sits at its joint; the capsule runs along ±x from it.
+            let body = self.world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(hand_pose * Pose::from_translation(offset))
+                    .can_sleep(false),
+            );
+            let half = (length / 2.0 - radius).max(0.001);
+            colliders.push(self.world.insert_collider(
+                ColliderBuilder::capsule_x(half, radius)
+                    .translation(Vector::new(direction * length / 2.0, 0.0, 0.0))
+                    .mass(mass)
+                    .friction(friction)
+                    .collision_groups(robot_groups()),
+                Some(body),
+            ));
+            let joint = RevoluteJointBuilder::new(axis)
+                .local_anchor1(anchor)
+                .local_anchor2(Vector::ZERO)
+                .limits([0.0, closure_max.max(0.1) + 0.2])
+                .motor_model(MotorModel::ForceBased)
+                .motor_position(0.0, self.config.finger_stiffness as f32, self.config.finger_damping as f32)
+                .contacts_enabled(false);
+            joints.push(self.world.insert_impulse_joint(parent, body, joint));
+            parent = body;
+            anchor = Vector::new(direction * length, 0.0, 0.0);
+            offset += Vector::new(direction * length, 0.0, 0.0);
+        }
+        Finger { joints, colliders }
+    }
+
+    /// Position set-points of the 9 arm joints, clamped to their ranges.
+    pub fn set_arm_targets(&mut self, q: &[f64; ARM_DOF]) {
+        if self.arm_free {
+            return;
+        }
+        let (k, d) = (self.config.arm_stiffness as f32, self.config.arm_damping as f32);
+        for (i, &h) in self.arm.iter().enumerate() {
+            let l = &RIGHT_ARM[ARM_JOINTS[i]];
+            let (mb, link) = self.world.multibody_joints.get_mut(h).expect("arm joint");
+            let link = mb.link_mut(link).expect("arm link");
+            link.joint.data.set_motor_position(JointAxis::AngX, l.clamp(q[i]) as f32, k, d);
+        }
+    }
+
+    /// Finger closure in [0, 1]: 0 open, 1 every joint at `finger_closure`.
+    pub fn set_finger_closure(&mut self, closure: f64) {
+        let closure = closure.clamp(0.0, 1.0);
+        self.closure = closure;
+        let target = (closure * self.config.finger_closure.to_radians()) as f32;
+        let (k, d) = (self.config.finger_stiffness as f32, self.config.finger_damping as f32);
+        for finger in &self.fingers {
+            for &j in &finger.joints {
+                if let Some(joint) = self.world.impulse_joints.get_mut(j, true) {
+                    joint.data.set_motor_position(JointAxis::AngX, target, k, d);
+                }
+            }
+        }
+    }
+
+    /// The 9 arm joint angles (encoders), radians.
+    pub fn arm_angles(&self) -> [f64; ARM_DOF] {
+        let mut q = [0.0; ARM_DOF];
+        for (i, &h) in self.arm.iter().enumerate() {
+            let (mb, link) = self.world.multibody_joints.get(h).expect("arm joint");
+            q[i] = f64::from(mb.link(link).expect("arm link").joint().coords()[3]);
+        }
+        q
+    }
+
+    /// Mean finger extension in [0, 1] (1 = straight), from the joint angles.
+    pub fn finger_extension(&self) -> f64 {
+        let max = self.config.finger_closure.to_radians();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for finger in &self.fingers {
+            for &j in &finger.joints {
+                if let Some(joint) = self.world.impulse_joints.get(j) {
+                    let b1 = &self.world.bodies[joint.body1()];
+                    let b2 = &self.world.bodies[joint.body2()];
+                    let rel = b1.rotation().inverse() * *b2.rotation();
+                    let (axis, angle) = rel.to_axis_angle();
+                    let signed = if axis.dot(joint.data.local_axis1()) >= 0.0 { angle } else { -angle };
+                    sum += (1.0 - f64::from(signed) / max).clamp(0.0, 1.0);
+                    n += 1;
+                }
+            }
+        }
+        if n == 0 { 1.0 } else { sum / n as f64 }
+    }
+
+    /// The palm frame in the root frame.
+    pub fn palm_pose(&self) -> Isometry3<f64> {
+        to_iso(self.world.bodies[self.hand].position())
+    }
+
+    /// Palm centre: the middle of the palm face.
+    pub fn palm_position(&self) -> Vector3<f64> {
+        self.palm_pose().translation.vector
+    }
+
+    pub fn ball_position(&self) -> Vector3<f64> {
+        vec3(self.world.bodies[self.ball].translation())
+    }
+
+    pub fn ball_velocity(&self) -> Vector3<f64> {
+        vec3(self.world.bodies[self.ball].linvel())
+    }
+
+    /// Switches the table's collider on or off.
+    pub fn set_table(&mut self, on: bool) {
+        let groups = if on { table_groups() } else { InteractionGroups::none() };
+        self.world.colliders[self.table].set_collision_groups(groups);
+    }
+
+    pub fn config(&self) -> &SceneConfig {
+        &self.config
+    }
+
+    /// Advances one control step.
+    pub fn step(&mut self) {
+        self.world.step();
+    }
+
+    /// Normal force (N) of the contacts between `collider` and non-robot colliders, split into
+    /// (with the ball, with anything else).
+    fn contact_forces(&self, collider: ColliderHandle) -> (f64, f64) {
+        let dt = f64::from(self.world.integration_parameters.dt);
+        let (mut ball, mut other) = (0.0, 0.0);
+        for pair in self.world.narrow_phase.contact_pairs_with(collider) {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            let f = f64::from(pair.total_impulse_magnitude()) / dt;
+            if f <= 0.0 {
+                continue;
+            }
+            let other_collider = if pair.collider1 == collider { pair.collider2 } else { pair.collider1 };
+            if other_collider == self.ball_collider {
+                ball += f;
+            } else {
+                other += f;
+            }
+        }
+        (ball, other)
+    }
+
+    /// What the hand feels now (after the last step).
+    pub fn contacts(&self) -> Contacts {
+        let mut c = Contacts::default();
+        for (k, &patch) in self.palm.iter().enumerate() {
+            let (ball, other) = self.contact_forces(patch);
+            c.palm_patches[k] = ball + other > 0.0;
+            c.palm_on_ball |= ball > 0.0;
+            c.hand_force += ball + other;
+        }
+        for (f, finger) in self.fingers.iter().enumerate() {
+            let last = finger.colliders.len() - 1;
+            for (p, &collider) in finger.colliders.iter().enumerate() {
+                let (ball, other) = self.contact_forces(collider);
+                c.hand_force += ball + other;
+                if p == last {
+                    c.fingertips[f] = ball + other > 0.0;
+                    c.fingertips_on_ball[f] = ball > 0.0;
+                }
+            }
+        }
+        c
+    }
+
+    /// Positions of the fingertips' centres (thumb last).
+    pub fn fingertip_positions(&self) -> [Vector3<f64>; FINGERS] {
+        let mut out = [Vector3::zeros(); FINGERS];
+        for (f, finger) in self.fingers.iter().enumerate() {
+            let tip = finger.colliders[finger.colliders.len() - 1];
+            out[f] = vec3(self.world.colliders[tip].translation());
+        }
+        out
+    }
+
+    /// Why the simulation can no longer be trusted, if it cannot: NaN or runaway speeds.
+    pub fn explosion(&self) -> Option<String> {
+        const MAX_SPEED: f32 = 50.0;
+        for (_, body) in self.world.bodies.iter() {
+            let v = body.linvel();
+            let p = body.translation();
+            if !(v.is_finite() && p.is_finite() && body.angvel().is_finite()) {
+                return Some("the simulation produced NaN".into());
+            }
+            if v.length() > MAX_SPEED {
+                return Some(format!("a body moved at {:.0} m/s", v.length()));
+            }
+        }
+        None
+    }
+
+    /// The table top height.
+    pub fn table_top(&self) -> f64 {
+        self.config.table_top
+    }
+
+    /// The centre of the table top, the goal of the move task.
+    pub fn table_centre(&self) -> Vector3<f64> {
+        let c = &self.config;
+        Vector3::new((c.table_x[0] + c.table_x[1]) / 2.0, (c.table_y[0] + c.table_y[1]) / 2.0, c.table_top)
+    }
+}

@@ -1,0 +1,92 @@
+//! The grasp proof: a scripted controller (test code) drives the palm onto the ball through the
+//! arm's own joints (damped least-squares IK on the DH chain sets the joint motors' set-points),
+//! closes the fingers, switches the table off and lifts. The ball must stay in the hand for 2 s
+//! in each of the 4 placement areas: the scene supports the task before any learning.
+
+use kinevo_sim::experiment::SceneConfig;
+use kinevo_sim::kinematics::{ARM_DOF, PalmTarget, palm_pose, solve_ik};
+use kinevo_sim::scene::Scene;
+use nalgebra::Vector3;
+
+/// Home posture: arm bent in front, hand above the table.
+const HOME: [f64; ARM_DOF] = [0.0, 0.0, -0.52, 0.52, 0.0, 0.87, 0.0, 0.0, 0.0];
+
+struct Scripted {
+    q: [f64; ARM_DOF],
+}
+
+impl Scripted {
+    /// Moves the set-points so the palm heads to `position`, palm down, fingers forward.
+    fn aim(&mut self, scene: &mut Scene, position: Vector3<f64>) {
+        let target = PalmTarget {
+            position,
+            fingers: Vector3::new(-1.0, 0.0, 0.0),
+            normal: Vector3::new(0.0, 0.0, -1.0),
+        };
+        let (q, _) = solve_ik(&self.q, &target, 30);
+        self.q = q;
+        scene.set_arm_targets(&q);
+    }
+}
+
+fn lerp(a: Vector3<f64>, b: Vector3<f64>, t: f64) -> Vector3<f64> {
+    a + (b - a) * t.clamp(0.0, 1.0)
+}
+
+/// Runs the scripted grasp; returns (held, ball–palm distance, ball height above the table).
+fn scripted_grasp(config: &SceneConfig, ball_xy: [f64; 2], verbose: bool) -> (bool, f64, f64) {
+    let mut scene = Scene::new(config, &HOME, ball_xy);
+    let mut ctl = Scripted { q: HOME };
+    let r = config.ball_diameter / 2.0;
+    let start = palm_pose(&HOME).translation.vector;
+    for _ in 0..30 {
+        scene.step();
+    }
+    let ball = scene.ball_position();
+    let above = ball + Vector3::new(0.0, 0.0, r + 0.05);
+    let touch = ball + Vector3::new(0.0, 0.0, r - 0.004);
+    let lifted = touch + Vector3::new(0.0, 0.0, 0.10);
+    let mut step = 0;
+    let mut run = |scene: &mut Scene, ctl: &mut Scripted, n: usize, f: &dyn Fn(f64) -> Option<Vector3<f64>>| {
+        for i in 0..n {
+            if let Some(p) = f(i as f64 / n as f64) {
+                ctl.aim(scene, p);
+            }
+            scene.step();
+            step += 1;
+            if verbose && step % 50 == 0 {
+                let p = scene.palm_position();
+                let b = scene.ball_position();
+                println!("step {step}: palm {:.3?} ball {:.3?} ext {:.2} contacts {:?}", p.as_slice(), b.as_slice(), scene.finger_extension(), scene.contacts());
+            }
+        }
+    };
+    run(&mut scene, &mut ctl, 150, &|t| Some(lerp(start, above, t * 1.2)));
+    run(&mut scene, &mut ctl, 100, &|t| Some(lerp(above, touch, t * 1.2)));
+    scene.set_finger_closure(1.0);
+    run(&mut scene, &mut ctl, 80, &|_| Some(touch));
+    scene.set_table(false);
+    run(&mut scene, &mut ctl, 100, &|t| Some(lerp(touch, lifted, t)));
+    run(&mut scene, &mut ctl, 200, &|_| None);
+    let b = scene.ball_position();
+    let d = (b - scene.palm_position()).norm();
+    let height = b.z - config.table_top;
+    (d < 0.08 && height > 0.0, d, height)
+}
+
+#[test]
+fn the_hand_holds_the_ball_in_every_area() {
+    let config = SceneConfig::default();
+    let mut failures = Vec::new();
+    for (k, area) in config.areas.iter().enumerate() {
+        for (fx, fy) in [(0.25, 0.25), (0.75, 0.75), (0.5, 0.5)] {
+            let xy = [area[0] + fx * (area[1] - area[0]), area[2] + fy * (area[3] - area[2])];
+            let (held, d, h) = scripted_grasp(&config, xy, std::env::var("VERBOSE").is_ok());
+            println!("area {k} at {xy:.3?}: held {held} (ball {d:.3} m from the palm, {h:.3} m above the table)");
+            if !held {
+                failures.push((k, xy, d, h));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "dropped: {failures:?}");
+}
