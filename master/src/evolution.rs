@@ -33,13 +33,7 @@ pub struct TrialSpec {
     pub placement_seed: u64,
 }
 
-/// What a worker measured in one trial.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrialOutcome {
-    pub components: FitnessComponents,
-    /// Why the simulation was abandoned (NaN, runaway velocities); such a trial scores 0.
-    pub failure: Option<String>,
-}
+pub use kinevo_sim::trial::TrialOutcome;
 
 /// The portable state of the ChaCha generator: seed, stream and position.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

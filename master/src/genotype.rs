@@ -3,18 +3,11 @@
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
-/// The smallest weight a gene encodes (gene 0).
-pub const WEIGHT_MIN: f64 = -5.0;
-/// The largest weight a gene encodes (gene 255).
-pub const WEIGHT_MAX: f64 = 5.0;
+pub use kinevo_sim::network::gene_weight;
 
 /// The gene whose weight is closest to 0. Genes 127 and 128 tie (∓0.0196); the lower is taken.
 pub const ZERO_GENE: u8 = 127;
 
-/// `w = -5 + 10·g/255`.
-pub fn gene_weight(gene: u8) -> f64 {
-    WEIGHT_MIN + (WEIGHT_MAX - WEIGHT_MIN) * f64::from(gene) / 255.0
-}
 
 /// The evolved genes of one individual.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -62,6 +62,10 @@ pub const ARM_JOINTS: [usize; 9] = [0, 2, 3, 4, 5, 6, 7, 8, 9];
 /// Number of controlled arm joints.
 pub const ARM_DOF: usize = ARM_JOINTS.len();
 
+/// Where every trial starts: the arm bent in front, the open hand above the table (torso 0°,
+/// shoulder pitch −30°, roll 30°, yaw 0°, elbow 50°, wrist 0°).
+pub const HOME_POSTURE: [f64; ARM_DOF] = [0.0, 0.0, -0.52, 0.52, 0.0, 0.87, 0.0, 0.0, 0.0];
+
 /// Right-eye chain after the two torso links: torso yaw, neck pitch, neck roll (locked), neck
 /// yaw, eye tilt and pan (locked at 0).
 pub const RIGHT_EYE_AFTER_TORSO: [DhLink; 6] = [

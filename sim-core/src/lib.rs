@@ -10,11 +10,14 @@
 
 pub mod components;
 pub mod experiment;
+pub mod fitness;
 pub mod kinematics;
 pub mod network;
 pub mod placement;
 pub mod scene;
+pub mod sensors;
 pub mod teaching;
+pub mod trial;
 
 pub use components::{Component, FitnessComponents};
 pub use experiment::{Experiment, ExperimentError};

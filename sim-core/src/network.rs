@@ -89,3 +89,145 @@ mod tests {
         assert_eq!(shape.genetic_weights(), 23 * 14 + 15 * 10);
     }
 }
+
+/// The smallest and largest weight a gene encodes: `w = -5 + 10·g/255`.
+pub const GENE_WEIGHT_MIN: f64 = -5.0;
+pub const GENE_WEIGHT_MAX: f64 = 5.0;
+
+/// The phenotype of one gene: `w = -5 + 10·g/255` (gene 0 → −5, 255 → +5).
+pub fn gene_weight(gene: u8) -> f64 {
+    GENE_WEIGHT_MIN + (GENE_WEIGHT_MAX - GENE_WEIGHT_MIN) * f64::from(gene) / 255.0
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Every weight of a network, laid out group by group. For each group: for each hidden unit its
+/// `inputs` weights then its bias; then for each output its weights from that group's hidden
+/// units; then, for the group that owns them, one bias per output. The kinesthetic group comes
+/// first. [`NetworkShape::kinesthetic_weights`] and [`NetworkShape::genetic_weights`] count them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Network {
+    shape: NetworkShape,
+    kinesthetic: Vec<f64>,
+    genetic: Vec<f64>,
+    hidden_k: Vec<f64>,
+    hidden_g: Vec<f64>,
+}
+
+/// Why weights do not fit a shape.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("the {group} group needs {expected} weights, got {got}")]
+pub struct WeightCountError {
+    pub group: &'static str,
+    pub expected: usize,
+    pub got: usize,
+}
+
+impl Network {
+    /// A network from both groups' weights.
+    pub fn new(shape: NetworkShape, kinesthetic: Vec<f64>, genetic: Vec<f64>) -> Result<Self, WeightCountError> {
+        for (group, expected, got) in [
+            ("kinesthetic", shape.kinesthetic_weights(), kinesthetic.len()),
+            ("genetic", shape.genetic_weights(), genetic.len()),
+        ] {
+            if expected != got {
+                return Err(WeightCountError { group, expected, got });
+            }
+        }
+        Ok(Network {
+            hidden_k: vec![0.0; shape.kinesthetic_hidden],
+            hidden_g: vec![0.0; shape.genetic_hidden],
+            shape,
+            kinesthetic,
+            genetic,
+        })
+    }
+
+    /// A network whose genetic group comes from a genotype (one gene per weight).
+    pub fn from_genes(shape: NetworkShape, kinesthetic: Vec<f64>, genes: &[u8]) -> Result<Self, WeightCountError> {
+        Self::new(shape, kinesthetic, genes.iter().copied().map(gene_weight).collect())
+    }
+
+    pub fn shape(&self) -> &NetworkShape {
+        &self.shape
+    }
+
+    pub fn kinesthetic(&self) -> &[f64] {
+        &self.kinesthetic
+    }
+
+    pub fn kinesthetic_mut(&mut self) -> &mut [f64] {
+        &mut self.kinesthetic
+    }
+
+    pub fn genetic(&self) -> &[f64] {
+        &self.genetic
+    }
+
+    /// Forward pass: `outputs` gets one sigmoid value in (0, 1) per output. Allocates nothing.
+    pub fn forward(&mut self, inputs: &[f64], outputs: &mut [f64]) {
+        let s = self.shape;
+        debug_assert_eq!(inputs.len(), s.inputs);
+        debug_assert_eq!(outputs.len(), s.outputs);
+        hidden_layer(&self.kinesthetic, s.inputs, inputs, &mut self.hidden_k);
+        hidden_layer(&self.genetic, s.inputs, inputs, &mut self.hidden_g);
+        let k_out = &self.kinesthetic[(s.inputs + 1) * s.kinesthetic_hidden..];
+        let g_out = &self.genetic[(s.inputs + 1) * s.genetic_hidden..];
+        let (k_bias, g_bias) = (&k_out[s.kinesthetic_hidden * s.outputs..], &g_out[s.genetic_hidden * s.outputs..]);
+        for (o, out) in outputs.iter_mut().enumerate() {
+            let mut a = if s.output_bias_in_genetic { g_bias[o] } else { k_bias[o] };
+            let wk = &k_out[o * s.kinesthetic_hidden..(o + 1) * s.kinesthetic_hidden];
+            a += wk.iter().zip(&self.hidden_k).map(|(w, h)| w * h).sum::<f64>();
+            let wg = &g_out[o * s.genetic_hidden..(o + 1) * s.genetic_hidden];
+            a += wg.iter().zip(&self.hidden_g).map(|(w, h)| w * h).sum::<f64>();
+            *out = sigmoid(a);
+        }
+    }
+
+    /// The kinesthetic hidden activations of the last forward pass (for back-propagation).
+    pub fn kinesthetic_hidden(&self) -> &[f64] {
+        &self.hidden_k
+    }
+}
+
+fn hidden_layer(weights: &[f64], inputs_len: usize, inputs: &[f64], hidden: &mut [f64]) {
+    for (h, out) in hidden.iter_mut().enumerate() {
+        let w = &weights[h * (inputs_len + 1)..(h + 1) * (inputs_len + 1)];
+        let a = w[inputs_len] + w[..inputs_len].iter().zip(inputs).map(|(w, x)| w * x).sum::<f64>();
+        *out = sigmoid(a);
+    }
+}
+
+#[cfg(test)]
+mod forward_tests {
+    use super::*;
+    use crate::experiment::tests::minimal;
+
+    #[test]
+    fn genes_map_to_plus_minus_five() {
+        assert_eq!(gene_weight(0), -5.0);
+        assert_eq!(gene_weight(255), 5.0);
+    }
+
+    #[test]
+    fn zero_weights_give_one_half_and_output_bias_is_used() {
+        let shape = NetworkShape::of(&minimal("grasp", "combined"));
+        let mut kin = vec![0.0; shape.kinesthetic_weights()];
+        let n = kin.len();
+        kin[n - 1] = 2.0; // last output's bias
+        let mut net = Network::new(shape, kin, vec![0.0; shape.genetic_weights()]).unwrap();
+        let mut out = vec![0.0; shape.outputs];
+        net.forward(&[0.3; SENSOR_INPUTS], &mut out);
+        assert!(out[..9].iter().all(|&y| (y - 0.5).abs() < 1e-12));
+        assert!((out[9] - sigmoid(2.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wrong_weight_counts_are_refused() {
+        let shape = NetworkShape::of(&minimal("reach", "combined"));
+        let err = Network::new(shape, vec![0.0; 264], vec![0.0; shape.genetic_weights()]).unwrap_err();
+        assert_eq!(err.expected, 265);
+    }
+}

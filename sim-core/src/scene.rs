@@ -469,6 +469,23 @@ impl Scene {
         c
     }
 
+    /// Normal force (N) of every contact on the ball except the hand's: on a resting ball, its
+    /// weight.
+    pub fn ball_support_force(&self) -> f64 {
+        let dt = f64::from(self.world.integration_parameters.dt);
+        let robot = self.world.colliders[self.palm[0]].parent();
+        self.world
+            .narrow_phase
+            .contact_pairs_with(self.ball_collider)
+            .filter(|p| p.has_any_active_contact())
+            .filter(|p| {
+                let other = if p.collider1 == self.ball_collider { p.collider2 } else { p.collider1 };
+                self.world.colliders[other].collision_groups().memberships != ROBOT || robot.is_none()
+            })
+            .map(|p| f64::from(p.total_impulse_magnitude()) / dt)
+            .sum()
+    }
+
     /// Positions of the fingertips' centres (thumb last).
     pub fn fingertip_positions(&self) -> [Vector3<f64>; FINGERS] {
         let mut out = [Vector3::zeros(); FINGERS];

@@ -4,12 +4,10 @@
 //! in each of the 4 placement areas: the scene supports the task before any learning.
 
 use kinevo_sim::experiment::SceneConfig;
-use kinevo_sim::kinematics::{ARM_DOF, PalmTarget, palm_pose, solve_ik};
+use kinevo_sim::kinematics::{ARM_DOF, HOME_POSTURE as HOME, PalmTarget, palm_pose, solve_ik};
+
 use kinevo_sim::scene::Scene;
 use nalgebra::Vector3;
-
-/// Home posture: arm bent in front, hand above the table.
-const HOME: [f64; ARM_DOF] = [0.0, 0.0, -0.52, 0.52, 0.0, 0.87, 0.0, 0.0, 0.0];
 
 struct Scripted {
     q: [f64; ARM_DOF],
@@ -67,11 +65,20 @@ fn scripted_grasp(config: &SceneConfig, ball_xy: [f64; 2], verbose: bool) -> (bo
     run(&mut scene, &mut ctl, 80, &|_| Some(touch));
     scene.set_table(false);
     run(&mut scene, &mut ctl, 100, &|t| Some(lerp(touch, lifted, t)));
-    run(&mut scene, &mut ctl, 200, &|_| None);
+    let mut force = 0.0;
+    for _ in 0..200 {
+        scene.step();
+        force += scene.contacts().hand_force / 200.0;
+    }
+    // Held in the air, the hand carries at least the ball's weight.
+    let weight = config.ball_mass * 9.81;
+    assert!(force > 0.9 * weight, "hand force {force} N while holding a {weight} N ball");
     let b = scene.ball_position();
     let d = (b - scene.palm_position()).norm();
     let height = b.z - config.table_top;
-    (d < 0.08 && height > 0.0, d, height)
+    // grasp_succ's own test, with its default 8 cm threshold.
+    let held = kinevo_sim::fitness::grasp_success(&b, &scene.palm_position(), config.table_top, 0.08);
+    (held, d, height)
 }
 
 #[test]

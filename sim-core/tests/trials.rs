@@ -1,0 +1,131 @@
+//! Whole trials: determinism, robustness against random networks, the input vector, forces.
+
+use kinevo_sim::components::Component;
+use kinevo_sim::experiment::SceneConfig;
+use kinevo_sim::kinematics::HOME_POSTURE;
+use kinevo_sim::network::{Network, SENSOR_INPUTS};
+use kinevo_sim::scene::Scene;
+use kinevo_sim::trial::{run_trial, run_trial_observed};
+use kinevo_sim::{Experiment, NetworkShape};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn experiment(kind: &str, steps: u32) -> Experiment {
+    let timing = match kind {
+        "grasp" => format!("steps = {steps}\ntable_off_steps = {}\n", steps / 4),
+        "move" => format!("steps = {steps}\ntable_off_at = {}\ntable_on_at = {}\n", steps / 2, steps / 2 + steps / 10),
+        _ => format!("steps = {steps}\n"),
+    };
+    Experiment::from_toml_str(&format!(
+        "name = \"t\"\n[task]\nkind = \"{kind}\"\n{timing}[evolution]\nmode = \"pure\"\n[fitness]\nformula = \"dist\"\n"
+    ))
+    .unwrap()
+}
+
+fn random_network(e: &Experiment, rng: &mut ChaCha8Rng) -> Network {
+    let shape = NetworkShape::of(e);
+    let genes: Vec<u8> = (0..shape.genetic_weights()).map(|_| rng.random()).collect();
+    Network::from_genes(shape, vec![], &genes).unwrap()
+}
+
+fn bits(o: &kinevo_sim::trial::TrialOutcome) -> Vec<u64> {
+    o.components.as_slice().iter().map(|v| v.to_bits()).collect()
+}
+
+#[test]
+fn the_same_trial_gives_identical_bits_twice_and_on_two_threads() {
+    let e = experiment("grasp", 120);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let net = random_network(&e, &mut rng);
+    let first = run_trial(&e, &mut net.clone(), 77);
+    let second = run_trial(&e, &mut net.clone(), 77);
+    assert_eq!(bits(&first), bits(&second));
+    let threads: Vec<_> = (0..2)
+        .map(|_| {
+            let (e, mut net) = (e.clone(), net.clone());
+            std::thread::spawn(move || run_trial(&e, &mut net, 77))
+        })
+        .collect();
+    for t in threads {
+        assert_eq!(bits(&t.join().unwrap()), bits(&first));
+    }
+    assert_ne!(bits(&run_trial(&e, &mut net.clone(), 78)), bits(&first), "another placement differs");
+}
+
+#[test]
+fn a_thousand_random_networks_never_panic_or_leak_nan() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    let kinds = ["reach", "grasp", "move"];
+    let mut failed = 0;
+    for i in 0..1000 {
+        let e = experiment(kinds[i % 3], 30);
+        let mut net = random_network(&e, &mut rng);
+        let outcome = run_trial(&e, &mut net, rng.random());
+        assert!(outcome.components.as_slice().iter().all(|v| v.is_finite()), "trial {i}: {outcome:?}");
+        for c in Component::ALL {
+            let v = outcome.components.get(c);
+            if c != Component::Force {
+                assert!((0.0..=1.0).contains(&v), "trial {i}: {c} = {v}");
+            } else {
+                assert!(v >= 0.0);
+            }
+        }
+        failed += usize::from(outcome.failure.is_some());
+    }
+    // Failures are flagged, not hidden; they must stay rare for random networks.
+    assert!(failed < 50, "{failed} of 1000 random trials exploded");
+}
+
+#[test]
+fn inputs_are_in_the_unit_interval_and_touch_inputs_follow_contacts() {
+    let e = experiment("grasp", 150);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut net = random_network(&e, &mut rng);
+    let mut steps = 0;
+    let mut previous: Option<kinevo_sim::scene::Contacts> = None;
+    let mut touched = 0;
+    run_trial_observed(&e, &mut net, 3, |view| {
+        steps += 1;
+        assert_eq!(view.inputs.len(), SENSOR_INPUTS);
+        assert!(view.inputs.iter().all(|x| (0.0..=1.0).contains(x)), "step {}: {:?}", view.step, view.inputs);
+        // The inputs of a step are what the hand felt after the step before.
+        if let Some(c) = previous {
+            for k in 0..4 {
+                assert_eq!(view.inputs[13 + k], f64::from(u8::from(c.palm_patches[k])));
+            }
+            for k in 0..5 {
+                assert_eq!(view.inputs[17 + k], f64::from(u8::from(c.fingertips[k])));
+            }
+            touched += usize::from(c.palm_patches.iter().chain(&c.fingertips).any(|&t| t));
+        }
+        previous = Some(view.scene.contacts());
+        assert!(view.outputs.iter().all(|y| (0.0..=1.0).contains(y)));
+    });
+    assert_eq!(steps, 150);
+    let _ = touched;
+}
+
+#[test]
+fn a_resting_ball_presses_on_the_table_with_its_weight() {
+    let config = SceneConfig::default();
+    let mut scene = Scene::new(&config, &HOME_POSTURE, [-0.35, 0.1]);
+    for _ in 0..100 {
+        scene.step();
+    }
+    let f = scene.ball_support_force();
+    let weight = config.ball_mass * 9.81;
+    assert!((f - weight).abs() < 0.05 * weight, "support {f} N vs weight {weight} N");
+    let b = scene.ball_position();
+    assert!((b.z - (config.table_top + 0.035)).abs() < 0.005, "the ball rests on the table: {b:?}");
+}
+
+#[test]
+fn with_the_table_off_an_untouched_ball_falls_to_the_floor() {
+    let config = SceneConfig::default();
+    let mut scene = Scene::new(&config, &HOME_POSTURE, [-0.35, 0.1]);
+    scene.set_table(false);
+    for _ in 0..150 {
+        scene.step();
+    }
+    assert!(scene.ball_position().z < config.table_top - 0.3);
+}
