@@ -4,7 +4,7 @@
 
 use kinevo_sim::experiment::{Init, Mode};
 use kinevo_sim::placement::placement_seed;
-use kinevo_sim::{Component, Experiment, FitnessComponents, NetworkShape};
+use kinevo_sim::{Component, Experiment, NetworkShape};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -285,6 +285,7 @@ pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use kinevo_sim::FitnessComponents;
 
     fn experiment(extra: &str) -> Experiment {
         Experiment::from_toml_str(&format!(

@@ -82,13 +82,14 @@ pub const RIGHT_EYE_AFTER_TORSO: [DhLink; 6] = [
 pub const NECK_TILT: usize = 1;
 pub const NECK_PAN: usize = 3;
 
-/// Root → frame 0 of both chains (no translation).
+/// Root → frame 0 of both chains (no translation): `[[0,-1,0],[0,0,-1],[1,0,0]]`.
 pub fn h0() -> Isometry3<f64> {
-    let r = Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0);
-    Isometry3::from_parts(
-        Translation3::identity(),
-        UnitQuaternion::from_matrix(&r),
-    )
+    // Converted once: the matrix → quaternion conversion is iterative and FK runs every step.
+    static H0: std::sync::LazyLock<UnitQuaternion<f64>> = std::sync::LazyLock::new(|| {
+        let r = Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0);
+        UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r))
+    });
+    Isometry3::from_parts(Translation3::identity(), *H0)
 }
 
 impl DhLink {

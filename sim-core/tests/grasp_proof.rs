@@ -72,13 +72,16 @@ fn scripted_grasp(config: &SceneConfig, ball_xy: [f64; 2], verbose: bool) -> (bo
     }
     // Held in the air, the hand carries at least the ball's weight.
     let weight = config.ball_mass * 9.81;
-    assert!(force > 0.9 * weight, "hand force {force} N while holding a {weight} N ball");
+    let carries = force > 0.9 * weight;
+    if verbose || !carries {
+        println!("hand force {force:.2} N while holding a {weight:.2} N ball");
+    }
     let b = scene.ball_position();
     let d = (b - scene.palm_position()).norm();
     let height = b.z - config.table_top;
     // grasp_succ's own test, with its default 8 cm threshold.
     let held = kinevo_sim::fitness::grasp_success(&b, &scene.palm_position(), config.table_top, 0.08);
-    (held, d, height)
+    (held && carries, d, height)
 }
 
 #[test]
@@ -96,4 +99,23 @@ fn the_hand_holds_the_ball_in_every_area() {
         }
     }
     assert!(failures.is_empty(), "dropped: {failures:?}");
+}
+
+/// Not a test of behaviour: which solver settings still hold the ball, and their cost.
+/// `cargo test -p kinevo-sim --release --test grasp_proof sweep -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn sweep_solver_settings() {
+    for (iters, pgs) in [(4, 2), (3, 2), (2, 2), (4, 1), (5, 1)] {
+        let config = SceneConfig { solver_iterations: iters, pgs_iterations: pgs, ..SceneConfig::default() };
+        let t = std::time::Instant::now();
+        let mut held = 0;
+        for area in config.areas.iter() {
+            for (fx, fy) in [(0.1, 0.1), (0.9, 0.9), (0.5, 0.5), (0.1, 0.9)] {
+                let xy = [area[0] + fx * (area[1] - area[0]), area[2] + fy * (area[3] - area[2])];
+                held += usize::from(scripted_grasp(&config, xy, false).0);
+            }
+        }
+        println!("iterations {iters} pgs {pgs}: held {held}/16 in {:.2} s", t.elapsed().as_secs_f64());
+    }
 }

@@ -129,3 +129,28 @@ fn with_the_table_off_an_untouched_ball_falls_to_the_floor() {
     }
     assert!(scene.ball_position().z < config.table_top - 0.3);
 }
+
+/// Not a test of behaviour: the physics step alone, without sensors or network.
+#[test]
+#[ignore]
+fn physics_floor() {
+    let config = SceneConfig::default();
+    let mut scene = Scene::new(&config, &HOME_POSTURE, [-0.35, 0.1]);
+    let t = std::time::Instant::now();
+    for i in 0..2000 {
+        let mut q = HOME_POSTURE;
+        q[2] += 0.3 * (i as f64 * 0.01).sin();
+        scene.set_arm_targets(&q);
+        scene.set_finger_closure(0.5 + 0.5 * (i as f64 * 0.02).sin());
+        scene.step();
+    }
+    let step = t.elapsed().as_secs_f64() / 2000.0 * 1e6;
+    let t = std::time::Instant::now();
+    for _ in 0..2000 {
+        std::hint::black_box(scene.contacts());
+        std::hint::black_box(scene.finger_extension());
+        std::hint::black_box(scene.arm_angles());
+    }
+    let reads = t.elapsed().as_secs_f64() / 2000.0 * 1e6;
+    println!("physics {step:.1} us/step, contact+extension+angles {reads:.1} us");
+}

@@ -17,6 +17,19 @@ pub enum BenchCommand {
     /// connections. The clients report synthetic components (no physics): this measures the
     /// service, not the simulation.
     Service(ServiceArgs),
+    /// Simulation speed on one thread: µs per control step and ms per trial for reach, grasp and
+    /// move, each with random networks, as `key=value` lines.
+    Sim(SimArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// Trials per task.
+    #[arg(long, default_value_t = 20)]
+    pub trials: usize,
+    /// Tasks to measure.
+    #[arg(long, value_delimiter = ',', default_value = "reach,grasp,move")]
+    pub tasks: Vec<String>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -35,7 +48,45 @@ pub struct ServiceArgs {
 pub async fn bench(command: BenchCommand) -> anyhow::Result<ExitCode> {
     match command {
         BenchCommand::Service(args) => service(args).await,
+        BenchCommand::Sim(args) => tokio::task::spawn_blocking(move || sim(args))
+            .await
+            .context("the simulation benchmark panicked")?,
     }
+}
+
+fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
+    use kinevo_sim::network::Network;
+    use kinevo_sim::trial::run_trial_observed;
+    use rand::{RngExt, SeedableRng};
+
+    anyhow::ensure!(args.trials > 0, "--trials must be at least 1");
+    for task in &args.tasks {
+        anyhow::ensure!(
+            ["reach", "grasp", "move"].contains(&task.as_str()),
+            "unknown task {task:?}: choose from reach, grasp, move"
+        );
+        let experiment = Experiment::from_toml_str(&format!(
+            "name = \"bench-sim\"\n[task]\nkind = \"{task}\"\n[evolution]\nmode = \"pure\"\n[fitness]\nformula = \"dist\"\n"
+        ))?;
+        let shape = kinevo_sim::NetworkShape::of(&experiment);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let (mut steps, mut failed) = (0u64, 0usize);
+        let started = Instant::now();
+        for _ in 0..args.trials {
+            let genes: Vec<u8> = (0..shape.genetic_weights()).map(|_| rng.random()).collect();
+            let mut network = Network::from_genes(shape, vec![], &genes)?;
+            let outcome = run_trial_observed(&experiment, &mut network, rng.random(), |_| steps += 1);
+            failed += usize::from(outcome.failure.is_some());
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        println!(
+            "task={task} trials={} steps={steps} us_per_step={:.1} ms_per_trial={:.2} failed={failed}",
+            args.trials,
+            elapsed * 1e6 / steps.max(1) as f64,
+            elapsed * 1e3 / args.trials as f64
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
