@@ -108,7 +108,8 @@ impl TaskConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
-    /// Physics sub-steps per 0.01 s control step (rapier's `num_solver_iterations`). Default 4.
+    /// Physics sub-steps per 0.01 s control step (rapier's `num_solver_iterations`). Default 3:
+    /// with the hand welded to the arm, 3 hold the ball on every placement; 2 do not.
     pub solver_iterations: usize,
     /// rapier's `num_internal_pgs_iterations`. Default 2: with 1 the hand slips at friction 0.5.
     pub pgs_iterations: usize,
@@ -126,6 +127,10 @@ pub struct SceneConfig {
     /// The four placement areas on the robot's right, each `[x_min, x_max, y_min, y_max]`, all
     /// inside the patch the palm reaches facing down (PHYSICS.md).
     pub areas: [[f64; 4]; 4],
+    /// Fastest an arm set-point moves, in degrees per second: the low-level controller slews
+    /// towards the network's target as iCub's position control does, rather than snapping a
+    /// 1000 N·m/rad motor across the range in one step. Default 90.
+    pub arm_max_speed: f64,
     /// Arm PD gains (every one of the 9 joints; the torso carries ≈ 12 kg).
     pub arm_stiffness: f64,
     pub arm_damping: f64,
@@ -140,7 +145,7 @@ pub struct SceneConfig {
 impl Default for SceneConfig {
     fn default() -> Self {
         SceneConfig {
-            solver_iterations: 4,
+            solver_iterations: 3,
             pgs_iterations: 2,
             friction: 1.0,
             ball_diameter: 0.07,
@@ -154,6 +159,7 @@ impl Default for SceneConfig {
                 [-0.33, -0.30, -0.04, 0.04],
                 [-0.33, -0.30, 0.10, 0.18],
             ],
+            arm_max_speed: 90.0,
             arm_stiffness: 1000.0,
             arm_damping: 20.0,
             finger_stiffness: 20.0,

@@ -3,9 +3,14 @@
 //!
 //! - the torso + arm as one **multibody** (reduced coordinates, exact joints) from the iKin DH
 //!   table, every joint a `ForceBased` PD position motor (k = 1000 N·m/rad, d = 20);
-//! - the fingers as **impulse revolute joints** hanging off the hand link, capsule phalanges with
-//!   `ForceBased` motors (k = 20, d = 0.5), a truly opposing two-phalanx thumb;
-//! - 4 sub-steps and 2 internal PGS iterations per 0.01 s control step, friction 1;
+//! - the hand (palm with 4 touch patches) as a rigid body **welded** to the arm's last link, and
+//!   the fingers as **impulse revolute joints** on the hand, capsule phalanges with `ForceBased`
+//!   motors (k = 20, d = 0.5), a truly opposing two-phalanx thumb. Welding keeps the 14 finger
+//!   joints and the palm's contacts off the arm's mass matrix: rapier solves against that matrix
+//!   for every constraint row touching a multibody link, and the weld has only 6 (−13 % of the
+//!   instructions per step); it also lets 3 sub-steps hold the ball where 4 were needed;
+//! - 3 sub-steps and 2 internal PGS iterations per 0.01 s control step, friction 1;
+//! - arm set-points slewed at 90°/s at most, as the robot's position control does;
 //! - robot–robot contacts off; only the hand collides (with the ball and the table), the arm's
 //!   links carry mass only. The table's collider can be switched off and on.
 //!
@@ -40,7 +45,9 @@ fn floor_groups() -> InteractionGroups {
 
 /// Masses of the arm's links (URDF iCubGazeboV2_5, ICUB.md A3), by DH link; the locked torso
 /// roll's mass goes to the pitch link, the chest's to the yaw link.
-const LINK_MASS: [f32; 10] = [0.671 + 0.426, 0.0, 7.638, 0.115, 0.238, 0.359 + 0.745, 0.268, 0.635, 0.036, 0.248];
+const LINK_MASS: [f32; 10] = [0.671 + 0.426, 0.0, 7.638, 0.115, 0.238, 0.359 + 0.745, 0.268, 0.635, 0.036, 0.05];
+/// The rest of r_hand's 0.248 kg sits on the welded hand body.
+const HAND_MASS: f32 = 0.198;
 
 /// Number of fingers (thumb last) and of touch patches on the palm.
 pub const FINGERS: usize = 5;
@@ -113,6 +120,8 @@ pub struct Scene {
     ball_collider: ColliderHandle,
     table: ColliderHandle,
     closure: f64,
+    /// The set-points the motors hold now, slewing towards the requested ones.
+    set_points: [f64; ARM_DOF],
     arm_free: bool,
 }
 
@@ -224,6 +233,7 @@ impl Scene {
             ball_collider,
             table,
             closure: 0.0,
+            set_points: *home,
             arm_free: false,
         };
         scene.place_arm(home);
@@ -253,6 +263,16 @@ impl Scene {
     fn build_hand(&mut self) {
         let friction = self.config.friction as f32;
         let hand_pose = *self.world.bodies[self.hand].position();
+        // The hand is its own rigid body welded to the arm's last link: the finger joints and
+        // palm contacts then couple to that one body, and only the weld's 6 rows are solved
+        // against the arm's 9-DOF mass matrix (rapier needs an LU solve per coupled row).
+        let wrist = self.hand;
+        self.hand = self.world.insert_body(RigidBodyBuilder::dynamic().pose(hand_pose).can_sleep(false));
+        self.world.insert_collider(
+            ColliderBuilder::ball(0.03).mass(HAND_MASS).collision_groups(InteractionGroups::none()),
+            Some(self.hand),
+        );
+        self.world.insert_impulse_joint(wrist, self.hand, FixedJointBuilder::new().contacts_enabled(false));
         let [hx, hy, hz] = PALM_HALF;
         // Four palm patches (2 × 2 over the face), their faces flush with the palm frame's z = 0.
         for (k, patch) in self.palm.iter_mut().enumerate() {
@@ -331,17 +351,22 @@ impl Scene {
         Finger { joints, colliders }
     }
 
-    /// Position set-points of the 9 arm joints, clamped to their ranges.
+    /// Targets for the 9 arm joints, clamped to their ranges; each motor's set-point moves
+    /// towards its target by at most `arm_max_speed` per second.
     pub fn set_arm_targets(&mut self, q: &[f64; ARM_DOF]) {
         if self.arm_free {
             return;
         }
         let (k, d) = (self.config.arm_stiffness as f32, self.config.arm_damping as f32);
+        let max_step = self.config.arm_max_speed.to_radians() * DT;
         for (i, &h) in self.arm.iter().enumerate() {
             let l = &RIGHT_ARM[ARM_JOINTS[i]];
+            let target = l.clamp(q[i]);
+            let sp = &mut self.set_points[i];
+            *sp += (target - *sp).clamp(-max_step, max_step);
             let (mb, link) = self.world.multibody_joints.get_mut(h).expect("arm joint");
             let link = mb.link_mut(link).expect("arm link");
-            link.joint.data.set_motor_position(JointAxis::AngX, l.clamp(q[i]) as f32, k, d);
+            link.joint.data.set_motor_position(JointAxis::AngX, *sp as f32, k, d);
         }
     }
 

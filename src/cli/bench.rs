@@ -76,7 +76,10 @@ fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
             let genes: Vec<u8> = (0..shape.genetic_weights()).map(|_| rng.random()).collect();
             let mut network = Network::from_genes(shape, vec![], &genes)?;
             let outcome = run_trial_observed(&experiment, &mut network, rng.random(), |_| steps += 1);
-            failed += usize::from(outcome.failure.is_some());
+            if let Some(why) = &outcome.failure {
+                eprintln!("task={task}: a trial failed: {why}");
+                failed += 1;
+            }
         }
         let elapsed = started.elapsed().as_secs_f64();
         println!(
