@@ -131,6 +131,9 @@ pub struct SceneConfig {
     /// towards the network's target as iCub's position control does, rather than snapping a
     /// 1000 N·m/rad motor across the range in one step. Default 90.
     pub arm_max_speed: f64,
+    /// Torque limit of every arm motor, N·m. Default 100: above the ≈ 25 N·m the torso needs to
+    /// hold the chest, below what would fling a light wrist link.
+    pub arm_max_torque: f64,
     /// Arm PD gains (every one of the 9 joints; the torso carries ≈ 12 kg).
     pub arm_stiffness: f64,
     pub arm_damping: f64,
@@ -160,6 +163,7 @@ impl Default for SceneConfig {
                 [-0.33, -0.30, 0.10, 0.18],
             ],
             arm_max_speed: 90.0,
+            arm_max_torque: 100.0,
             arm_stiffness: 1000.0,
             arm_damping: 20.0,
             finger_stiffness: 20.0,

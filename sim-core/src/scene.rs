@@ -210,6 +210,7 @@ impl Scene {
                 .limits(JointAxis::AngX, [l.min as f32, l.max as f32])
                 .motor_model(JointAxis::AngX, MotorModel::ForceBased)
                 .motor_position(JointAxis::AngX, 0.0, config.arm_stiffness as f32, config.arm_damping as f32)
+                .motor_max_force(JointAxis::AngX, config.arm_max_torque as f32)
                 .contacts_enabled(false)
                 .build();
             let handle = world
@@ -368,6 +369,28 @@ impl Scene {
             let link = mb.link_mut(link).expect("arm link");
             link.joint.data.set_motor_position(JointAxis::AngX, *sp as f32, k, d);
         }
+    }
+
+    /// Frees the arm and torso joints (kinesthetic teaching: a teacher's force moves the arm) or
+    /// gives them back their motors, holding the current pose. rapier locks a joint whose motor
+    /// has zero gains, so freeing removes the motor axis instead.
+    pub fn set_arm_free(&mut self, free: bool) {
+        if free == self.arm_free {
+            return;
+        }
+        self.arm_free = free;
+        let current = self.arm_angles();
+        let (k, d) = (self.config.arm_stiffness as f32, self.config.arm_damping as f32);
+        for (i, &h) in self.arm.iter().enumerate() {
+            let (mb, link) = self.world.multibody_joints.get_mut(h).expect("arm joint");
+            let data = &mut mb.link_mut(link).expect("arm link").joint.data;
+            if free {
+                data.motor_axes.remove(JointAxesMask::ANG_X);
+            } else {
+                data.set_motor_position(JointAxis::AngX, current[i] as f32, k, d);
+            }
+        }
+        self.set_points = current;
     }
 
     /// Finger closure in [0, 1]: 0 open, 1 every joint at `finger_closure`.

@@ -130,6 +130,35 @@ fn with_the_table_off_an_untouched_ball_falls_to_the_floor() {
     assert!(scene.ball_position().z < config.table_top - 0.3);
 }
 
+#[test]
+fn a_freed_arm_yields_to_gravity_and_its_motors_hold_it_again() {
+    let config = SceneConfig::default();
+    let mut scene = Scene::new(&config, &HOME_POSTURE, [-0.35, 0.1]);
+    for _ in 0..50 {
+        scene.step();
+    }
+    let held = scene.palm_position();
+    for _ in 0..50 {
+        scene.step();
+    }
+    assert!((scene.palm_position() - held).norm() < 0.01, "motors hold the home pose");
+    scene.set_arm_free(true);
+    for _ in 0..30 {
+        scene.step();
+    }
+    let fallen = scene.palm_position();
+    assert!(held.z - fallen.z > 0.02, "a free arm falls: {held:?} -> {fallen:?}");
+    scene.set_arm_free(false);
+    for _ in 0..20 {
+        scene.step();
+    }
+    let caught = scene.palm_position();
+    for _ in 0..50 {
+        scene.step();
+    }
+    assert!((scene.palm_position() - caught).norm() < 0.01, "motors hold where the arm was caught");
+}
+
 /// Not a test of behaviour: the physics step alone, without sensors or network.
 #[test]
 #[ignore]
