@@ -52,15 +52,21 @@ impl ServiceArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// Experiment file (TOML).
-    #[arg(long, short = 'e', default_value = "experiments/grasp-pure.toml")]
-    pub experiment: PathBuf,
-    /// Run directory; default runs/NAME-UNIXTIME.
+    /// Experiment: a preset name (see experiments/) or a TOML file.
+    #[arg(long, short = 'e', default_value = "grasp-pure")]
+    pub experiment: String,
+    /// Generations to run (default: the experiment's).
+    #[arg(long, short = 'g')]
+    pub generations: Option<u32>,
+    /// Worker threads simulating trials (default: every core).
+    #[arg(long, short = 'w')]
+    pub workers: Option<usize>,
+    /// Run directory (default runs/NAME-UNIXTIME).
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
-    /// Address to serve on.
-    #[arg(long, default_value = "127.0.0.1:50051")]
-    pub listen: SocketAddr,
+    /// Continue the run in --run-dir from its newest valid checkpoint.
+    #[arg(long, requires = "run_dir")]
+    pub resume: bool,
     #[command(flatten)]
     pub service: ServiceArgs,
 }
@@ -83,10 +89,99 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
 
 pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
-    let experiment = kinevo_sim::Experiment::load(&args.experiment)?;
-    let run_dir = args.run_dir.unwrap_or_else(|| default_run_dir(&experiment.name));
-    let (run, _) = open_run(Some(&args.experiment), &run_dir, false, options)?;
-    serve_until_done(run, args.listen, Duration::from_secs(args.service.linger_secs)).await
+    let (run, resumed) = if args.resume {
+        let dir = args.run_dir.clone().expect("clap requires --run-dir with --resume");
+        open_run(None, &dir, true, options)?
+    } else {
+        let (mut experiment, experiment_dir) = super::presets::resolve(&args.experiment)?;
+        if let Some(g) = args.generations {
+            experiment.evolution.generations = g;
+        }
+        let run_dir = args.run_dir.clone().unwrap_or_else(|| default_run_dir(&experiment.name));
+        let teaching = kinevo_master::run::load_teaching(&experiment, &experiment_dir)?;
+        (kinevo_master::Run::create(experiment, teaching, &run_dir, options)?, None)
+    };
+    if let Some(report) = &resumed {
+        tracing::info!("resuming at generation {} from {}", report.generation, report.checkpoint.display());
+    }
+    let workers = args.workers.unwrap_or_else(super::worker::default_threads).max(1);
+    let dir = run.run_dir().to_owned();
+    let name = run.experiment().name.clone();
+    let generations = run.experiment().evolution.generations;
+    let master = RunningMaster::start(run, "127.0.0.1:0".parse().expect("a valid address"))
+        .await
+        .context("cannot open a loopback port for the local master")?;
+    tracing::info!("{name}: {generations} generations, {workers} workers, run directory {}", dir.display());
+
+    let (stop_tx, _) = tokio::sync::broadcast::channel::<()>(1);
+    let mut handles = Vec::new();
+    for i in 0..workers {
+        let config = kinevo_worker::WorkerConfig {
+            master: master.url(),
+            threads: 1,
+            worker_id: format!("local-{i}"),
+            give_up_after: Some(Duration::from_secs(30)),
+        };
+        let mut stop = stop_tx.subscribe();
+        handles.push(tokio::spawn(kinevo_worker::run_worker(config, async move {
+            let _ = stop.recv().await;
+        })));
+    }
+    let progress = tokio::spawn(report_progress(master.handle.clone(), generations));
+    let handle = master.handle.clone();
+    let interrupted = tokio::select! {
+        () = handle.finished() => None,
+        signal = terminate() => Some(signal),
+    };
+    let _ = stop_tx.send(());
+    for h in handles {
+        match h.await {
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) => tracing::warn!("a worker stopped: {e}"),
+            Err(e) => tracing::warn!("a worker task failed: {e}"),
+        }
+    }
+    progress.abort();
+    let best = master.handle.lock().history().iter().map(|r| r.best_fitness).fold(f64::NEG_INFINITY, f64::max);
+    let done = master.handle.lock().history().len();
+    master.stop().await.context("gRPC server failed")?;
+    if let Some(signal) = interrupted {
+        println!("{signal}: stopped after {done} generations; continue with:");
+        println!("  kinevo run --resume --run-dir {}", dir.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    if done > 0 {
+        println!("{name}: {done} generations, best fitness {best:.4}");
+    }
+    println!("run directory: {}", dir.display());
+    println!("  history.jsonl   one JSON line per generation (every component of every trial)");
+    println!("  checkpoints/    continue with: kinevo run --resume --run-dir {}", dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One log line per finished generation: progress for people and for batch logs alike.
+async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) {
+    let mut finished = handle.subscribe();
+    let started = std::time::Instant::now();
+    let mut first: Option<u32> = None;
+    while let Ok(s) = finished.recv().await {
+        let r = &s.record;
+        let first = *first.get_or_insert(r.generation);
+        let done = r.generation + 1 - first;
+        let per_generation = started.elapsed().as_secs_f64() / f64::from(done);
+        let left = f64::from(generations.saturating_sub(r.generation + 1)) * per_generation;
+        let evaluations = (r.individuals.len() as f64) / s.wall_time_s.max(1e-9);
+        tracing::info!(
+            "generation {}/{generations}: best {:.4} mean {:.4} worst {:.4} | {} trials | {:.1} evaluations/s | ETA {:.0} s",
+            r.generation + 1,
+            r.best_fitness,
+            r.mean_fitness,
+            r.worst_fitness,
+            r.trials_per_individual,
+            evaluations,
+            left
+        );
+    }
 }
 
 fn default_run_dir(name: &str) -> PathBuf {
@@ -126,7 +221,7 @@ async fn serve_until_done(run: kinevo_master::Run, listen: SocketAddr, linger: D
 }
 
 /// Resolves on SIGINT or SIGTERM (SLURM and Kubernetes stop jobs with the latter).
-async fn terminate() -> &'static str {
+pub async fn terminate() -> &'static str {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{SignalKind, signal};

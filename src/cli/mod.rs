@@ -2,6 +2,8 @@
 
 mod bench;
 mod master;
+mod presets;
+mod worker;
 
 use std::process::ExitCode;
 
@@ -24,7 +26,9 @@ pub struct Cli {
 pub enum Command {
     /// The evolution master: holds the population and hands jobs to workers over gRPC.
     Master(master::MasterArgs),
-    /// The main job on this machine: a master on loopback, ready for workers.
+    /// A stateless worker: leases jobs from a master and simulates them.
+    Worker(worker::WorkerArgs),
+    /// The main job on this machine: a master and workers in one process, over loopback gRPC.
     Run(master::RunArgs),
     /// Throughput benchmarks.
     #[command(subcommand)]
@@ -34,6 +38,7 @@ pub enum Command {
 pub async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
     match command {
         Command::Master(args) => master::master(args).await,
+        Command::Worker(args) => worker::worker(args).await,
         Command::Run(args) => master::run(args).await,
         Command::Bench(args) => bench::bench(args).await,
     }

@@ -1,5 +1,339 @@
-//! The stateless kinevo worker: lease a job from the master, run its trials on every local core
-//! with sim-core, report the fitness components, repeat; reconnect with backoff when the master
-//! is away. It keeps nothing the master needs, only a cache of experiment definitions by hash.
+//! The stateless kinevo worker: lease a job from the master, run its trials in parallel on
+//! blocking threads with sim-core, report the raw fitness components, repeat. It keeps nothing
+//! the master needs — only a cache of experiment definitions keyed by their hash — so a worker
+//! can be killed, replaced or added at any time without changing a run's results.
 //!
-//! The loop lands together with sim-core's trial runner; this crate holds the workspace place.
+//! When the master is away (not started yet, restarting after a crash), the worker reconnects
+//! with capped exponential backoff and says so at most once a minute.
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use kinevo_proto::v1::{self as pb, work_queue_client::WorkQueueClient};
+use kinevo_sim::network::Network;
+use kinevo_sim::trial::{TrialOutcome, run_trial};
+use kinevo_sim::{Experiment, NetworkShape};
+use tonic::transport::{Channel, Endpoint};
+use tonic::{Code, Status};
+
+/// How a worker finds its master and how much of the machine it uses.
+#[derive(Clone, Debug)]
+pub struct WorkerConfig {
+    /// `http://host:port` of the master.
+    pub master: String,
+    /// Blocking threads that simulate trials.
+    pub threads: usize,
+    /// Shown in the master's status; unique per worker process.
+    pub worker_id: String,
+    /// Give up after this long without reaching the master (`None`: never).
+    pub give_up_after: Option<Duration>,
+}
+
+/// Why a worker stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerError {
+    #[error("invalid master address {0:?}: use http://HOST:PORT")]
+    Address(String),
+    #[error("the master at {master} has not answered for {waited:?}; giving up")]
+    Unreachable { master: String, waited: Duration },
+    #[error("the master sent an experiment this worker cannot read: {0}")]
+    Experiment(String),
+    #[error("the master refused this worker: {0}")]
+    Refused(String),
+}
+
+/// What a worker did before it stopped.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct WorkerSummary {
+    pub jobs: u64,
+    pub trials: u64,
+    /// Why it stopped: the master's word, or a shutdown signal.
+    pub reason: String,
+}
+
+/// An experiment as the worker runs it.
+#[derive(Debug)]
+struct Definition {
+    experiment: Experiment,
+    shape: NetworkShape,
+    kinesthetic: Vec<f64>,
+}
+
+fn identity(config: &WorkerConfig) -> Option<pb::WorkerIdentity> {
+    Some(pb::WorkerIdentity {
+        worker_id: config.worker_id.clone(),
+        build: env!("CARGO_PKG_VERSION").to_owned(),
+    })
+}
+
+/// Whether a failed call means "the master is away" (reconnect) rather than a refusal.
+fn is_transient(status: &Status) -> bool {
+    matches!(status.code(), Code::Unavailable | Code::Unknown | Code::Cancelled | Code::DeadlineExceeded | Code::Internal)
+}
+
+/// Runs the worker loop until the master says stop or `shutdown` resolves.
+pub async fn run_worker(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Result<WorkerSummary, WorkerError> {
+    let endpoint = Endpoint::from_shared(config.master.clone())
+        .map_err(|_| WorkerError::Address(config.master.clone()))?
+        .connect_timeout(Duration::from_secs(5))
+        .tcp_nodelay(true);
+    let mut worker = Worker {
+        config,
+        endpoint,
+        client: None,
+        cache: HashMap::new(),
+        current: None,
+        summary: WorkerSummary::default(),
+        away_since: None,
+        last_complaint: None,
+    };
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            biased;
+            () = &mut shutdown => {
+                worker.summary.reason = "shutdown requested".into();
+                return Ok(worker.summary);
+            }
+            step = worker.step() => match step? {
+                Some(reason) => {
+                    worker.summary.reason = reason;
+                    return Ok(worker.summary);
+                }
+                None => continue,
+            }
+        }
+    }
+}
+
+struct Worker {
+    config: WorkerConfig,
+    endpoint: Endpoint,
+    client: Option<WorkQueueClient<Channel>>,
+    cache: HashMap<String, Arc<Definition>>,
+    /// The hash of the experiment the master runs, as last fetched.
+    current: Option<String>,
+    summary: WorkerSummary,
+    away_since: Option<Instant>,
+    last_complaint: Option<Instant>,
+}
+
+impl Worker {
+    /// One round: connect if needed, lease, run, report. `Some(reason)` when the run is over.
+    async fn step(&mut self) -> Result<Option<String>, WorkerError> {
+        let Some(mut client) = self.client.clone() else {
+            self.connect().await?;
+            return Ok(None);
+        };
+        let hash = match &self.current {
+            Some(h) => h.clone(),
+            None => match self.fetch_experiment(&mut client).await {
+                Ok(h) => h,
+                Err(status) => return self.failed(status).await,
+            },
+        };
+        let lease = client
+            .lease(pb::LeaseRequest {
+                worker: identity(&self.config),
+                experiment_hash: hash.clone(),
+            })
+            .await;
+        let outcome = match lease {
+            Ok(reply) => reply.into_inner().outcome,
+            Err(status) => return self.failed(status).await,
+        };
+        self.away_since = None;
+        match outcome {
+            Some(pb::lease_response::Outcome::Job(job)) => {
+                let definition = self.cache[&hash].clone();
+                let trials = job.trials.len() as u64;
+                let started = Instant::now();
+                let results = self.simulate(&mut client, definition, &job).await;
+                let report = client
+                    .report(pb::ReportRequest {
+                        worker: identity(&self.config),
+                        experiment_hash: hash,
+                        job_id: job.job_id,
+                        trials: results,
+                        elapsed_s: started.elapsed().as_secs_f64(),
+                    })
+                    .await;
+                match report {
+                    Ok(_) => {
+                        self.summary.jobs += 1;
+                        self.summary.trials += trials;
+                    }
+                    Err(status) => return self.failed(status).await,
+                }
+            }
+            Some(pb::lease_response::Outcome::Wait(w)) => {
+                tokio::time::sleep(Duration::from_millis(w.retry_after_ms.clamp(1, 5_000))).await;
+            }
+            Some(pb::lease_response::Outcome::Stop(stop)) => return Ok(Some(stop.reason)),
+            None => tokio::time::sleep(Duration::from_millis(200)).await,
+        }
+        Ok(None)
+    }
+
+    async fn connect(&mut self) -> Result<(), WorkerError> {
+        match self.endpoint.connect().await {
+            Ok(channel) => {
+                if self.away_since.is_some() {
+                    tracing::info!("reached the master at {}", self.config.master);
+                }
+                self.client = Some(WorkQueueClient::new(channel));
+                Ok(())
+            }
+            Err(e) => {
+                self.away(&e.to_string()).await?;
+                Ok(())
+            }
+        }
+    }
+
+    /// The master is away: wait with capped backoff, complaining at most once a minute.
+    async fn away(&mut self, why: &str) -> Result<(), WorkerError> {
+        let now = Instant::now();
+        let since = *self.away_since.get_or_insert(now);
+        let waited = now - since;
+        if let Some(limit) = self.config.give_up_after
+            && waited > limit
+        {
+            return Err(WorkerError::Unreachable {
+                master: self.config.master.clone(),
+                waited,
+            });
+        }
+        if self.last_complaint.is_none_or(|t| now - t > Duration::from_secs(60)) {
+            tracing::warn!("master at {} not reachable ({why}); retrying", self.config.master);
+            self.last_complaint = Some(now);
+        }
+        self.client = None;
+        let backoff = Duration::from_millis(200) * 2u32.saturating_pow((waited.as_secs() as u32).min(5));
+        tokio::time::sleep(backoff.min(Duration::from_secs(5))).await;
+        Ok(())
+    }
+
+    async fn failed(&mut self, status: Status) -> Result<Option<String>, WorkerError> {
+        match status.code() {
+            // The master runs another experiment (or restarted with one): fetch it again.
+            Code::FailedPrecondition if status.message().contains("fetch the experiment") => {
+                tracing::info!("experiment changed on the master; fetching it again");
+                self.current = None;
+                Ok(None)
+            }
+            // A lease lost to expiry, a stale job: nothing to do but carry on.
+            Code::FailedPrecondition | Code::NotFound => Ok(None),
+            _ if is_transient(&status) => {
+                self.away(status.message()).await?;
+                self.current = None;
+                Ok(None)
+            }
+            _ => Err(WorkerError::Refused(status.message().to_owned())),
+        }
+    }
+
+    async fn fetch_experiment(&mut self, client: &mut WorkQueueClient<Channel>) -> Result<String, Status> {
+        let reply = client
+            .get_experiment(pb::GetExperimentRequest {
+                worker: identity(&self.config),
+            })
+            .await?
+            .into_inner();
+        if !self.cache.contains_key(&reply.experiment_hash) {
+            let experiment = Experiment::from_toml_str(&reply.experiment_toml)
+                .map_err(|e| Status::invalid_argument(e.to_string()))?;
+            let shape = NetworkShape::of(&experiment);
+            self.cache.insert(
+                reply.experiment_hash.clone(),
+                Arc::new(Definition {
+                    experiment,
+                    shape,
+                    kinesthetic: reply.kinesthetic_weights,
+                }),
+            );
+            tracing::info!("running experiment {}", &reply.experiment_hash[..12.min(reply.experiment_hash.len())]);
+        }
+        self.current = Some(reply.experiment_hash.clone());
+        Ok(reply.experiment_hash)
+    }
+
+    /// Runs the job's trials on the worker's threads, renewing the lease while they run.
+    async fn simulate(&self, client: &mut WorkQueueClient<Channel>, definition: Arc<Definition>, job: &pb::Job) -> Vec<pb::TrialResult> {
+        let threads = self.config.threads.max(1);
+        let genes = job.genes.clone();
+        let seeds: Vec<(u32, u64)> = job.trials.iter().map(|t| (t.index, t.placement_seed)).collect();
+        let work = tokio::task::spawn_blocking(move || simulate_trials(&definition, &genes, &seeds, threads));
+        tokio::pin!(work);
+        let renew_every = Duration::from_millis((job.lease_ms / 3).max(100));
+        loop {
+            tokio::select! {
+                done = &mut work => {
+                    return done.unwrap_or_else(|panic| {
+                        // A panic inside the simulator is a bug; report every trial as failed
+                        // rather than losing the job.
+                        let why = format!("the simulator panicked: {panic}");
+                        job.trials.iter().map(|t| failed_trial(t.index, &why)).collect()
+                    });
+                }
+                () = tokio::time::sleep(renew_every) => {
+                    let _ = client.renew(pb::RenewRequest { worker: identity(&self.config), job_id: job.job_id }).await;
+                }
+            }
+        }
+    }
+}
+
+fn failed_trial(index: u32, why: &str) -> pb::TrialResult {
+    pb::TrialResult {
+        index,
+        components: vec![0.0; kinevo_sim::Component::COUNT],
+        failed: true,
+        failure: why.to_owned(),
+    }
+}
+
+/// The trials of one job on `threads` threads; results in trial order.
+fn simulate_trials(definition: &Definition, genes: &[u8], trials: &[(u32, u64)], threads: usize) -> Vec<pb::TrialResult> {
+    let network = match Network::from_genes(definition.shape, definition.kinesthetic.clone(), genes) {
+        Ok(n) => n,
+        Err(e) => return trials.iter().map(|&(i, _)| failed_trial(i, &e.to_string())).collect(),
+    };
+    let mut results: Vec<Option<TrialOutcome>> = vec![None; trials.len()];
+    std::thread::scope(|scope| {
+        let chunks: Vec<_> = (0..threads.min(trials.len()).max(1))
+            .map(|k| {
+                let network = network.clone();
+                scope.spawn(move || {
+                    let mut network = network;
+                    (k..trials.len())
+                        .step_by(threads)
+                        .map(|i| (i, run_trial(&definition.experiment, &mut network, trials[i].1)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for chunk in chunks {
+            if let Ok(done) = chunk.join() {
+                for (i, outcome) in done {
+                    results[i] = Some(outcome);
+                }
+            }
+        }
+    });
+    trials
+        .iter()
+        .zip(results)
+        .map(|(&(index, _), outcome)| match outcome {
+            Some(o) => pb::TrialResult {
+                index,
+                components: o.components.as_slice().to_vec(),
+                failed: o.failure.is_some(),
+                failure: o.failure.unwrap_or_default(),
+            },
+            None => failed_trial(index, "the simulation thread panicked"),
+        })
+        .collect()
+}

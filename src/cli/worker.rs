@@ -1,0 +1,50 @@
+//! `kinevo worker`: one stateless worker process.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use kinevo_worker::{WorkerConfig, run_worker};
+
+#[derive(Debug, clap::Args)]
+pub struct WorkerArgs {
+    /// The master, e.g. http://head-node:50051.
+    #[arg(long, env = "KINEVO_MASTER")]
+    pub master: String,
+    /// Simulation threads (default: every core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Name shown in the master's status (default: HOSTNAME-PID).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Give up after this many seconds without reaching the master (default: keep trying).
+    #[arg(long)]
+    pub give_up_after: Option<u64>,
+}
+
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+pub fn default_id() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_owned())
+        .unwrap_or_else(|_| "worker".to_owned());
+    format!("{host}-{}", std::process::id())
+}
+
+pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
+    let config = WorkerConfig {
+        master: args.master,
+        threads: args.threads.unwrap_or_else(default_threads).max(1),
+        worker_id: args.id.unwrap_or_else(default_id),
+        give_up_after: args.give_up_after.map(Duration::from_secs),
+    };
+    tracing::info!("worker {} with {} threads, master {}", config.worker_id, config.threads, config.master);
+    let summary = run_worker(config, async {
+        let signal = super::master::terminate().await;
+        tracing::info!("{signal}: stopping; the job in hand goes back to the queue when its lease expires");
+    })
+    .await?;
+    tracing::info!("{} jobs, {} trials; {}", summary.jobs, summary.trials, summary.reason);
+    Ok(ExitCode::SUCCESS)
+}
