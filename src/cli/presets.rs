@@ -40,3 +40,32 @@ pub fn resolve(name_or_file: &str) -> anyhow::Result<(Experiment, PathBuf)> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_loads_validates_and_is_listed() {
+        for (name, text) in PRESETS {
+            let e = Experiment::from_toml(text, Path::new(name)).unwrap_or_else(|err| panic!("{name}: {err}"));
+            assert_eq!(&e.name, name);
+            kinevo_master::run::check_experiment(&e).unwrap_or_else(|err| panic!("{name}: {err}"));
+        }
+        let mut files: Vec<String> = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/experiments"))
+            .unwrap()
+            .filter_map(|e| e.ok()?.file_name().into_string().ok()?.strip_suffix(".toml").map(str::to_owned))
+            .collect();
+        files.sort();
+        let mut listed: Vec<String> = PRESETS.iter().map(|(n, _)| n.to_string()).collect();
+        listed.sort();
+        assert_eq!(files, listed, "every file in experiments/ is a built-in preset");
+        assert_eq!(PRESETS.len(), 7);
+    }
+
+    #[test]
+    fn an_unknown_name_lists_the_presets() {
+        let err = resolve("grasp-impure").unwrap_err().to_string();
+        assert!(err.contains("grasp-combined-small") && err.contains("reach-taught"), "{err}");
+    }
+}

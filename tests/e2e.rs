@@ -1,0 +1,202 @@
+//! End to end: real `kinevo master` and `kinevo worker` processes on loopback, a small
+//! experiment (short trials, few generations) so the suite fits in minutes on 2 cores.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const SMALL: &str = "name = \"e2e\"\nseed = 7\n[task]\nkind = \"grasp\"\nsteps = 60\ntable_off_steps = 15\n\
+                     [evolution]\nmode = \"pure\"\nparents = 3\ngenerations = 6\n\
+                     [evolution.trials]\ninitial = 2\nincrement = 1\nthresholds = [0.3]\n\
+                     [fitness]\nformula = \"0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ\"\n";
+
+fn kinevo() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_kinevo"));
+    c.stdin(Stdio::null()).env("RUST_LOG", "warn");
+    c
+}
+
+struct Processes(Vec<Child>);
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn write_experiment(dir: &Path) -> PathBuf {
+    let file = dir.join("e2e.toml");
+    std::fs::write(&file, SMALL).unwrap();
+    file
+}
+
+fn start_master(experiment: Option<&Path>, run_dir: &Path, listen: &str, resume: bool) -> Child {
+    let mut c = kinevo();
+    c.args(["master", "--listen", listen, "--lease-secs", "1", "--linger-secs", "2", "--run-dir"]).arg(run_dir);
+    if let Some(e) = experiment {
+        c.arg("--experiment").arg(e);
+    }
+    if resume {
+        c.arg("--resume");
+    }
+    c.stderr(Stdio::null()).spawn().unwrap()
+}
+
+fn start_worker(addr: &str) -> Child {
+    kinevo()
+        .args(["worker", "--threads", "1", "--give-up-after", "60", "--master", &format!("http://{addr}")])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for `run_dir/master.addr` (removing a stale one first is the caller's business).
+fn master_addr(run_dir: &Path) -> String {
+    wait_until(Duration::from_secs(30), || {
+        std::fs::read_to_string(run_dir.join("master.addr")).ok().filter(|t| t.ends_with('\n'))
+    })
+    .trim()
+    .to_owned()
+}
+
+fn generations_done(run_dir: &Path) -> usize {
+    std::fs::read_to_string(run_dir.join("history.jsonl")).map_or(0, |t| t.lines().count())
+}
+
+fn wait_until<T>(limit: Duration, mut f: impl FnMut() -> Option<T>) -> T {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "timed out");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    wait_until(limit, || child.try_wait().unwrap())
+}
+
+/// A whole run with `workers` worker processes; returns its history.
+fn full_run(workers: usize) -> (tempfile::TempDir, Vec<u8>) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path());
+    let run_dir = dir.path().join("run");
+    let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
+    let addr = master_addr(&run_dir);
+    let _workers = Processes((0..workers).map(|_| start_worker(&addr)).collect());
+    assert!(wait_exit(&mut master, Duration::from_secs(120)).success());
+    let history = std::fs::read(run_dir.join("history.jsonl")).unwrap();
+    (dir, history)
+}
+
+fn reference() -> &'static [u8] {
+    static REFERENCE: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    REFERENCE.get_or_init(|| full_run(1).1)
+}
+
+fn assert_same_history(actual: &[u8], what: &str) {
+    let expected = reference();
+    assert!(
+        actual == expected,
+        "{what}: history differs from the 1-worker run ({} vs {} bytes, {} vs {} generations)",
+        actual.len(),
+        expected.len(),
+        actual.iter().filter(|&&b| b == b'\n').count(),
+        expected.iter().filter(|&&b| b == b'\n').count()
+    );
+}
+
+#[test]
+fn two_workers_give_the_same_history_as_one() {
+    assert_eq!(reference().iter().filter(|&&b| b == b'\n').count(), 6);
+    let (_dir, history) = full_run(2);
+    assert_same_history(&history, "2 workers");
+}
+
+#[test]
+fn a_worker_killed_mid_generation_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path());
+    let run_dir = dir.path().join("run");
+    let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
+    let addr = master_addr(&run_dir);
+    let mut victim = start_worker(&addr);
+    let _survivor = Processes(vec![start_worker(&addr)]);
+    wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 1).then_some(()));
+    victim.kill().unwrap(); // SIGKILL: its job in hand comes back when the lease expires
+    victim.wait().unwrap();
+    assert!(wait_exit(&mut master, Duration::from_secs(120)).success());
+    assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after kill -9 of a worker");
+}
+
+#[test]
+fn a_master_killed_mid_run_resumes_and_its_workers_come_back_by_themselves() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path());
+    let run_dir = dir.path().join("run");
+    let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
+    let addr = master_addr(&run_dir);
+    let _workers = Processes(vec![start_worker(&addr), start_worker(&addr)]);
+    wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 2).then_some(()));
+    master.kill().unwrap();
+    master.wait().unwrap();
+    let done_at_kill = generations_done(&run_dir);
+    assert!(done_at_kill < 6, "the master was killed before the end ({done_at_kill} generations)");
+
+    std::fs::remove_file(run_dir.join("master.addr")).unwrap();
+    let mut resumed = start_master(None, &run_dir, &addr, true);
+    assert_eq!(master_addr(&run_dir), addr, "same address, so the workers find it");
+    assert!(wait_exit(&mut resumed, Duration::from_secs(120)).success());
+    assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after kill -9 of the master");
+}
+
+#[test]
+fn kinevo_run_leaves_checkpoints_history_and_the_resolved_experiment() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path());
+    let run_dir = dir.path().join("run");
+    let out = kinevo()
+        .args(["run", "--generations", "2", "--workers", "2", "--experiment"])
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("2 generations, best fitness"), "{stdout}");
+    assert!(stdout.contains(&run_dir.display().to_string()), "says where the run is: {stdout}");
+    assert_eq!(generations_done(&run_dir), 2);
+    assert!(run_dir.join("checkpoints/checkpoint-000002.kvck").exists());
+    let resolved = std::fs::read_to_string(run_dir.join("experiment.toml")).unwrap();
+    assert!(resolved.contains("generations = 2") && resolved.contains("solver_iterations"), "{resolved}");
+}
+
+#[test]
+fn an_unknown_preset_lists_the_known_ones() {
+    let out = kinevo().args(["run", "--experiment", "grasp-impure"]).output().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("grasp-impure") && stderr.contains("grasp-combined-small") && stderr.contains("move-combined-mixed"), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+}
+
+#[test]
+fn a_worker_pointed_at_nothing_says_so_once_and_keeps_trying() {
+    let started = Instant::now();
+    let out = kinevo()
+        .env("RUST_LOG", "info")
+        .args(["worker", "--master", "http://127.0.0.1:9", "--give-up-after", "3"])
+        .output()
+        .unwrap();
+    assert!(started.elapsed() >= Duration::from_secs(3), "it kept trying for the whole 3 s");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.matches("not reachable").count(), 1, "bounded log noise: {stderr}");
+    assert!(stderr.contains("giving up"), "{stderr}");
+}
