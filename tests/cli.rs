@@ -127,3 +127,24 @@ fn master_serves_until_sigterm_then_refuses_a_fresh_start_and_resumes() {
     assert!(status.success(), "{log}");
     assert!(log.contains("resuming at generation 0"), "{log}");
 }
+
+#[test]
+fn teach_prints_the_thesis_jacobian_shapes_and_writes_a_teaching_file() {
+    let dir = tempfile::tempdir().unwrap();
+    for (preset, shape) in [("reach-taught", "10800 × 265"), ("grasp-combined-small", "32000 × 274")] {
+        let out_file = dir.path().join(format!("{preset}.json"));
+        let out = kinevo()
+            .args(["teach", "--evaluate", "0", "--experiment", preset, "--out"])
+            .arg(&out_file)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{preset}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(stdout.contains(&format!("Jacobian {shape}")), "{preset}: {stdout}");
+        let file: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out_file).unwrap()).unwrap();
+        let weights = file["kinesthetic_weights"].as_array().unwrap().len();
+        assert_eq!(format!("{} × {weights}", file["jacobian_shape"][0]), shape);
+        let mse: Vec<f64> = file["mse_per_iteration"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert!(mse.last().unwrap() < &(mse[0] / 10.0), "{preset}: LM lowered the error tenfold: {mse:?}");
+    }
+}

@@ -350,13 +350,77 @@ pub struct FitnessConfig {
     pub formula: String,
 }
 
-/// Where the kinesthetic weights of a combined run come from.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// Kinesthetic teaching (SPEC §5): the demonstrations and the Levenberg–Marquardt fit. Every
+/// `None` takes its task's default (reach 4 × 300 steps, τ 50; grasp 10 × 320, τ 50; move
+/// 16 × 370, τ 40).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TeachingConfig {
-    /// The teaching file written by `kinevo teach`, relative to the experiment file.
+    /// The teaching file written by `kinevo teach`, relative to the experiment file. A combined
+    /// run without one is taught first and keeps the result in its run directory.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub file: Option<PathBuf>,
+    /// Demonstration trials.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub demonstrations: Option<u32>,
+    /// Steps per demonstration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps: Option<u32>,
+    /// Anticipation τ: inputs at t are mapped to the posture at t + τ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anticipation: Option<u32>,
+    /// The teacher's push on the palm, newtons (`k` of `f = k·(b − p)/|b − p|`). Default 4.
+    #[serde(default = "defaults::teacher_force")]
+    pub force: f64,
+    /// Add `[0, 1, 0]·sin(π t / 40)` to the push (thesis eq. 4.1), for varied trajectories.
+    #[serde(default)]
+    pub wave: bool,
+    /// Levenberg–Marquardt stops after this many iterations ... Default 30.
+    #[serde(default = "defaults::lm_iterations")]
+    pub max_iterations: usize,
+    /// ... or once the mean squared error is below this. Default 1e-4.
+    #[serde(default = "defaults::lm_tolerance")]
+    pub tolerance: f64,
+}
+
+impl Default for TeachingConfig {
+    fn default() -> Self {
+        TeachingConfig {
+            file: None,
+            demonstrations: None,
+            steps: None,
+            anticipation: None,
+            force: defaults::teacher_force(),
+            wave: false,
+            max_iterations: defaults::lm_iterations(),
+            tolerance: defaults::lm_tolerance(),
+        }
+    }
+}
+
+impl TeachingConfig {
+    pub fn demonstrations(&self, kind: TaskKind) -> u32 {
+        self.demonstrations.unwrap_or(match kind {
+            TaskKind::Reach => 4,
+            TaskKind::Grasp => 10,
+            TaskKind::Move => 16,
+        })
+    }
+
+    pub fn steps(&self, kind: TaskKind) -> u32 {
+        self.steps.unwrap_or(match kind {
+            TaskKind::Reach => 300,
+            TaskKind::Grasp => 320,
+            TaskKind::Move => 370,
+        })
+    }
+
+    pub fn anticipation(&self, kind: TaskKind) -> u32 {
+        self.anticipation.unwrap_or(match kind {
+            TaskKind::Reach | TaskKind::Grasp => 50,
+            TaskKind::Move => 40,
+        })
+    }
 }
 
 mod defaults {
@@ -399,6 +463,15 @@ mod defaults {
     }
     pub fn bitflip_floor() -> f64 {
         0.025
+    }
+    pub fn teacher_force() -> f64 {
+        4.0
+    }
+    pub fn lm_iterations() -> usize {
+        30
+    }
+    pub fn lm_tolerance() -> f64 {
+        1e-4
     }
     pub fn small_step() -> u8 {
         10

@@ -9,6 +9,7 @@
 //! sim-core knows nothing of tokio, gRPC or protobuf.
 
 pub mod components;
+pub mod demonstration;
 pub mod experiment;
 pub mod fitness;
 pub mod kinematics;
@@ -17,6 +18,7 @@ pub mod placement;
 pub mod scene;
 pub mod sensors;
 pub mod teaching;
+pub mod training;
 pub mod trial;
 
 pub use components::{Component, FitnessComponents};

@@ -393,6 +393,39 @@ impl Scene {
         self.set_points = current;
     }
 
+    /// Kinesthetic teaching: switches gravity off for every robot body (the compensation a
+    /// person's hand gives a compliant robot) and sets the arm joints' viscous damping (N·m·s/rad),
+    /// so that the teacher's force alone moves the arm.
+    pub fn compensate_gravity(&mut self, joint_damping: f64) {
+        let ball = self.ball;
+        let handles: Vec<RigidBodyHandle> = self.world.bodies.iter().map(|(h, _)| h).filter(|&h| h != ball).collect();
+        for h in handles {
+            self.world.bodies[h].set_gravity_scale(0.0, true);
+        }
+        let (mb, _) = self.world.multibody_joints.get_mut(self.arm[0]).expect("arm");
+        mb.damping_mut().fill(joint_damping as f32);
+    }
+
+    /// The teacher's hand on the palm for the coming step: a force (N) at the palm centre and a
+    /// torque (N·m), both in the root frame.
+    pub fn push_palm(&mut self, force: &Vector3<f64>, torque: &Vector3<f64>) {
+        let body = &mut self.world.bodies[self.hand];
+        body.reset_forces(true);
+        body.reset_torques(true);
+        body.add_force(Vector::new(force.x as f32, force.y as f32, force.z as f32), true);
+        body.add_torque(Vector::new(torque.x as f32, torque.y as f32, torque.z as f32), true);
+    }
+
+    /// Angular velocity of the palm, rad/s.
+    pub fn palm_angular_velocity(&self) -> Vector3<f64> {
+        vec3(self.world.bodies[self.hand].angvel())
+    }
+
+    /// Mean finger closure in [0, 1] as the finger output would command it (1 − extension).
+    pub fn finger_closure(&self) -> f64 {
+        1.0 - self.finger_extension()
+    }
+
     /// Finger closure in [0, 1]: 0 open, 1 every joint at `finger_closure`.
     pub fn set_finger_closure(&mut self, closure: f64) {
         let closure = closure.clamp(0.0, 1.0);

@@ -83,3 +83,60 @@ impl TeachingFile {
         Ok(file)
     }
 }
+
+/// Kinesthetic teaching of `experiment`: demonstrations, anticipation pairs, Nguyen–Widrow and
+/// Levenberg–Marquardt. `progress` hears each LM iteration (iteration, MSE, λ).
+pub fn teach(experiment: &crate::Experiment, mut progress: impl FnMut(TeachingProgress)) -> TeachingFile {
+    use crate::demonstration::demonstrate;
+    use crate::network::Network;
+    use crate::training::{Dataset, levenberg_marquardt, nguyen_widrow};
+
+    let kind = experiment.task.kind;
+    let config = &experiment.teaching;
+    let shape = NetworkShape::of(experiment);
+    let mut data = Dataset::default();
+    let demonstrations = config.demonstrations(kind);
+    for i in 0..demonstrations {
+        let demo = demonstrate(experiment, i);
+        data.add(&demo, config.anticipation(kind) as usize);
+        progress(TeachingProgress::Demonstration {
+            index: i,
+            of: demonstrations,
+            succeeded: demo.succeeded,
+        });
+    }
+    let kinesthetic = nguyen_widrow(&shape, experiment.seed);
+    let mut network = Network::new(shape, kinesthetic, vec![0.0; shape.genetic_weights()])
+        .expect("Nguyen–Widrow gives the shape's weight count");
+    progress(TeachingProgress::Fitting {
+        jacobian: [data.len() * shape.outputs, shape.kinesthetic_weights()],
+    });
+    let fit = levenberg_marquardt(&mut network, &data, config.max_iterations, config.tolerance, |iteration, mse, lambda| {
+        progress(TeachingProgress::Iteration { iteration, mse, lambda })
+    });
+    TeachingFile {
+        format: TEACHING_FORMAT,
+        experiment: experiment.name.clone(),
+        shape,
+        kinesthetic_weights: network.kinesthetic().to_vec(),
+        mse_per_iteration: fit.mse,
+        jacobian_shape: fit.jacobian_shape,
+        dataset_pairs: data.len(),
+    }
+}
+
+/// What [`teach`] reports while it works.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TeachingProgress {
+    Demonstration { index: u32, of: u32, succeeded: bool },
+    Fitting { jacobian: [usize; 2] },
+    Iteration { iteration: usize, mse: f64, lambda: f64 },
+}
+
+impl TeachingFile {
+    /// Writes the file as pretty JSON.
+    pub fn save(&self, path: &Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).expect("teaching files serialise");
+        std::fs::write(path, text)
+    }
+}

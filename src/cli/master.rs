@@ -53,7 +53,7 @@ impl ServiceArgs {
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
     /// Experiment: a preset name (see experiments/) or a TOML file.
-    #[arg(long, short = 'e', default_value = "grasp-pure")]
+    #[arg(long, short = 'e', default_value = "grasp-combined-small")]
     pub experiment: String,
     /// Generations to run (default: the experiment's).
     #[arg(long, short = 'g')]
@@ -73,7 +73,16 @@ pub struct RunArgs {
 
 pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
-    let (run, resumed) = open_run(args.experiment.as_deref(), &args.run_dir, args.resume, options)?;
+    let (run, resumed) = match (&args.experiment, args.resume) {
+        (Some(file), false) => {
+            let experiment = kinevo_sim::Experiment::load(file)?;
+            kinevo_master::run::check_experiment(&experiment)?;
+            let dir = file.parent().unwrap_or(Path::new("."));
+            let teaching = super::teach::teaching_for(&experiment, dir).await?;
+            (kinevo_master::Run::create(experiment, teaching, &args.run_dir, options)?, None)
+        }
+        _ => open_run(args.experiment.as_deref(), &args.run_dir, args.resume, options)?,
+    };
     if let Some(report) = &resumed {
         for skipped in &report.skipped {
             tracing::warn!("skipped a damaged checkpoint: {skipped}");
@@ -98,7 +107,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             experiment.evolution.generations = g;
         }
         let run_dir = args.run_dir.clone().unwrap_or_else(|| default_run_dir(&experiment.name));
-        let teaching = kinevo_master::run::load_teaching(&experiment, &experiment_dir)?;
+        let teaching = super::teach::teaching_for(&experiment, &experiment_dir).await?;
         (kinevo_master::Run::create(experiment, teaching, &run_dir, options)?, None)
     };
     if let Some(report) = &resumed {

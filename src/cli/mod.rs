@@ -3,6 +3,7 @@
 mod bench;
 mod master;
 mod presets;
+mod teach;
 mod worker;
 
 use std::process::ExitCode;
@@ -30,6 +31,8 @@ pub enum Command {
     Worker(worker::WorkerArgs),
     /// The main job on this machine: a master and workers in one process, over loopback gRPC.
     Run(master::RunArgs),
+    /// Kinesthetic teaching alone: demonstrations and Levenberg–Marquardt, to a teaching file.
+    Teach(teach::TeachArgs),
     /// Throughput benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -40,6 +43,7 @@ pub async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Master(args) => master::master(args).await,
         Command::Worker(args) => worker::worker(args).await,
         Command::Run(args) => master::run(args).await,
+        Command::Teach(args) => teach::run(args).await,
         Command::Bench(args) => bench::bench(args).await,
     }
 }

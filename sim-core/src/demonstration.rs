@@ -1,0 +1,194 @@
+//! Kinesthetic demonstrations (SPEC §5, thesis §4.3.1, §4.6.1, §4.7.1): an invisible teacher
+//! pushes the palm while the arm and torso motors are off, and every step the 22 inputs and the
+//! controlled joint positions are recorded.
+//!
+//! The teacher compensates the robot's weight (gravity off for robot bodies) and the joints keep
+//! some viscous damping, so the push alone moves the arm, as a person's hand moves the compliant
+//! iCub. The push is `f = k·(t − p)/|t − p|` towards a target point `t` near the ball (within
+//! 2 cm it falls off linearly, so the palm settles instead of hammering), optionally plus
+//! `[0, 1, 0]·sin(π t / 40)`. The teacher's other hand keeps the palm facing down with the
+//! fingers forward — a small aligning torque — as a person holds the robot's hand.
+
+use nalgebra::Vector3;
+
+use crate::experiment::{Experiment, TaskKind};
+use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
+use crate::network::{ARM_OUTPUTS, SENSOR_INPUTS};
+use crate::placement::placement_seed;
+use crate::scene::Scene;
+use crate::sensors::{Neck, inputs};
+use crate::trial::placement;
+
+/// Joint damping while the arm is free, N·m·s/rad.
+const JOINT_DAMPING: f64 = 1.5;
+/// The aligning torque's stiffness (N·m per rad) and damping (N·m·s/rad).
+const ALIGN_STIFFNESS: f64 = 3.0;
+const ALIGN_DAMPING: f64 = 0.2;
+/// Finger target while grasping. The thesis set 2/3 of the joint range because closing to the
+/// limit squeezed its ball out (§4.6.1); here the output range already ends where the grip
+/// holds — `finger_closure`, 20–30° past the angle at which the fingers meet the ball — and 2/3
+/// of it stops at that contact angle with no grip (the demonstrations then fail to lift).
+const GRASP_CLOSURE: f64 = 1.0;
+
+/// One recorded demonstration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Demonstration {
+    /// The 22 inputs of every step.
+    pub inputs: Vec<[f64; SENSOR_INPUTS]>,
+    /// The controlled joints of every step in the network's output space: the 9 arm angles
+    /// scaled to [0, 1] by their ranges, then (grasp, move) the finger closure.
+    pub postures: Vec<Vec<f64>>,
+    /// Whether the teacher got the ball into the hand (grasp, move) or touched it (reach).
+    pub succeeded: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    Approach,
+    Close { since: u32 },
+    Lift { since: u32 },
+    Carry,
+    Lower,
+    Release,
+}
+
+/// Seed of demonstration `index`: placements of their own, apart from every generation's.
+pub fn demonstration_seed(seed: u64, index: u32) -> u64 {
+    placement_seed(seed, u32::MAX, index)
+}
+
+/// Runs demonstration `index` of `experiment`.
+pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
+    let kind = experiment.task.kind;
+    let teaching = &experiment.teaching;
+    let steps = teaching.steps(kind);
+    let config = &experiment.scene;
+    let xy = placement(config, demonstration_seed(experiment.seed, index));
+    let mut scene = Scene::new(config, &HOME_POSTURE, xy);
+    scene.set_arm_free(true);
+    scene.compensate_gravity(JOINT_DAMPING);
+    let r = config.ball_diameter / 2.0;
+    let goal = reachable_goal(&scene);
+    let mut neck = Neck::default();
+    let mut demo = Demonstration {
+        inputs: Vec::with_capacity(steps as usize),
+        postures: Vec::with_capacity(steps as usize),
+        succeeded: false,
+    };
+    let mut phase = Phase::Approach;
+    let mut grasp_point = Vector3::zeros();
+    let mut x = [0.0; SENSOR_INPUTS];
+    let mut contacts = scene.contacts();
+    for t in 0..steps {
+        let arm = scene.arm_angles();
+        let palm = scene.palm_position();
+        let ball = scene.ball_position();
+        neck.track([arm[0], arm[1]], &ball);
+        inputs(&arm, &neck, &palm, &ball, &contacts, &mut x);
+        demo.inputs.push(x);
+        demo.postures.push(posture(&arm, scene.finger_closure(), kind));
+
+        let top = ball + Vector3::new(0.0, 0.0, r);
+        let above = top + Vector3::new(0.0, 0.0, 0.03);
+        let horizontal = ((palm.x - top.x).powi(2) + (palm.y - top.y).powi(2)).sqrt();
+        let target = match phase {
+            Phase::Approach => {
+                let near = horizontal < 0.015 && palm.z - top.z < 0.003;
+                if kind != TaskKind::Reach && (contacts.palm_on_ball || near) {
+                    scene.set_finger_closure(GRASP_CLOSURE);
+                    grasp_point = palm;
+                    phase = Phase::Close { since: t };
+                }
+                // Over the ball first, then down onto it.
+                if horizontal > 0.015 { above } else { top - Vector3::new(0.0, 0.0, 0.004) }
+            }
+            Phase::Close { since } => {
+                if t - since > 50 {
+                    grasp_point = palm;
+                    phase = Phase::Lift { since: t };
+                }
+                top - Vector3::new(0.0, 0.0, 0.004)
+            }
+            Phase::Lift { since } => {
+                    if kind == TaskKind::Move && t - since > 40 {
+                    phase = Phase::Carry;
+                }
+                grasp_point + Vector3::new(0.0, 0.0, 0.10)
+            }
+            Phase::Carry => {
+                let carry = Vector3::new(goal.x, goal.y, grasp_point.z + 0.10);
+                if (palm - carry).norm() < 0.02 {
+                    phase = Phase::Lower;
+                }
+                carry
+            }
+            Phase::Lower => {
+                let down = Vector3::new(goal.x, goal.y, grasp_point.z);
+                if (palm - down).norm() < 0.015 {
+                    scene.set_finger_closure(0.0);
+                    phase = Phase::Release;
+                }
+                down
+            }
+            Phase::Release => Vector3::new(goal.x, goal.y, grasp_point.z + 0.05),
+        };
+        let mut force = teacher_push(&target, &palm, teaching.force);
+        if teaching.wave {
+            force.y += (std::f64::consts::PI * f64::from(t) / 40.0).sin();
+        }
+        let torque = aligning_torque(&scene);
+        scene.push_palm(&force, &torque);
+        scene.step();
+        contacts = scene.contacts();
+        if scene.explosion().is_some() {
+            break;
+        }
+        match kind {
+            TaskKind::Reach => demo.succeeded |= contacts.palm_on_ball,
+            TaskKind::Grasp | TaskKind::Move => {
+                demo.succeeded |= matches!(phase, Phase::Lift { .. } | Phase::Carry)
+                    && scene.ball_position().z > config.table_top + r + 0.03;
+            }
+        }
+    }
+    demo
+}
+
+/// `k·(t − p)/|t − p|`, falling off linearly inside 2 cm.
+fn teacher_push(target: &Vector3<f64>, palm: &Vector3<f64>, k: f64) -> Vector3<f64> {
+    let d = target - palm;
+    k * d / d.norm().max(0.02)
+}
+
+/// Keeps the palm facing down (palm frame z → −z) with the fingers forward (x → −x).
+fn aligning_torque(scene: &Scene) -> Vector3<f64> {
+    let r = scene.palm_pose().rotation;
+    let x = r * Vector3::x();
+    let z = r * Vector3::z();
+    let error = x.cross(&Vector3::new(-1.0, 0.0, 0.0)) + z.cross(&Vector3::new(0.0, 0.0, -1.0));
+    ALIGN_STIFFNESS * error - ALIGN_DAMPING * scene.palm_angular_velocity()
+}
+
+/// The move task's goal, the table centre, brought inside what the arm reaches palm-down (the
+/// iCub simulator's table centre is 8 cm beyond it; see PHYSICS.md).
+fn reachable_goal(scene: &Scene) -> Vector3<f64> {
+    let c = scene.table_centre();
+    Vector3::new(c.x.clamp(-0.38, -0.29), c.y.clamp(-0.05, 0.18), c.z)
+}
+
+/// The controlled joints in output space.
+fn posture(arm: &[f64; ARM_DOF], closure: f64, kind: TaskKind) -> Vec<f64> {
+    let mut p: Vec<f64> = arm
+        .iter()
+        .enumerate()
+        .map(|(i, &q)| {
+            let l = &RIGHT_ARM[ARM_JOINTS[i]];
+            ((q - l.min) / (l.max - l.min)).clamp(0.0, 1.0)
+        })
+        .collect();
+    debug_assert_eq!(p.len(), ARM_OUTPUTS);
+    if kind != TaskKind::Reach {
+        p.push(closure.clamp(0.0, 1.0));
+    }
+    p
+}

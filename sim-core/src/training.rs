@@ -1,0 +1,397 @@
+//! Fitting the kinesthetic group to demonstrations (SPEC §5, thesis §2.3.4, §4.4–4.5):
+//! anticipation pairs, Nguyen–Widrow initialisation and Levenberg–Marquardt with an analytic
+//! Jacobian. The genetic group's weights stay exactly 0 throughout, so the taught network is the
+//! combined network with a silent genetic group.
+
+use nalgebra::{DMatrix, DVector};
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::demonstration::Demonstration;
+use crate::network::{Network, NetworkShape, SENSOR_INPUTS};
+
+/// Training pairs: inputs at t, the posture the network should command.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Dataset {
+    pub inputs: Vec<[f64; SENSOR_INPUTS]>,
+    pub targets: Vec<Vec<f64>>,
+}
+
+impl Dataset {
+    /// Pairs of one demonstration with anticipation `tau`: inputs at t → posture at t + τ; the
+    /// last τ inputs map to the last posture (thesis Fig. 4.6), so the taught arm heads for the
+    /// goal rather than drifting when it is close.
+    pub fn add(&mut self, demo: &Demonstration, tau: usize) {
+        let n = demo.inputs.len();
+        if n == 0 {
+            return;
+        }
+        for t in 0..n {
+            self.inputs.push(demo.inputs[t]);
+            self.targets.push(demo.postures[(t + tau).min(n - 1)].clone());
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.inputs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.inputs.is_empty()
+    }
+}
+
+/// Nguyen–Widrow initial kinesthetic weights: input→hidden vectors of norm β = K^(1/D) with
+/// biases uniform in [−β, β]; hidden→output weights and output biases uniform in [−0.5, 0.5].
+pub fn nguyen_widrow(shape: &NetworkShape, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (d, k) = (shape.inputs, shape.kinesthetic_hidden);
+    let beta = (k as f64).powf(1.0 / d as f64);
+    let mut w = Vec::with_capacity(shape.kinesthetic_weights());
+    for _ in 0..k {
+        let v: Vec<f64> = (0..d).map(|_| rng.random::<f64>() - 0.5).collect();
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
+        w.extend(v.iter().map(|x| beta * x / norm));
+        w.push(beta * (2.0 * rng.random::<f64>() - 1.0));
+    }
+    let rest = shape.kinesthetic_weights() - w.len();
+    w.extend((0..rest).map(|_| rng.random::<f64>() - 0.5));
+    w
+}
+
+/// A dense Jacobian, row-major: one row per (pair, output), one column per kinesthetic weight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Jacobian {
+    pub rows: usize,
+    pub cols: usize,
+    pub data: Vec<f64>,
+}
+
+impl std::ops::Index<(usize, usize)> for Jacobian {
+    type Output = f64;
+    fn index(&self, (r, c): (usize, usize)) -> &f64 {
+        &self.data[r * self.cols + c]
+    }
+}
+
+impl std::ops::IndexMut<(usize, usize)> for Jacobian {
+    fn index_mut(&mut self, (r, c): (usize, usize)) -> &mut f64 {
+        &mut self.data[r * self.cols + c]
+    }
+}
+
+impl Jacobian {
+    /// `JᵀJ`, by a cache-blocked matrix product (the one costly step of an LM iteration:
+    /// 32000 × 274² multiply-adds for grasping).
+    pub fn gram(&self) -> DMatrix<f64> {
+        let n = self.cols;
+        let mut c = vec![0.0; n * n];
+        gram_into(self.rows, n, &self.data, &mut c);
+        DMatrix::from_row_slice(n, n, &c)
+    }
+
+    /// `Jᵀe`.
+    pub fn transpose_times(&self, e: &DVector<f64>) -> DVector<f64> {
+        let mut out = DVector::zeros(self.cols);
+        for (r, row) in self.data.chunks_exact(self.cols).enumerate() {
+            let er = e[r];
+            for (o, v) in out.iter_mut().zip(row) {
+                *o += v * er;
+            }
+        }
+        out
+    }
+}
+
+/// The Jacobian of every output of every pair with respect to the kinesthetic weights
+/// (rows: pair-major, output-minor), and the residuals `target − output`.
+pub fn jacobian(network: &mut Network, data: &Dataset) -> (Jacobian, DVector<f64>) {
+    let s = *network.shape();
+    let (d, k, o) = (s.inputs, s.kinesthetic_hidden, s.outputs);
+    let rows = data.len() * o;
+    let cols = s.kinesthetic_weights();
+    let mut j = Jacobian {
+        rows,
+        cols,
+        data: vec![0.0; rows * cols],
+    };
+    let mut e = DVector::<f64>::zeros(rows);
+    let mut y = vec![0.0; o];
+    let hidden_out = (d + 1) * k;
+    let bias_at = hidden_out + k * o;
+    for (p, (x, target)) in data.inputs.iter().zip(&data.targets).enumerate() {
+        network.forward(x, &mut y);
+        let h = network.kinesthetic_hidden().to_vec();
+        let w = network.kinesthetic();
+        for out in 0..o {
+            let row = p * o + out;
+            e[row] = target[out] - y[out];
+            let dy = y[out] * (1.0 - y[out]);
+            // hidden → output weights and the output bias
+            for hh in 0..k {
+                j[(row, hidden_out + out * k + hh)] = dy * h[hh];
+            }
+            if !s.output_bias_in_genetic {
+                j[(row, bias_at + out)] = dy;
+            }
+            // input → hidden weights through each hidden unit
+            for hh in 0..k {
+                let g = dy * w[hidden_out + out * k + hh] * h[hh] * (1.0 - h[hh]);
+                let base = hh * (d + 1);
+                for i in 0..d {
+                    j[(row, base + i)] = g * x[i];
+                }
+                j[(row, base + d)] = g;
+            }
+        }
+    }
+    (j, e)
+}
+
+/// Mean squared error of the network on the data.
+pub fn mse(network: &mut Network, data: &Dataset) -> f64 {
+    let o = network.shape().outputs;
+    let mut y = vec![0.0; o];
+    let mut sum = 0.0;
+    for (x, t) in data.inputs.iter().zip(&data.targets) {
+        network.forward(x, &mut y);
+        sum += y.iter().zip(t).map(|(a, b)| (a - b) * (a - b)).sum::<f64>();
+    }
+    sum / (data.len() * o).max(1) as f64
+}
+
+/// How the fit went.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fit {
+    /// Mean squared error after each iteration (index 0: before the first).
+    pub mse: Vec<f64>,
+    /// λ after each iteration.
+    pub lambda: Vec<f64>,
+    /// Every step tried: the λ it used and whether it lowered the error.
+    pub attempts: Vec<(f64, bool)>,
+    /// Rows × columns of the Jacobian.
+    pub jacobian_shape: [usize; 2],
+}
+
+/// Levenberg–Marquardt on the kinesthetic weights: `Δ = (JᵀJ + λI)⁻¹ Jᵀe` by Cholesky, λ from
+/// 0.1, ÷10 after a step that lowers the error, ×10 and retry after one that does not. Stops
+/// when the MSE is below `tolerance`, after `max_iterations`, or when λ runs away.
+pub fn levenberg_marquardt(
+    network: &mut Network,
+    data: &Dataset,
+    max_iterations: usize,
+    tolerance: f64,
+    mut progress: impl FnMut(usize, f64, f64),
+) -> Fit {
+    let mut lambda = 0.1;
+    let mut current = mse(network, data);
+    let shape = [data.len() * network.shape().outputs, network.shape().kinesthetic_weights()];
+    let mut fit = Fit {
+        mse: vec![current],
+        lambda: vec![lambda],
+        attempts: Vec::new(),
+        jacobian_shape: shape,
+    };
+    for iteration in 1..=max_iterations {
+        if current < tolerance {
+            break;
+        }
+        let (j, e) = jacobian(network, data);
+        let jtj = j.gram();
+        let jte = j.transpose_times(&e);
+        let before = network.kinesthetic().to_vec();
+        loop {
+            let mut a = jtj.clone();
+            for i in 0..a.nrows() {
+                a[(i, i)] += lambda;
+            }
+            let step = a.cholesky().map(|c| c.solve(&jte));
+            if let Some(step) = step {
+                for (w, (w0, dw)) in network.kinesthetic_mut().iter_mut().zip(before.iter().zip(step.iter())) {
+                    *w = w0 + dw;
+                }
+                let trial = mse(network, data);
+                fit.attempts.push((lambda, trial < current));
+                if trial < current {
+                    current = trial;
+                    lambda = (lambda / 10.0).max(1e-12);
+                    break;
+                }
+            } else {
+                fit.attempts.push((lambda, false));
+            }
+            network.kinesthetic_mut().copy_from_slice(&before);
+            lambda *= 10.0;
+            if lambda > 1e10 {
+                break;
+            }
+        }
+        fit.mse.push(current);
+        fit.lambda.push(lambda);
+        progress(iteration, current, lambda);
+        if lambda > 1e10 {
+            break;
+        }
+    }
+    fit
+}
+
+/// `C = AᵀA` for a row-major `rows × n` matrix A, into row-major `n × n` C.
+fn gram_into(rows: usize, n: usize, a: &[f64], c: &mut [f64]) {
+    assert_eq!(a.len(), rows * n);
+    assert_eq!(c.len(), n * n);
+    let stride = n as isize;
+    // Aᵀ is n × rows with row stride 1 and column stride n; A is rows × n with row stride n.
+    matrixmultiply_dgemm(n, rows, n, a, (1, stride), a, (stride, 1), c, (stride, 1));
+}
+
+#[allow(clippy::too_many_arguments)]
+fn matrixmultiply_dgemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f64],
+    (rsa, csa): (isize, isize),
+    b: &[f64],
+    (rsb, csb): (isize, isize),
+    c: &mut [f64],
+    (rsc, csc): (isize, isize),
+) {
+    // matrixmultiply's entry point is `unsafe` because it takes raw pointers and strides; the
+    // asserts above guarantee every index it forms lies inside the slices.
+    #[allow(unsafe_code)]
+    unsafe {
+        matrixmultiply::dgemm(m, k, n, 1.0, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, 0.0, c.as_mut_ptr(), rsc, csc);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::tests::minimal;
+
+    fn small_shape() -> NetworkShape {
+        NetworkShape {
+            inputs: SENSOR_INPUTS,
+            kinesthetic_hidden: 3,
+            genetic_hidden: 2,
+            outputs: 2,
+            output_bias_in_genetic: false,
+        }
+    }
+
+    fn network(shape: NetworkShape, seed: u64) -> Network {
+        Network::new(shape, nguyen_widrow(&shape, seed), vec![0.0; shape.genetic_weights()]).unwrap()
+    }
+
+    fn synthetic(target: &mut Network, n: usize) -> Dataset {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut data = Dataset::default();
+        let mut y = vec![0.0; target.shape().outputs];
+        for _ in 0..n {
+            let mut x = [0.0; SENSOR_INPUTS];
+            for v in x.iter_mut() {
+                *v = rng.random();
+            }
+            target.forward(&x, &mut y);
+            data.inputs.push(x);
+            data.targets.push(y.clone());
+        }
+        data
+    }
+
+    #[test]
+    fn gram_matches_the_naive_product() {
+        let j = Jacobian { rows: 3, cols: 2, data: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0] };
+        let g = j.gram();
+        assert_eq!(g, DMatrix::from_row_slice(2, 2, &[35.0, 44.0, 44.0, 56.0]));
+        let e = DVector::from_vec(vec![1.0, 0.0, -1.0]);
+        assert_eq!(j.transpose_times(&e), DVector::from_vec(vec![-4.0, -4.0]));
+    }
+
+    #[test]
+    fn analytic_jacobian_matches_finite_differences() {
+        let shape = small_shape();
+        let mut target = network(shape, 1);
+        let data = synthetic(&mut target, 5);
+        let mut net = network(shape, 2);
+        let (j, _) = jacobian(&mut net, &data);
+        let h = 1e-6;
+        let o = shape.outputs;
+        let mut y0 = vec![0.0; o];
+        let mut y1 = vec![0.0; o];
+        for col in 0..shape.kinesthetic_weights() {
+            let mut plus = net.clone();
+            plus.kinesthetic_mut()[col] += h;
+            for (p, x) in data.inputs.iter().enumerate() {
+                net.forward(x, &mut y0);
+                plus.forward(x, &mut y1);
+                for out in 0..o {
+                    let numeric = (y1[out] - y0[out]) / h;
+                    let analytic = j[(p * o + out, col)];
+                    assert!((numeric - analytic).abs() < 1e-5, "column {col}: {numeric} vs {analytic}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn lm_fits_a_known_network_touching_only_kinesthetic_weights() {
+        let shape = small_shape();
+        let mut target = network(shape, 3);
+        let data = synthetic(&mut target, 200);
+        let mut net = network(shape, 4);
+        let genetic_before = net.genetic().to_vec();
+        let fit = levenberg_marquardt(&mut net, &data, 200, 1e-7, |_, _, _| {});
+        let last = *fit.mse.last().unwrap();
+        assert!(last < 1e-6, "MSE {last} after {} iterations", fit.mse.len() - 1);
+        assert_eq!(net.genetic(), &genetic_before[..], "genetic weights untouched");
+        assert!(net.genetic().iter().all(|&w| w == 0.0));
+        assert!(fit.mse.windows(2).all(|w| w[1] <= w[0]), "the error never rises");
+    }
+
+    #[test]
+    fn lambda_rises_after_a_failed_step_and_falls_after_a_good_one() {
+        let shape = small_shape();
+        let mut target = network(shape, 5);
+        let data = synthetic(&mut target, 100);
+        let mut net = network(shape, 6);
+        let fit = levenberg_marquardt(&mut net, &data, 40, 0.0, |_, _, _| {});
+        let a = &fit.attempts;
+        assert!(a.iter().any(|&(_, ok)| !ok), "some step failed: {a:?}");
+        for w in a.windows(2) {
+            let ((l0, ok), (l1, _)) = (w[0], w[1]);
+            if ok {
+                assert!((l1 - l0 / 10.0).abs() <= 1e-9 * l0 || l1 == 1e-12, "÷10 after a good step: {a:?}");
+            } else {
+                assert!((l1 - l0 * 10.0).abs() <= 1e-9 * l1, "×10 after a failed step: {a:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn anticipation_pairs_are_right_at_trial_boundaries() {
+        let demo = |offset: f64, n: usize| Demonstration {
+            inputs: (0..n).map(|t| [offset + t as f64; SENSOR_INPUTS]).collect(),
+            postures: (0..n).map(|t| vec![offset + t as f64]).collect(),
+            succeeded: true,
+        };
+        let mut data = Dataset::default();
+        data.add(&demo(0.0, 6), 2);
+        data.add(&demo(100.0, 4), 2);
+        let targets: Vec<f64> = data.targets.iter().map(|t| t[0]).collect();
+        // t → t + 2 inside each trial; the last τ inputs map to the trial's last posture, never to
+        // the next trial's first.
+        assert_eq!(targets, vec![2.0, 3.0, 4.0, 5.0, 5.0, 5.0, 102.0, 103.0, 103.0, 103.0]);
+        assert_eq!(data.inputs[6][0], 100.0);
+    }
+
+    #[test]
+    fn thesis_network_widths() {
+        let reach = NetworkShape::of(&minimal("reach", "combined"));
+        assert_eq!(nguyen_widrow(&reach, 1).len(), 265);
+        let grasp = NetworkShape::of(&minimal("grasp", "combined"));
+        assert_eq!(nguyen_widrow(&grasp, 1).len(), 274);
+    }
+}
