@@ -1,15 +1,47 @@
+//! The invisible teacher's demonstrations: they must show the task, or there is nothing to learn.
+
 use kinevo_sim::Experiment;
 use kinevo_sim::demonstration::demonstrate;
 
+fn experiment(kind: &str) -> Experiment {
+    Experiment::from_toml_str(&format!("name = \"d\"\n[task]\nkind = \"{kind}\"\n[fitness]\nformula = \"dist\"\n")).unwrap()
+}
+
 #[test]
-#[ignore]
-fn explore_demonstrations() {
-    for kind in ["reach", "grasp"] {
-        let e = Experiment::from_toml_str(&format!("name = \"d\"\n[task]\nkind = \"{kind}\"\n[fitness]\nformula = \"dist\"\n")).unwrap();
-        for i in 0..4 {
-            let d = demonstrate(&e, i);
-            let last = d.postures.last().unwrap();
-            println!("{kind} {i}: first palm {:.3?} succeeded {} steps {} last posture {:.2?}", &d.inputs[0][..2], d.succeeded, d.inputs.len(), last);
-        }
+fn reach_demonstrations_bring_the_palm_onto_the_ball() {
+    let e = experiment("reach");
+    for i in 0..4 {
+        let d = demonstrate(&e, i);
+        assert_eq!(d.inputs.len(), 300);
+        assert!(d.succeeded, "demonstration {i} touched the ball");
+        assert!(d.postures.iter().all(|p| p.len() == 9 && p.iter().all(|v| (0.0..=1.0).contains(v))));
+        // The touch inputs record the contact the network must learn from.
+        assert!(d.inputs.iter().any(|x| x[13..17].iter().any(|&t| t == 1.0)), "palm touch recorded");
     }
+}
+
+#[test]
+fn grasp_demonstrations_close_the_fingers_and_lift_the_ball() {
+    let e = experiment("grasp");
+    let mut lifted = 0;
+    for i in 0..4 {
+        let d = demonstrate(&e, i);
+        assert_eq!(d.inputs.len(), 320);
+        let closure: Vec<f64> = d.postures.iter().map(|p| p[9]).collect();
+        assert!(closure[0] < 0.2, "fingers start open");
+        assert!(closure.iter().any(|&c| c > 0.5), "and close around the ball");
+        lifted += usize::from(d.succeeded);
+    }
+    assert!(lifted >= 3, "{lifted}/4 demonstrations lifted the ball");
+}
+
+#[test]
+fn move_demonstrations_run_their_whole_length_and_open_the_hand_at_the_end() {
+    let e = experiment("move");
+    let d = demonstrate(&e, 0);
+    assert_eq!(d.inputs.len(), 370);
+    assert!(d.postures.iter().all(|p| p.len() == 10));
+    let closure: Vec<f64> = d.postures.iter().map(|p| p[9]).collect();
+    let most = closure.iter().cloned().fold(0.0, f64::max);
+    assert!(most > 0.5, "the hand closed: {most}");
 }

@@ -151,6 +151,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         }
     }
     progress.abort();
+    let _ = progress.await;
     let best = master.handle.lock().history().iter().map(|r| r.best_fitness).fold(f64::NEG_INFINITY, f64::max);
     let done = master.handle.lock().history().len();
     master.stop().await.context("gRPC server failed")?;
@@ -168,12 +169,34 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// One log line per finished generation: progress for people and for batch logs alike.
+/// Progress: a bar on a terminal, and one log line per finished generation (for SLURM and
+/// Kubernetes logs, where indicatif draws nothing).
 async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) {
+    use std::io::IsTerminal;
     let mut finished = handle.subscribe();
     let started = std::time::Instant::now();
     let mut first: Option<u32> = None;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(u64::from(generations));
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} gen {pos}/{len} {msg} ETA {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    });
     while let Ok(s) = finished.recv().await {
+        if let Some(bar) = &bar {
+            let r = &s.record;
+            bar.set_position(u64::from(r.generation + 1));
+            bar.set_message(format!(
+                "best {:.3} mean {:.3} | {} trials | {:.1} eval/s",
+                r.best_fitness,
+                r.mean_fitness,
+                r.trials_per_individual,
+                r.individuals.len() as f64 / s.wall_time_s.max(1e-9)
+            ));
+            continue;
+        }
         let r = &s.record;
         let first = *first.get_or_insert(r.generation);
         let done = r.generation + 1 - first;
