@@ -16,7 +16,7 @@ use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
 use crate::network::{ARM_OUTPUTS, SENSOR_INPUTS};
 use crate::placement::placement_seed;
 use crate::scene::Scene;
-use crate::sensors::{Neck, inputs};
+use crate::sensors::{Neck, Reading, sense};
 use crate::trial::placement;
 
 /// Joint damping while the arm is free, N·m·s/rad.
@@ -80,11 +80,7 @@ pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
     let mut x = [0.0; SENSOR_INPUTS];
     let mut contacts = scene.contacts();
     for t in 0..steps {
-        let arm = scene.arm_angles();
-        let palm = scene.palm_position();
-        let ball = scene.ball_position();
-        neck.track([arm[0], arm[1]], &ball);
-        inputs(&arm, &neck, &palm, &ball, &contacts, &mut x);
+        let Reading { arm, palm, ball } = sense(&scene, &mut neck, &contacts, &mut x);
         demo.inputs.push(x);
         demo.postures.push(posture(&arm, scene.finger_closure(), kind));
 

@@ -19,7 +19,7 @@ use nalgebra::{Point3, Vector3};
 
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, NECK_PAN, NECK_TILT, RIGHT_ARM, RIGHT_EYE_AFTER_TORSO, eye_pose};
 use crate::network::SENSOR_INPUTS;
-use crate::scene::Contacts;
+use crate::scene::{Contacts, Scene};
 
 /// Image size and focal length of the iCub simulator's cameras (ICUB.md A5).
 pub const IMAGE_WIDTH: f64 = 320.0;
@@ -85,6 +85,25 @@ impl Neck {
             self.angles[k] = (self.angles[k] + d.clamp(-NECK_SPEED, NECK_SPEED)).clamp(lo, hi);
         }
     }
+}
+
+/// What one step of sensing read from the scene, besides the inputs it filled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reading {
+    pub arm: [f64; ARM_DOF],
+    pub palm: Vector3<f64>,
+    pub ball: Vector3<f64>,
+}
+
+/// One step of the robot's senses: the neck reflex follows the ball, then the 22 inputs are
+/// filled from the scene and the contacts felt after the previous step.
+pub fn sense(scene: &Scene, neck: &mut Neck, contacts: &Contacts, out: &mut [f64; SENSOR_INPUTS]) -> Reading {
+    let arm = scene.arm_angles();
+    let palm = scene.palm_position();
+    let ball = scene.ball_position();
+    neck.track([arm[0], arm[1]], &ball);
+    inputs(&arm, neck, &palm, &ball, contacts, out);
+    Reading { arm, palm, ball }
 }
 
 /// Scales `q` from the range of DH link `l` to [0, 1].

@@ -21,7 +21,7 @@ use crate::fitness::{ComponentMeter, StepObservation, grasp_success};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
 use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS};
 use crate::scene::{FINGERS, Scene};
-use crate::sensors::{Neck, inputs};
+use crate::sensors::{Neck, Reading, sense};
 
 /// What a trial measured.
 #[derive(Clone, Debug, PartialEq)]
@@ -83,11 +83,7 @@ pub fn run_trial_observed(
     let mut failure = None;
 
     for t in 0..steps {
-        let arm = scene.arm_angles();
-        let palm = scene.palm_position();
-        let ball = scene.ball_position();
-        neck.track([arm[0], arm[1]], &ball);
-        inputs(&arm, &neck, &palm, &ball, &contacts, &mut x);
+        let Reading { palm, ball, .. } = sense(&scene, &mut neck, &contacts, &mut x);
         network.forward(&x, &mut y);
         for (i, target) in targets.iter_mut().enumerate() {
             let l = &RIGHT_ARM[ARM_JOINTS[i]];
