@@ -200,3 +200,81 @@ fn a_worker_pointed_at_nothing_says_so_once_and_keeps_trying() {
     assert_eq!(stderr.matches("not reachable").count(), 1, "bounded log noise: {stderr}");
     assert!(stderr.contains("giving up"), "{stderr}");
 }
+
+const SMALL_FORMULA: &str = "0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ";
+
+fn json_lines(stdout: &[u8]) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON: {l:?}: {e}")))
+        .collect()
+}
+
+#[test]
+fn rescore_reproduces_the_recorded_fitness_and_applies_another_formula() {
+    let (dir, history) = full_run(1);
+    let run_dir = dir.path().join("run");
+    let records: Vec<serde_json::Value> = json_lines(&history);
+
+    let own = kinevo().args(["rescore", "--json", "--formula", SMALL_FORMULA, "--run-dir"]).arg(&run_dir).output().unwrap();
+    assert!(own.status.success(), "{}", String::from_utf8_lossy(&own.stderr));
+    let rescored = json_lines(&own.stdout);
+    assert_eq!(rescored.len(), records.len());
+    for (r, g) in rescored.iter().zip(&records) {
+        assert_eq!(r["best"], g["best_fitness"], "best reproduced exactly");
+        let recorded: Vec<&serde_json::Value> = g["individuals"].as_array().unwrap().iter().map(|i| &i["fitness"]).collect();
+        let again: Vec<&serde_json::Value> = r["fitness"].as_array().unwrap().iter().collect();
+        assert_eq!(again, recorded, "every candidate's fitness reproduced exactly");
+    }
+
+    // Another formula, by hand for generation 0: the mean over trials of 2·touch − grasp.
+    let other = kinevo().args(["rescore", "--json", "--formula", "2*touch - grasp", "--run-dir"]).arg(&run_dir).output().unwrap();
+    assert!(other.status.success());
+    let first = &json_lines(&other.stdout)[0];
+    let names: Vec<&str> = records[0]["component_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    let (touch, grasp) = (names.iter().position(|&n| n == "touch").unwrap(), names.iter().position(|&n| n == "grasp").unwrap());
+    for (k, ind) in records[0]["individuals"].as_array().unwrap().iter().enumerate() {
+        let trials = ind["trials"].as_array().unwrap();
+        let by_hand: f64 = trials
+            .iter()
+            .map(|t| {
+                let c = t["components"].as_array().unwrap();
+                if t.get("failure").is_some() { 0.0 } else { 2.0 * c[touch].as_f64().unwrap() - c[grasp].as_f64().unwrap() }
+            })
+            .sum::<f64>()
+            / trials.len() as f64;
+        let got = first["fitness"][k].as_f64().unwrap();
+        assert!((got - by_hand).abs() < 1e-12, "candidate {k}: {got} vs {by_hand}");
+    }
+
+    let bad = kinevo().args(["rescore", "--formula", "2*tuch", "--run-dir"]).arg(&run_dir).output().unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("tuch"));
+}
+
+#[test]
+fn stats_json_follows_a_running_master_with_the_generation_advancing() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path());
+    let run_dir = dir.path().join("run");
+    let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
+    let addr = master_addr(&run_dir);
+    let once = kinevo().args(["stats", "--json", "--master", &format!("http://{addr}")]).output().unwrap();
+    assert!(once.status.success(), "{}", String::from_utf8_lossy(&once.stderr));
+    let status = &json_lines(&once.stdout)[0];
+    assert_eq!(status["run"], "e2e");
+    assert_eq!(status["state"], "running");
+
+    let watcher = kinevo()
+        .args(["stats", "--json", "--watch", "--master", &format!("http://{addr}")])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let _workers = Processes(vec![start_worker(&addr)]);
+    let out = watcher.wait_with_output().unwrap();
+    assert!(out.status.success(), "the watch ends with the run");
+    let generations: Vec<u64> = json_lines(&out.stdout).iter().map(|l| l["generation"].as_u64().unwrap()).collect();
+    assert_eq!(generations, (0..6).collect::<Vec<_>>());
+    assert!(wait_exit(&mut master, Duration::from_secs(60)).success());
+}

@@ -3,8 +3,12 @@
 //! without simulating. The file holds only what the experiment and seed determine; wall times,
 //! which differ between runs, are kept apart (`timing.jsonl`).
 
+use std::path::Path;
+
 use serde::{Deserialize, Serialize};
 
+use crate::evolution::individual_fitness;
+use crate::formula::FitnessFormula;
 use crate::mutation::Origin;
 
 /// One finished generation.
@@ -64,4 +68,34 @@ impl GenerationRecord {
         line.push('\n');
         line
     }
+}
+
+impl GenerationRecord {
+    /// Every candidate's fitness under `formula`, from the stored components alone (no
+    /// simulation): the same computation the master made when the generation ran.
+    pub fn rescore(&self, formula: &FitnessFormula) -> Vec<f64> {
+        self.individuals
+            .iter()
+            .map(|ind| {
+                let trials: Vec<kinevo_sim::trial::TrialOutcome> = ind
+                    .trials
+                    .iter()
+                    .map(|t| kinevo_sim::trial::TrialOutcome {
+                        components: kinevo_sim::FitnessComponents::from_slice(&t.components).unwrap_or_default(),
+                        failure: t.failure.clone(),
+                    })
+                    .collect();
+                individual_fitness(formula, &trials)
+            })
+            .collect()
+    }
+}
+
+/// Reads a run's `history.jsonl`.
+pub fn read_history_file(path: &Path) -> Result<Vec<GenerationRecord>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    text.lines()
+        .enumerate()
+        .map(|(i, line)| serde_json::from_str(line).map_err(|e| format!("{} line {}: {e}", path.display(), i + 1)))
+        .collect()
 }

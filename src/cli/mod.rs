@@ -3,6 +3,8 @@
 mod bench;
 mod master;
 mod presets;
+mod rescore;
+mod stats;
 mod teach;
 mod worker;
 
@@ -33,6 +35,10 @@ pub enum Command {
     Run(master::RunArgs),
     /// Kinesthetic teaching alone: demonstrations and Levenberg–Marquardt, to a teaching file.
     Teach(teach::TeachArgs),
+    /// A running master's status, or its generations as they finish.
+    Stats(stats::StatsArgs),
+    /// A run's history under another fitness formula, from the stored components.
+    Rescore(rescore::RescoreArgs),
     /// Throughput benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -44,6 +50,8 @@ pub async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Worker(args) => worker::worker(args).await,
         Command::Run(args) => master::run(args).await,
         Command::Teach(args) => teach::run(args).await,
+        Command::Stats(args) => stats::run(args).await,
+        Command::Rescore(args) => rescore::run(args),
         Command::Bench(args) => bench::bench(args).await,
     }
 }

@@ -1,0 +1,51 @@
+//! `kinevo rescore`: a finished (or running) run's history under another fitness formula,
+//! from the stored components, without simulating.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use kinevo_master::formula::FitnessFormula;
+use kinevo_master::history::read_history_file;
+
+#[derive(Debug, clap::Args)]
+pub struct RescoreArgs {
+    /// The run directory (its history.jsonl is read).
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// The formula to score with, e.g. "0.1*dist + 0.3*grasp + 0.6*grasp_succ".
+    #[arg(long)]
+    pub formula: String,
+    /// One JSON object per generation instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: RescoreArgs) -> anyhow::Result<ExitCode> {
+    let formula = FitnessFormula::parse(&args.formula)?;
+    let history = read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(!history.is_empty(), "{} has no finished generation yet", args.run_dir.display());
+    if !args.json {
+        println!("formula: {formula}");
+        println!("{:>10} {:>12} {:>12} {:>12} {:>12}", "generation", "recorded", "best", "mean", "worst");
+    }
+    for record in &history {
+        let scores = record.rescore(&formula);
+        let best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let worst = scores.iter().copied().fold(f64::INFINITY, f64::min);
+        let mean = scores.iter().sum::<f64>() / scores.len().max(1) as f64;
+        if args.json {
+            let line = serde_json::json!({
+                "generation": record.generation,
+                "recorded_best": record.best_fitness,
+                "best": best,
+                "mean": mean,
+                "worst": worst,
+                "fitness": scores,
+            });
+            println!("{line}");
+        } else {
+            println!("{:>10} {:>12.6} {:>12.6} {:>12.6} {:>12.6}", record.generation, record.best_fitness, best, mean, worst);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

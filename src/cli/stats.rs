@@ -1,0 +1,92 @@
+//! `kinevo stats`: ask a running master how the run goes.
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use kinevo_proto::v1::{self as pb, monitor_client::MonitorClient};
+
+#[derive(Debug, clap::Args)]
+pub struct StatsArgs {
+    /// The master, e.g. http://head-node:50051.
+    #[arg(long, env = "KINEVO_MASTER", default_value = "http://127.0.0.1:50051")]
+    pub master: String,
+    /// Follow the run: one line per generation as it finishes, until the run ends.
+    #[arg(long)]
+    pub watch: bool,
+    /// One JSON object per line, for scripts.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
+    let mut client = MonitorClient::connect(args.master.clone())
+        .await
+        .with_context(|| format!("cannot reach the master at {}", args.master))?;
+    let status = client.get_status(pb::GetStatusRequest {}).await?.into_inner();
+    if !args.watch {
+        print_status(&status, args.json);
+        return Ok(ExitCode::SUCCESS);
+    }
+    if !args.json {
+        print_status(&status, false);
+        println!("{:>10} {:>7} {:>10} {:>10} {:>10} {:>9}", "generation", "trials", "best", "mean", "worst", "wall s");
+    }
+    let mut stream = client
+        .watch_generations(pb::WatchGenerationsRequest { from: 0 })
+        .await?
+        .into_inner();
+    while let Some(record) = stream.message().await? {
+        if args.json {
+            let means: serde_json::Map<String, serde_json::Value> =
+                record.component_means.iter().map(|c| (c.name.clone(), c.mean.into())).collect();
+            let line = serde_json::json!({
+                "generation": record.generation,
+                "trials_per_individual": record.trials_per_individual,
+                "best_fitness": record.best_fitness,
+                "mean_fitness": record.mean_fitness,
+                "worst_fitness": record.worst_fitness,
+                "component_means": means,
+                "mutation_rate": record.mutation_rate,
+                "wall_time_s": record.wall_time_s,
+                "failed_trials": record.failed_trials,
+            });
+            println!("{line}");
+        } else {
+            println!(
+                "{:>10} {:>7} {:>10.4} {:>10.4} {:>10.4} {:>9.1}",
+                record.generation, record.trials_per_individual, record.best_fitness, record.mean_fitness, record.worst_fitness, record.wall_time_s
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_status(s: &pb::GetStatusResponse, json: bool) {
+    let state = if s.state == pb::RunState::Finished as i32 { "finished" } else { "running" };
+    if json {
+        let line = serde_json::json!({
+            "run": s.run_name,
+            "experiment_hash": s.experiment_hash,
+            "state": state,
+            "generation": s.generation,
+            "generations": s.generations,
+            "trials_per_individual": s.trials_per_individual,
+            "best_fitness": s.best_fitness,
+            "mean_fitness": s.mean_fitness,
+            "worst_fitness": s.worst_fitness,
+            "evaluations_per_second": s.evaluations_per_second,
+            "connected_workers": s.connected_workers,
+            "jobs": { "done": s.jobs_done, "leased": s.jobs_leased, "waiting": s.jobs_waiting },
+        });
+        println!("{line}");
+        return;
+    }
+    let f = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.4}"));
+    println!("run            {} ({state})", s.run_name);
+    println!("experiment     {}", s.experiment_hash);
+    println!("generation     {} of {}", s.generation, s.generations);
+    println!("trials         {} per individual", s.trials_per_individual);
+    println!("fitness        best {}  mean {}  worst {}", f(s.best_fitness), f(s.mean_fitness), f(s.worst_fitness));
+    println!("throughput     {:.1} evaluations/s, {} workers", s.evaluations_per_second, s.connected_workers);
+    println!("jobs           {} done, {} leased, {} waiting", s.jobs_done, s.jobs_leased, s.jobs_waiting);
+}
