@@ -148,3 +148,18 @@ fn teach_prints_the_thesis_jacobian_shapes_and_writes_a_teaching_file() {
         assert!(mse.last().unwrap() < &(mse[0] / 10.0), "{preset}: LM lowered the error tenfold: {mse:?}");
     }
 }
+
+#[test]
+fn output_into_a_closed_pipe_stops_quietly() {
+    // `kinevo … | head -1`: the reader goes away after one line.
+    let mut child = kinevo()
+        .args(["bench", "sim", "--trials", "1", "--tasks", "reach,reach,reach"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

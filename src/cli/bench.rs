@@ -1,5 +1,6 @@
 //! `kinevo bench`: throughput figures, measured here rather than in timed tests.
 
+use crate::output::say;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -82,7 +83,7 @@ fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
             }
         }
         let elapsed = started.elapsed().as_secs_f64();
-        println!(
+        say!(
             "task={task} trials={} steps={steps} us_per_step={:.1} ms_per_trial={:.2} failed={failed}",
             args.trials,
             elapsed * 1e6 / steps.max(1) as f64,
@@ -137,13 +138,13 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     let jobs = reported.load(Ordering::Relaxed);
     latencies.sort();
     let pct = |p: f64| latencies[((latencies.len() - 1) as f64 * p) as usize];
-    println!("clients             {}", args.clients);
-    println!("jobs reported       {jobs} (expected {})", generations as usize * 2 * parents);
-    println!("generations         {history_lines}");
-    println!("wall time           {:.2} s", elapsed.as_secs_f64());
-    println!("jobs/s              {:.0}", jobs as f64 / elapsed.as_secs_f64());
-    println!("lease latency p50   {:.3} ms", pct(0.50).as_secs_f64() * 1e3);
-    println!("lease latency p99   {:.3} ms", pct(0.99).as_secs_f64() * 1e3);
+    say!("clients             {}", args.clients);
+    say!("jobs reported       {jobs} (expected {})", generations as usize * 2 * parents);
+    say!("generations         {history_lines}");
+    say!("wall time           {:.2} s", elapsed.as_secs_f64());
+    say!("jobs/s              {:.0}", jobs as f64 / elapsed.as_secs_f64());
+    say!("lease latency p50   {:.3} ms", pct(0.50).as_secs_f64() * 1e3);
+    say!("lease latency p99   {:.3} ms", pct(0.99).as_secs_f64() * 1e3);
     let complete = jobs == generations as usize * 2 * parents && history_lines == generations as usize;
     Ok(if complete { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }

@@ -1,5 +1,6 @@
 //! `kinevo master` and `kinevo run`.
 
+use crate::output::say;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -156,16 +157,16 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let done = master.handle.lock().history().len();
     master.stop().await.context("gRPC server failed")?;
     if let Some(signal) = interrupted {
-        println!("{signal}: stopped after {done} generations; continue with:");
-        println!("  kinevo run --resume --run-dir {}", dir.display());
+        say!("{signal}: stopped after {done} generations; continue with:");
+        say!("  kinevo run --resume --run-dir {}", dir.display());
         return Ok(ExitCode::SUCCESS);
     }
     if done > 0 {
-        println!("{name}: {done} generations, best fitness {best:.4}");
+        say!("{name}: {done} generations, best fitness {best:.4}");
     }
-    println!("run directory: {}", dir.display());
-    println!("  history.jsonl   one JSON line per generation (every component of every trial)");
-    println!("  checkpoints/    continue with: kinevo run --resume --run-dir {}", dir.display());
+    say!("run directory: {}", dir.display());
+    say!("  history.jsonl   one JSON line per generation (every component of every trial)");
+    say!("  checkpoints/    continue with: kinevo run --resume --run-dir {}", dir.display());
     Ok(ExitCode::SUCCESS)
 }
 

@@ -1,6 +1,7 @@
 //! `kinevo rescore`: a finished (or running) run's history under another fitness formula,
 //! from the stored components, without simulating.
 
+use crate::output::say;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -25,8 +26,8 @@ pub fn run(args: RescoreArgs) -> anyhow::Result<ExitCode> {
     let history = read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
     anyhow::ensure!(!history.is_empty(), "{} has no finished generation yet", args.run_dir.display());
     if !args.json {
-        println!("formula: {formula}");
-        println!("{:>10} {:>12} {:>12} {:>12} {:>12}", "generation", "recorded", "best", "mean", "worst");
+        say!("formula: {formula}");
+        say!("{:>10} {:>12} {:>12} {:>12} {:>12}", "generation", "recorded", "best", "mean", "worst");
     }
     for record in &history {
         let scores = record.rescore(&formula);
@@ -42,9 +43,9 @@ pub fn run(args: RescoreArgs) -> anyhow::Result<ExitCode> {
                 "worst": worst,
                 "fitness": scores,
             });
-            println!("{line}");
+            say!("{line}");
         } else {
-            println!("{:>10} {:>12.6} {:>12.6} {:>12.6} {:>12.6}", record.generation, record.best_fitness, best, mean, worst);
+            say!("{:>10} {:>12.6} {:>12.6} {:>12.6} {:>12.6}", record.generation, record.best_fitness, best, mean, worst);
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -1,5 +1,6 @@
 //! `kinevo stats`: ask a running master how the run goes.
 
+use crate::output::say;
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -29,7 +30,7 @@ pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
     }
     if !args.json {
         print_status(&status, false);
-        println!("{:>10} {:>7} {:>10} {:>10} {:>10} {:>9}", "generation", "trials", "best", "mean", "worst", "wall s");
+        say!("{:>10} {:>7} {:>10} {:>10} {:>10} {:>9}", "generation", "trials", "best", "mean", "worst", "wall s");
     }
     let mut stream = client
         .watch_generations(pb::WatchGenerationsRequest { from: 0 })
@@ -50,9 +51,9 @@ pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
                 "wall_time_s": record.wall_time_s,
                 "failed_trials": record.failed_trials,
             });
-            println!("{line}");
+            say!("{line}");
         } else {
-            println!(
+            say!(
                 "{:>10} {:>7} {:>10.4} {:>10.4} {:>10.4} {:>9.1}",
                 record.generation, record.trials_per_individual, record.best_fitness, record.mean_fitness, record.worst_fitness, record.wall_time_s
             );
@@ -78,15 +79,15 @@ fn print_status(s: &pb::GetStatusResponse, json: bool) {
             "connected_workers": s.connected_workers,
             "jobs": { "done": s.jobs_done, "leased": s.jobs_leased, "waiting": s.jobs_waiting },
         });
-        println!("{line}");
+        say!("{line}");
         return;
     }
     let f = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.4}"));
-    println!("run            {} ({state})", s.run_name);
-    println!("experiment     {}", s.experiment_hash);
-    println!("generation     {} of {}", s.generation, s.generations);
-    println!("trials         {} per individual", s.trials_per_individual);
-    println!("fitness        best {}  mean {}  worst {}", f(s.best_fitness), f(s.mean_fitness), f(s.worst_fitness));
-    println!("throughput     {:.1} evaluations/s, {} workers", s.evaluations_per_second, s.connected_workers);
-    println!("jobs           {} done, {} leased, {} waiting", s.jobs_done, s.jobs_leased, s.jobs_waiting);
+    say!("run            {} ({state})", s.run_name);
+    say!("experiment     {}", s.experiment_hash);
+    say!("generation     {} of {}", s.generation, s.generations);
+    say!("trials         {} per individual", s.trials_per_individual);
+    say!("fitness        best {}  mean {}  worst {}", f(s.best_fitness), f(s.mean_fitness), f(s.worst_fitness));
+    say!("throughput     {:.1} evaluations/s, {} workers", s.evaluations_per_second, s.connected_workers);
+    say!("jobs           {} done, {} leased, {} waiting", s.jobs_done, s.jobs_leased, s.jobs_waiting);
 }

@@ -1,5 +1,6 @@
 //! `kinevo teach`: the kinesthetic phase alone, and teaching on demand for combined runs.
 
+use crate::output::say;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -27,7 +28,7 @@ pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
     let (experiment, _) = super::presets::resolve(&args.experiment)?;
     let file = teach_now(experiment.clone()).await?;
     file.save(&args.out).with_context(|| format!("cannot write {}", args.out.display()))?;
-    println!("teaching file: {}", args.out.display());
+    say!("teaching file: {}", args.out.display());
     if args.evaluate > 0 {
         let n = args.evaluate;
         let weights = file.kinesthetic_weights.clone();
@@ -55,7 +56,7 @@ fn evaluate(experiment: &Experiment, kinesthetic: &[f64], trials: u32) {
             touched += u32::from(c.get(Component::Touch) > 0.0);
             held += u32::from(c.get(Component::GraspSucc) > 0.0);
         }
-        println!(
+        say!(
             "{label:>11} network on {trials} fresh placements: mean dist {:.3}, touched the ball in {touched}/{trials}, held it in {held}/{trials}",
             dist / f64::from(trials)
         );
@@ -82,7 +83,7 @@ pub async fn teach_now(experiment: Experiment) -> anyhow::Result<TeachingFile> {
     .await
     .context("teaching panicked")?;
     let [rows, cols] = file.jacobian_shape;
-    println!(
+    say!(
         "{name}: taught from {} pairs, Jacobian {rows} × {cols}, {} iterations, MSE {:.3e} → {:.3e}, {:.1} s",
         file.dataset_pairs,
         file.mse_per_iteration.len() - 1,
