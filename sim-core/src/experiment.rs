@@ -569,8 +569,41 @@ impl Experiment {
         {
             return Err(self.invalid("need task.table_off_at < task.table_on_at <= task.steps"));
         }
-        if !(t.grasp_success_distance > 0.0) {
+        if !positive(t.grasp_success_distance) {
             return Err(self.invalid("task.grasp_success_distance must be positive (metres)"));
+        }
+        let sc = &self.scene;
+        for (name, value) in [
+            ("ball_diameter", sc.ball_diameter),
+            ("ball_mass", sc.ball_mass),
+            ("arm_stiffness", sc.arm_stiffness),
+            ("arm_damping", sc.arm_damping),
+            ("arm_max_speed", sc.arm_max_speed),
+            ("arm_max_torque", sc.arm_max_torque),
+            ("finger_stiffness", sc.finger_stiffness),
+            ("finger_damping", sc.finger_damping),
+            ("finger_closure", sc.finger_closure),
+        ] {
+            if !positive(value) {
+                return Err(self.invalid(format!("scene.{name} must be a positive number")));
+            }
+        }
+        if !non_negative(sc.friction) || !sc.table_top.is_finite() {
+            return Err(self.invalid("scene.friction must be >= 0 and scene.table_top finite"));
+        }
+        if sc.solver_iterations == 0 || sc.pgs_iterations == 0 {
+            return Err(self.invalid("scene.solver_iterations and scene.pgs_iterations must be at least 1"));
+        }
+        let ordered = |r: [f64; 2]| r[0].is_finite() && r[1].is_finite() && r[0] < r[1];
+        if !ordered(sc.table_x) || !ordered(sc.table_y) || sc.areas.iter().any(|a| !ordered([a[0], a[1]]) || !ordered([a[2], a[3]])) {
+            return Err(self.invalid("scene.table_x, table_y and every area need [min, max] with min < max"));
+        }
+        let te = &self.teaching;
+        if !non_negative(te.force) || !non_negative(te.tolerance) {
+            return Err(self.invalid("teaching.force and teaching.tolerance must be >= 0"));
+        }
+        if te.steps(t.kind) == 0 || te.anticipation(t.kind) >= te.steps(t.kind) {
+            return Err(self.invalid("teaching needs steps >= 1 and anticipation < steps"));
         }
         let ev = &self.evolution;
         if ev.parents == 0 {
@@ -579,7 +612,8 @@ impl Experiment {
         if ev.trials.initial == 0 {
             return Err(self.invalid("evolution.trials.initial must be at least 1"));
         }
-        if ev.trials.thresholds.windows(2).any(|w| !(w[0] < w[1])) {
+        let thresholds = &ev.trials.thresholds;
+        if thresholds.iter().any(|t| !t.is_finite()) || thresholds.windows(2).any(|w| w[0] >= w[1]) {
             return Err(self.invalid("evolution.trials.thresholds must be increasing"));
         }
         let b = &ev.bitflip;
@@ -608,6 +642,14 @@ impl Experiment {
         }
         Ok(())
     }
+}
+
+fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+fn non_negative(x: f64) -> bool {
+    x.is_finite() && x >= 0.0
 }
 
 /// toml's messages span several lines with a source excerpt; fold them into one line that keeps
@@ -672,6 +714,23 @@ pub(crate) mod tests {
         .unwrap_err()
         .to_string();
         assert!(err.contains("initial"), "{err}");
+    }
+
+    #[test]
+    fn nonsense_scene_and_teaching_values_are_rejected() {
+        for (section, line, mentions) in [
+            ("scene", "ball_mass = -1.0", "ball_mass"),
+            ("scene", "solver_iterations = 0", "solver_iterations"),
+            ("scene", "table_x = [0.1, -0.1]", "table_x"),
+            ("teaching", "anticipation = 400", "anticipation"),
+            ("evolution.trials", "thresholds = [0.5, nan]", "thresholds"),
+        ] {
+            let text = format!(
+                "name = \"t\"\n[task]\nkind = \"grasp\"\n[{section}]\n{line}\n[fitness]\nformula = \"dist\"\n"
+            );
+            let err = Experiment::from_toml_str(&text).unwrap_err().to_string();
+            assert!(err.contains(mentions), "{line}: {err}");
+        }
     }
 
     #[test]

@@ -16,7 +16,7 @@ fn reach_demonstrations_bring_the_palm_onto_the_ball() {
         assert!(d.succeeded, "demonstration {i} touched the ball");
         assert!(d.postures.iter().all(|p| p.len() == 9 && p.iter().all(|v| (0.0..=1.0).contains(v))));
         // The touch inputs record the contact the network must learn from.
-        assert!(d.inputs.iter().any(|x| x[13..17].iter().any(|&t| t == 1.0)), "palm touch recorded");
+        assert!(d.inputs.iter().any(|x| x[13..17].contains(&1.0)), "palm touch recorded");
     }
 }
 
