@@ -183,3 +183,15 @@ fn physics_floor() {
     let reads = t.elapsed().as_secs_f64() / 2000.0 * 1e6;
     println!("physics {step:.1} us/step, contact+extension+angles {reads:.1} us");
 }
+
+/// Not a test of behaviour: what building a scene costs, against a trial.
+#[test]
+#[ignore]
+fn scene_build_cost() {
+    let config = SceneConfig::default();
+    let t = std::time::Instant::now();
+    for i in 0..200 {
+        std::hint::black_box(Scene::new(&config, &HOME_POSTURE, [-0.35, 0.1 + f64::from(i) * 1e-4]));
+    }
+    println!("Scene::new {:.0} us", t.elapsed().as_secs_f64() / 200.0 * 1e6);
+}
