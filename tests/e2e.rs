@@ -278,3 +278,21 @@ fn stats_json_follows_a_running_master_with_the_generation_advancing() {
     assert_eq!(generations, (0..6).collect::<Vec<_>>());
     assert!(wait_exit(&mut master, Duration::from_secs(60)).success());
 }
+
+#[test]
+fn replay_of_the_best_individual_reproduces_its_recorded_components_bit_for_bit() {
+    let (dir, _) = full_run(1);
+    let run_dir = dir.path().join("run");
+    let out = kinevo().args(["replay", "--generation", "2", "--individual", "best", "--run-dir"]).arg(&run_dir).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let trials = stdout.lines().filter(|l| l.starts_with("trial ")).count();
+    assert!(trials >= 2, "{stdout}");
+    assert_eq!(stdout.matches("bit for bit").count(), trials, "{stdout}");
+    let csv = std::fs::read_to_string(run_dir.join("replay").join(
+        std::fs::read_dir(run_dir.join("replay")).unwrap().next().unwrap().unwrap().file_name(),
+    ))
+    .unwrap();
+    assert_eq!(csv.lines().count(), 1 + 60, "a header and one row per step");
+    assert!(csv.starts_with("step,palm_x"));
+}

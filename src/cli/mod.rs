@@ -3,6 +3,7 @@
 mod bench;
 mod master;
 mod presets;
+mod replay;
 mod rescore;
 mod stats;
 mod teach;
@@ -37,6 +38,8 @@ pub enum Command {
     Teach(teach::TeachArgs),
     /// A running master's status, or its generations as they finish.
     Stats(stats::StatsArgs),
+    /// Re-run one individual of one generation and write its trajectory.
+    Replay(replay::ReplayArgs),
     /// A run's history under another fitness formula, from the stored components.
     Rescore(rescore::RescoreArgs),
     /// Throughput benchmarks.
@@ -51,6 +54,7 @@ pub async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Run(args) => master::run(args).await,
         Command::Teach(args) => teach::run(args).await,
         Command::Stats(args) => stats::run(args).await,
+        Command::Replay(args) => tokio::task::spawn_blocking(move || replay::run(args)).await?,
         Command::Rescore(args) => rescore::run(args),
         Command::Bench(args) => bench::bench(args).await,
     }

@@ -1,0 +1,119 @@
+//! `kinevo replay`: re-run one individual of one generation, deterministically, and write its
+//! trajectory; its components must equal the recorded ones bit for bit.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use kinevo_master::history::read_history_file;
+use kinevo_master::run::{stored_experiment, stored_teaching};
+use kinevo_sim::network::Network;
+use kinevo_sim::trial::run_trial_observed;
+use kinevo_sim::{Component, NetworkShape};
+
+use crate::output::say;
+
+#[derive(Debug, clap::Args)]
+pub struct ReplayArgs {
+    /// The run directory.
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// Generation (default: the last finished one).
+    #[arg(long, short = 'g')]
+    pub generation: Option<u32>,
+    /// `best`, or a candidate index of the generation (parents first).
+    #[arg(long, short = 'i', default_value = "best")]
+    pub individual: String,
+    /// Trial index (default: every trial of the generation).
+    #[arg(long, short = 't')]
+    pub trial: Option<u32>,
+    /// Folder for the per-step CSV files (default: RUN_DIR/replay).
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+}
+
+pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
+    let experiment = stored_experiment(&args.run_dir)?;
+    let teaching = stored_teaching(&args.run_dir, &experiment)?;
+    let history = read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    let generation = match args.generation {
+        Some(g) => g,
+        None => history.len().checked_sub(1).context("the run has no finished generation yet")? as u32,
+    };
+    let record = history
+        .get(generation as usize)
+        .with_context(|| format!("generation {generation} has not finished ({} have)", history.len()))?;
+    let candidate = if args.individual == "best" {
+        record
+            .individuals
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))
+            .map(|(i, _)| i)
+            .context("the generation has no candidates")?
+    } else {
+        let c: usize = args.individual.parse().with_context(|| format!("--individual {:?}: use best or a candidate index", args.individual))?;
+        anyhow::ensure!(c < record.individuals.len(), "generation {generation} has candidates 0..{}", record.individuals.len());
+        c
+    };
+    let individual = &record.individuals[candidate];
+    let genes = hex_decode(&individual.genes).context("the history holds malformed genes")?;
+    let shape = NetworkShape::of(&experiment);
+    let kinesthetic = teaching.map(|t| t.kinesthetic_weights).unwrap_or_else(|| vec![0.0; shape.kinesthetic_weights()]);
+    let network = Network::from_genes(shape, kinesthetic, &genes)?;
+    let out_dir = args.out_dir.unwrap_or_else(|| args.run_dir.join("replay"));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let trials: Vec<u32> = match args.trial {
+        Some(k) => {
+            anyhow::ensure!((k as usize) < record.placement_seeds.len(), "generation {generation} has trials 0..{}", record.placement_seeds.len());
+            vec![k]
+        }
+        None => (0..record.placement_seeds.len() as u32).collect(),
+    };
+    say!(
+        "generation {generation}, candidate {candidate} (id {}, {}), recorded fitness {:.6}",
+        individual.id,
+        individual.origin.name(),
+        individual.fitness
+    );
+    let mut all_match = true;
+    for k in trials {
+        let mut net = network.clone();
+        let mut csv = String::from(CSV_HEADER);
+        let outcome = run_trial_observed(&experiment, &mut net, record.placement_seeds[k as usize], |v| {
+            let s = v.scene;
+            let (p, b) = (s.palm_position(), s.ball_position());
+            let _ = write!(csv, "{},{},{},{},{},{},{}", v.step, p.x, p.y, p.z, b.x, b.y, b.z);
+            for tip in s.fingertip_positions() {
+                let _ = write!(csv, ",{},{},{}", tip.x, tip.y, tip.z);
+            }
+            for q in s.arm_angles() {
+                let _ = write!(csv, ",{q}");
+            }
+            let _ = write!(csv, ",{}", s.finger_closure());
+            for t in &v.inputs[13..22] {
+                let _ = write!(csv, ",{t}");
+            }
+            csv.push('\n');
+        });
+        let path = out_dir.join(format!("g{generation}-c{candidate}-t{k}.csv"));
+        std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
+        let recorded = &individual.trials[k as usize].components;
+        let same = outcome.components.as_slice().iter().zip(recorded).all(|(a, b)| a.to_bits() == b.to_bits());
+        all_match &= same;
+        let values: Vec<String> = Component::ALL.iter().map(|c| format!("{c} {:.4}", outcome.components.get(*c))).collect();
+        say!("trial {k}: {} — {}", values.join(", "), if same { "equal to the recorded components bit for bit" } else { "DIFFERENT from the recorded components" });
+        say!("  trajectory: {}", path.display());
+    }
+    Ok(if all_match { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+const CSV_HEADER: &str = "step,palm_x,palm_y,palm_z,ball_x,ball_y,ball_z,\
+index_x,index_y,index_z,middle_x,middle_y,middle_z,ring_x,ring_y,ring_z,little_x,little_y,little_z,thumb_x,thumb_y,thumb_z,\
+torso_pitch,torso_yaw,shoulder_pitch,shoulder_roll,shoulder_yaw,elbow,wrist_prosup,wrist_pitch,wrist_yaw,finger_closure,\
+touch_palm_1,touch_palm_2,touch_palm_3,touch_palm_4,touch_index,touch_middle,touch_ring,touch_little,touch_thumb\n";
+
+fn hex_decode(s: &str) -> Option<Vec<u8>> {
+    (0..s.len()).step_by(2).map(|i| s.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect()
+}
