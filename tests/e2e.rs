@@ -296,3 +296,24 @@ fn replay_of_the_best_individual_reproduces_its_recorded_components_bit_for_bit(
     assert_eq!(csv.lines().count(), 1 + 60, "a header and one row per step");
     assert!(csv.starts_with("step,palm_x"));
 }
+
+#[test]
+fn the_plot_of_a_finished_run_has_one_point_per_generation_in_every_series() {
+    let (dir, _) = full_run(1);
+    let run_dir = dir.path().join("run");
+    let out = kinevo().args(["plot", "--run-dir"]).arg(&run_dir).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let svg = std::fs::read_to_string(run_dir.join("fitness.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "an SVG document");
+    // Every data series is a polyline; 3 fitness series + 8 component means, 6 points each.
+    let series: Vec<usize> = svg
+        .split("<polyline")
+        .skip(1)
+        .filter_map(|p| p.split("points=\"").nth(1)?.split('"').next())
+        .map(|points| points.split_whitespace().count())
+        .filter(|&n| n == 6)
+        .collect();
+    assert!(series.len() >= 11, "{} series with one point per generation", series.len());
+    let bad = kinevo().args(["plot", "--out", "x.png", "--run-dir"]).arg(&run_dir).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("SVG"));
+}

@@ -2,6 +2,7 @@
 
 mod bench;
 mod master;
+mod plot;
 mod presets;
 mod replay;
 mod rescore;
@@ -38,6 +39,8 @@ pub enum Command {
     Teach(teach::TeachArgs),
     /// A running master's status, or its generations as they finish.
     Stats(stats::StatsArgs),
+    /// Fitness per generation (best / mean / worst, trial-count rises) and component means, as SVG.
+    Plot(plot::PlotArgs),
     /// Re-run one individual of one generation and write its trajectory.
     Replay(replay::ReplayArgs),
     /// A run's history under another fitness formula, from the stored components.
@@ -54,6 +57,7 @@ pub async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Run(args) => master::run(args).await,
         Command::Teach(args) => teach::run(args).await,
         Command::Stats(args) => stats::run(args).await,
+        Command::Plot(args) => plot::run(args),
         Command::Replay(args) => tokio::task::spawn_blocking(move || replay::run(args)).await?,
         Command::Rescore(args) => rescore::run(args),
         Command::Bench(args) => bench::bench(args).await,
