@@ -214,31 +214,27 @@ mod tests {
 }
 
 #[cfg(test)]
-mod explore {
+mod reach {
     use super::*;
+    use crate::experiment::SceneConfig;
+
+    /// Why the placement areas are where they are: palm down, fingers forward, the palm reaches
+    /// the top of a ball anywhere in every area.
     #[test]
-    #[ignore]
-    fn reach_map() {
-        let home = [0.0, 0.0, deg(-30.0), deg(30.0), 0.0, deg(50.0), 0.0, 0.0, 0.0];
-        for normal_sign in [-1.0, 1.0] {
-            for (fx, fy) in [(-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 0.0)] {
-                let mut worst: f64 = 0.0;
-                let mut ok = 0;
-                for x in [-0.40, -0.36, -0.32, -0.29] {
-                    for y in [-0.05, 0.0, 0.05, 0.1, 0.15, 0.2] {
-                        let t = PalmTarget { position: Vector3::new(x, y, 0.0), fingers: Vector3::new(fx, fy, 0.0), normal: Vector3::new(0.0, 0.0, normal_sign) };
-                        let (q, e) = solve_ik(&home, &t, 300);
-                        let r = palm_pose(&q).rotation.to_rotation_matrix();
-                        let zdot = r.matrix().column(2).dot(&t.normal);
-                        if e < 0.005 && zdot > 0.95 { ok += 1; }
-                        worst = worst.max(e);
-                    }
-                }
-                println!("normal {normal_sign} fingers ({fx},{fy}): ok {ok}/24 worst {worst:.3}");
+    fn the_palm_reaches_every_area_facing_down() {
+        let config = SceneConfig::default();
+        let top = config.table_top + config.ball_diameter;
+        for area in &config.areas {
+            for (x, y) in [(area[0], area[2]), (area[1], area[3]), (area[0], area[3]), (area[1], area[2])] {
+                let t = PalmTarget {
+                    position: Vector3::new(x, y, top),
+                    fingers: Vector3::new(-1.0, 0.0, 0.0),
+                    normal: Vector3::new(0.0, 0.0, -1.0),
+                };
+                let (q, err) = solve_ik(&HOME_POSTURE, &t, 300);
+                let z = palm_pose(&q).rotation * Vector3::z();
+                assert!(err < 0.005 && z.dot(&t.normal) > 0.95, "({x}, {y}): error {err}, normal {z:?}");
             }
         }
-        let e = eye_pose(0.0, 0.0, 0.0, 0.0);
-        println!("eye {:?}", e.translation.vector);
-        println!("palm home {:?}", palm_pose(&home).translation.vector);
     }
 }
