@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use kinevo_master::history::read_history_file;
+use kinevo_master::history::{GenerationRecord, read_history_file};
 use plotters::prelude::*;
 
 use crate::output::say;
@@ -45,7 +45,7 @@ pub fn run(args: PlotArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn draw(history: &[kinevo_master::history::GenerationRecord], out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+fn draw(history: &[GenerationRecord], out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
     let n = history.len() as u32;
     let x_max = n.max(2) - 1;
     let root = SVGBackend::new(out, (900, 800)).into_drawing_area();
@@ -68,7 +68,8 @@ fn draw(history: &[kinevo_master::history::GenerationRecord], out: &std::path::P
             chart.draw_series(LineSeries::new([(g, lo), (g, hi)], BLACK.mix(0.3)))?;
         }
     }
-    let series: [(&str, fn(&kinevo_master::history::GenerationRecord) -> f64, RGBColor); 3] = [
+    type Series = (&'static str, fn(&GenerationRecord) -> f64, RGBColor);
+    let series: [Series; 3] = [
         ("best", |r| r.best_fitness, COLOURS[2]),
         ("mean", |r| r.mean_fitness, COLOURS[0]),
         ("worst", |r| r.worst_fitness, COLOURS[3]),
