@@ -10,6 +10,7 @@ use std::collections::{BinaryHeap, VecDeque};
 use std::time::{Duration, Instant};
 
 use crate::evolution::TrialOutcome;
+use crate::telemetry;
 
 /// Identifies a job within a run: generation in the high 32 bits, candidate in the low ones, so
 /// the same job keeps its id across lease expiries and master restarts.
@@ -39,7 +40,8 @@ impl std::fmt::Display for JobId {
 #[derive(Clone, Debug)]
 enum Slot {
     Waiting,
-    Leased { worker: String, lease: u64 },
+    /// `since`: when the job was first leased to this worker (renewals keep it).
+    Leased { worker: String, lease: u64, since: Instant },
     Done(Vec<TrialOutcome>),
 }
 
@@ -77,6 +79,8 @@ pub struct JobBoard {
     generation: u32,
     lease_duration: Duration,
     slots: Vec<Slot>,
+    /// Whether each job was ever leased: a second lease of the same job is a requeue.
+    leased_before: Vec<bool>,
     queue: VecDeque<u32>,
     /// Lease deadlines, earliest first; entries whose lease number no longer matches are stale.
     deadlines: BinaryHeap<Reverse<(Instant, u64, u32)>>,
@@ -92,6 +96,7 @@ impl JobBoard {
             generation,
             lease_duration,
             slots: vec![Slot::Waiting; jobs],
+            leased_before: vec![false; jobs],
             queue: (0..jobs as u32).collect(),
             deadlines: BinaryHeap::new(),
             next_lease: 0,
@@ -129,6 +134,7 @@ impl JobBoard {
 
     /// Puts every job whose lease ran out by `now` back in the queue.
     pub fn reclaim_expired(&mut self, now: Instant) {
+        let before = self.expired;
         while let Some(&Reverse((deadline, lease, candidate))) = self.deadlines.peek() {
             if deadline > now {
                 break;
@@ -140,6 +146,9 @@ impl JobBoard {
                 self.queue.push_back(candidate);
                 self.expired += 1;
             }
+        }
+        if self.expired > before {
+            telemetry::leases_expired(self.expired - before);
         }
     }
 
@@ -155,7 +164,9 @@ impl JobBoard {
                 self.slots[candidate as usize] = Slot::Leased {
                     worker: worker.to_owned(),
                     lease,
+                    since: now,
                 };
+                telemetry::job_leased(std::mem::replace(&mut self.leased_before[candidate as usize], true));
                 self.deadlines.push(Reverse((deadline, lease, candidate)));
                 return Leased::Job {
                     candidate,
@@ -174,6 +185,14 @@ impl JobBoard {
             .map(|Reverse((d, _, _))| d.saturating_duration_since(now))
             .unwrap_or(self.lease_duration);
         Leased::Wait(earliest.clamp(Duration::from_millis(10), Duration::from_millis(500)))
+    }
+
+    /// How long the job has been leased to its current holder, if it is leased.
+    pub fn lease_age(&self, candidate: u32, now: Instant) -> Option<Duration> {
+        match &self.slots[candidate as usize] {
+            Slot::Leased { since, .. } => Some(now.saturating_duration_since(*since)),
+            _ => None,
+        }
     }
 
     /// Records a job's results if it is still open.
@@ -199,12 +218,17 @@ impl JobBoard {
             }
             _ => {}
         }
+        let since = match slot {
+            Slot::Leased { since, .. } => *since,
+            _ => now,
+        };
         let lease = self.next_lease;
         self.next_lease += 1;
         let deadline = now + self.lease_duration;
         *slot = Slot::Leased {
             worker: worker.to_owned(),
             lease,
+            since,
         };
         self.deadlines.push(Reverse((deadline, lease, candidate)));
         Ok(self.lease_duration)

@@ -5,7 +5,7 @@
 //! Where things are: genotypes and the gene → weight map in [`genotype`]; [`mutation`];
 //! [`selection`]; the trial [`schedule`]; the fitness [`formula`]; the generation loop in
 //! [`evolution`]; leases in [`jobs`]; files in [`history`] and [`checkpoint`]; everything tied
-//! together in [`run`]; the network face in [`service`].
+//! together in [`run`]; the network face in [`service`]; Prometheus series in [`telemetry`].
 
 pub mod checkpoint;
 pub mod error;
@@ -20,6 +20,7 @@ pub mod run;
 pub mod schedule;
 pub mod selection;
 pub mod service;
+pub mod telemetry;
 
 pub use error::RunError;
 pub use launch::{RunningMaster, open_run};

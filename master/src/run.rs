@@ -23,6 +23,7 @@ use crate::evolution::{Candidate, Evolution, TrialOutcome, TrialSpec};
 use crate::formula::FitnessFormula;
 use crate::history::{GenerationRecord, GenerationTiming};
 use crate::jobs::{JobBoard, JobId, Leased, RenewRefused, Reported};
+use crate::telemetry;
 
 /// Operational settings of a run: they change nothing of its results.
 #[derive(Clone, Debug)]
@@ -489,15 +490,24 @@ impl Run {
         self.saw_worker(worker, now);
         let current = self.evolution.generation();
         if job.generation() < current {
+            telemetry::report("stale");
             return Ok((ReportOutcome::Stale, None));
         }
         if job.generation() > current || job.candidate() as usize >= self.board.len() || self.is_finished() {
+            telemetry::report("refused");
             return Err(RunError::UnknownJob(job));
         }
-        let outcomes = self.validate(job, trials)?;
+        let outcomes = self.validate(job, trials).inspect_err(|_| telemetry::report("refused"))?;
+        let trials = outcomes.len();
+        let held = self.board.lease_age(job.candidate(), now);
         match self.board.report(job.candidate(), outcomes) {
-            Reported::Duplicate => Ok((ReportOutcome::Duplicate, None)),
+            Reported::Duplicate => {
+                telemetry::report("duplicate");
+                Ok((ReportOutcome::Duplicate, None))
+            }
             Reported::Accepted => {
+                telemetry::report("accepted");
+                telemetry::evaluation(trials, held);
                 self.first_evaluation.get_or_insert(now);
                 self.evaluations.push_back(now);
                 while self.evaluations.front().is_some_and(|t| now.duration_since(*t) > RATE_WINDOW) {
@@ -576,6 +586,7 @@ impl Run {
                 record.generation
             );
             tracing::error!("{message}");
+            telemetry::commit_failed();
             self.commit_error = Some(message);
             return None;
         }

@@ -39,9 +39,22 @@ pub struct ServiceArgs {
     /// Seconds to keep serving after the last generation, so workers hear that the run is over.
     #[arg(long, default_value_t = 5)]
     pub linger_secs: u64,
+    /// Serve Prometheus metrics over HTTP on this address (e.g. 0.0.0.0:9090; scrape /metrics).
+    #[arg(long, value_name = "ADDR")]
+    pub metrics: Option<SocketAddr>,
 }
 
 impl ServiceArgs {
+    /// Starts the metrics endpoint, when one was asked for.
+    fn serve_metrics(&self, handle: &kinevo_master::MasterHandle) -> anyhow::Result<()> {
+        if let Some(addr) = self.metrics {
+            kinevo_master::telemetry::serve_metrics(addr, handle.clone())
+                .map_err(|e| anyhow::anyhow!("{e}; pick a free port with --metrics"))?;
+            tracing::info!("metrics on http://{addr}/metrics");
+        }
+        Ok(())
+    }
+
     fn options(&self) -> anyhow::Result<RunOptions> {
         anyhow::ensure!(self.lease_secs > 0, "--lease-secs must be at least 1");
         Ok(RunOptions {
@@ -94,7 +107,7 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
             report.checkpoint.display()
         );
     }
-    serve_until_done(run, args.listen, Duration::from_secs(args.service.linger_secs)).await
+    serve_until_done(run, args.listen, &args.service).await
 }
 
 pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
@@ -121,6 +134,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let master = RunningMaster::start(run, "127.0.0.1:0".parse().expect("a valid address"))
         .await
         .context("cannot open a loopback port for the local master")?;
+    args.service.serve_metrics(&master.handle)?;
     tracing::info!("{name}: {generations} generations, {workers} workers, run directory {}", dir.display());
 
     let (stop_tx, _) = tokio::sync::broadcast::channel::<()>(1);
@@ -224,13 +238,15 @@ fn default_run_dir(name: &str) -> PathBuf {
     Path::new("runs").join(format!("{name}-{secs}"))
 }
 
-async fn serve_until_done(run: kinevo_master::Run, listen: SocketAddr, linger: Duration) -> anyhow::Result<ExitCode> {
+async fn serve_until_done(run: kinevo_master::Run, listen: SocketAddr, service: &ServiceArgs) -> anyhow::Result<ExitCode> {
+    let linger = Duration::from_secs(service.linger_secs);
     let dir = run.run_dir().to_owned();
     let name = run.experiment().name.clone();
     let hash = run.definition().hash.clone();
     let master = RunningMaster::start(run, listen)
         .await
         .with_context(|| format!("cannot serve on {listen}"))?;
+    service.serve_metrics(&master.handle)?;
     tracing::info!(
         "master of {name} serving on {} (experiment {}), run directory {}",
         master.addr,

@@ -1,0 +1,119 @@
+//! Prometheus metrics of a master: the one list of series it exports, and the calls that feed
+//! them. Events (leases, reports, expiries) are counted where they happen, through the `metrics`
+//! facade, which costs nothing while no exporter is installed; the run's gauges (generation,
+//! fitness, connected workers) are sampled from [`Run::status`](crate::Run::status) once a second.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use metrics::{counter, describe_counter, describe_gauge, describe_histogram, gauge, histogram};
+use metrics_exporter_prometheus::{Matcher, PrometheusBuilder};
+
+use crate::service::MasterHandle;
+
+pub const EVALUATIONS: &str = "kinevo_evaluations_total";
+pub const TRIALS: &str = "kinevo_trials_total";
+pub const JOBS_LEASED: &str = "kinevo_jobs_leased_total";
+pub const JOBS_EXPIRED: &str = "kinevo_jobs_expired_total";
+pub const JOBS_REQUEUED: &str = "kinevo_jobs_requeued_total";
+pub const REPORTS: &str = "kinevo_reports_total";
+pub const COMMIT_FAILURES: &str = "kinevo_commit_failures_total";
+pub const GENERATION: &str = "kinevo_generation";
+pub const GENERATIONS: &str = "kinevo_generations";
+pub const TRIALS_PER_INDIVIDUAL: &str = "kinevo_trials_per_individual";
+pub const CONNECTED_WORKERS: &str = "kinevo_connected_workers";
+pub const BEST_FITNESS: &str = "kinevo_best_fitness";
+pub const MEAN_FITNESS: &str = "kinevo_mean_fitness";
+pub const EVALUATIONS_PER_SECOND: &str = "kinevo_evaluations_per_second";
+pub const EVALUATION_SECONDS: &str = "kinevo_evaluation_seconds";
+
+/// Evaluation latency buckets, in seconds: a trial takes tens of milliseconds, a job of 64
+/// trials on a busy worker tens of seconds.
+const EVALUATION_BUCKETS: [f64; 12] = [0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 25.0, 60.0, 120.0, 300.0];
+
+/// How often the gauges are refreshed from the run.
+const SAMPLE_PERIOD: Duration = Duration::from_secs(1);
+
+/// Serves `/metrics` on `addr` and keeps the gauges of `handle`'s run fresh until the run is
+/// finished or the server closes. Must be called inside the tokio runtime; fails when `addr`
+/// cannot be bound or an exporter is already installed in this process.
+pub fn serve_metrics(addr: SocketAddr, handle: MasterHandle) -> Result<(), String> {
+    PrometheusBuilder::new()
+        .with_http_listener(addr)
+        .set_buckets_for_metric(Matcher::Full(EVALUATION_SECONDS.into()), &EVALUATION_BUCKETS)
+        .and_then(PrometheusBuilder::install)
+        .map_err(|e| format!("cannot serve metrics on {addr}: {e}"))?;
+    describe();
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(SAMPLE_PERIOD);
+        loop {
+            tokio::select! {
+                _ = tick.tick() => sample(&handle),
+                () = handle.done_streaming() => {
+                    // One last sample, so a final scrape shows the finished run.
+                    sample(&handle);
+                    break;
+                }
+            }
+        }
+    });
+    Ok(())
+}
+
+fn describe() {
+    describe_counter!(EVALUATIONS, "Individuals evaluated (accepted reports)");
+    describe_counter!(TRIALS, "Trials simulated in accepted reports");
+    describe_counter!(JOBS_LEASED, "Jobs handed to workers");
+    describe_counter!(JOBS_EXPIRED, "Leases that ran out before their job was reported");
+    describe_counter!(JOBS_REQUEUED, "Leases of a job that had been leased before");
+    describe_counter!(REPORTS, "Reports received, by outcome (accepted, duplicate, stale, refused)");
+    describe_counter!(COMMIT_FAILURES, "Generations the run directory refused to store");
+    describe_gauge!(GENERATION, "Generation being evaluated (0-based)");
+    describe_gauge!(GENERATIONS, "Generations the run will do");
+    describe_gauge!(TRIALS_PER_INDIVIDUAL, "Trials per individual at the current threshold");
+    describe_gauge!(CONNECTED_WORKERS, "Workers heard from within one lease period");
+    describe_gauge!(BEST_FITNESS, "Best fitness of the last finished generation");
+    describe_gauge!(MEAN_FITNESS, "Mean fitness of the last finished generation");
+    describe_gauge!(EVALUATIONS_PER_SECOND, "Evaluations per second over the last minute");
+    describe_histogram!(EVALUATION_SECONDS, "Seconds from a job's lease to its accepted report");
+}
+
+fn sample(handle: &MasterHandle) {
+    let status = handle.lock().status(std::time::Instant::now());
+    gauge!(GENERATION).set(f64::from(status.generation));
+    gauge!(GENERATIONS).set(f64::from(status.generations));
+    gauge!(TRIALS_PER_INDIVIDUAL).set(f64::from(status.trials_per_individual));
+    gauge!(CONNECTED_WORKERS).set(status.connected_workers as f64);
+    gauge!(EVALUATIONS_PER_SECOND).set(status.evaluations_per_second);
+    if let Some((best, mean, _)) = status.last {
+        gauge!(BEST_FITNESS).set(best);
+        gauge!(MEAN_FITNESS).set(mean);
+    }
+}
+
+pub(crate) fn job_leased(requeued: bool) {
+    counter!(JOBS_LEASED).increment(1);
+    if requeued {
+        counter!(JOBS_REQUEUED).increment(1);
+    }
+}
+
+pub(crate) fn leases_expired(n: u64) {
+    counter!(JOBS_EXPIRED).increment(n);
+}
+
+pub(crate) fn report(outcome: &'static str) {
+    counter!(REPORTS, "outcome" => outcome).increment(1);
+}
+
+pub(crate) fn evaluation(trials: usize, since_lease: Option<Duration>) {
+    counter!(EVALUATIONS).increment(1);
+    counter!(TRIALS).increment(trials as u64);
+    if let Some(d) = since_lease {
+        histogram!(EVALUATION_SECONDS).record(d.as_secs_f64());
+    }
+}
+
+pub(crate) fn commit_failed() {
+    counter!(COMMIT_FAILURES).increment(1);
+}
