@@ -173,6 +173,8 @@ fn kinevo_run_leaves_checkpoints_history_and_the_resolved_experiment() {
     assert!(stdout.contains(&run_dir.display().to_string()), "says where the run is: {stdout}");
     assert_eq!(generations_done(&run_dir), 2);
     assert!(run_dir.join("checkpoints/checkpoint-000002.kvck").exists());
+    assert!(stdout.contains("best individual: generation 1, candidate"), "{stdout}");
+    assert!(std::fs::read_to_string(run_dir.join("fitness.svg")).unwrap().starts_with("<svg"), "the fitness plot");
     let resolved = std::fs::read_to_string(run_dir.join("experiment.toml")).unwrap();
     assert!(resolved.contains("generations = 2") && resolved.contains("solver_iterations"), "{resolved}");
 }
@@ -289,12 +291,21 @@ fn replay_of_the_best_individual_reproduces_its_recorded_components_bit_for_bit(
     let trials = stdout.lines().filter(|l| l.starts_with("trial ")).count();
     assert!(trials >= 2, "{stdout}");
     assert_eq!(stdout.matches("bit for bit").count(), trials, "{stdout}");
-    let csv = std::fs::read_to_string(run_dir.join("replay").join(
-        std::fs::read_dir(run_dir.join("replay")).unwrap().next().unwrap().unwrap().file_name(),
-    ))
-    .unwrap();
+    let replay = run_dir.join("replay");
+    let best = stdout.split("candidate ").nth(1).unwrap().split(' ').next().unwrap();
+    let csv = std::fs::read_to_string(replay.join(format!("g2-c{best}-t0.csv"))).unwrap();
     assert_eq!(csv.lines().count(), 1 + 60, "a header and one row per step");
     assert!(csv.starts_with("step,palm_x"));
+    // The 3-D plot: the palm's and the ball's paths, one point per step.
+    let svg = std::fs::read_to_string(replay.join(format!("g2-c{best}-t0-palm.svg"))).unwrap();
+    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "an SVG document");
+    let paths = svg
+        .split("<polyline")
+        .skip(1)
+        .filter_map(|p| p.split("points=\"").nth(1)?.split('"').next())
+        .filter(|points| points.split_whitespace().count() == 60)
+        .count();
+    assert_eq!(paths, 2, "palm and ball paths of 60 steps");
 }
 
 #[test]
@@ -314,8 +325,34 @@ fn the_plot_of_a_finished_run_has_one_point_per_generation_in_every_series() {
         .filter(|&n| n == 6)
         .collect();
     assert!(series.len() >= 11, "{} series with one point per generation", series.len());
-    let bad = kinevo().args(["plot", "--out", "x.png", "--run-dir"]).arg(&run_dir).output().unwrap();
-    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("SVG"));
+
+    let png = run_dir.join("fitness.png");
+    let out = kinevo().args(["plot", "--out"]).arg(&png).arg("--run-dir").arg(&run_dir).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut pixels = vec![0; reader.output_buffer_size()];
+    let frame = reader.next_frame(&mut pixels).unwrap();
+    assert_eq!((frame.width, frame.height), (900, 800));
+    assert_eq!(frame.color_type, png::ColorType::Rgb);
+    // The best, mean and worst lines (green, blue, red) each run across the fitness panel.
+    // Lines are anti-aliased: a line pixel is the colour blended over the white background.
+    fn blend_of(p: &[u8], rgb: [u8; 3]) -> bool {
+        let alpha: Vec<f64> = (0..3).map(|c| (255.0 - f64::from(p[c])) / (255.0 - f64::from(rgb[c]))).collect();
+        alpha.iter().all(|&a| a > 0.3 && (a - alpha[0]).abs() < 0.15)
+    }
+    for (name, rgb) in [("best", [44, 160, 44]), ("mean", [31, 119, 180]), ("worst", [214, 39, 40])] {
+        let columns: std::collections::BTreeSet<usize> = pixels[..frame.buffer_size()]
+            .chunks(3)
+            .enumerate()
+            .filter(|(i, p)| i / 900 < 420 && blend_of(p, rgb))
+            .map(|(i, _)| i % 900)
+            .collect();
+        assert!(columns.len() > 600, "the {name} line spans {} columns of the PNG", columns.len());
+    }
+
+    let bad = kinevo().args(["plot", "--out", "x.jpg", "--run-dir"]).arg(&run_dir).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("SVG or PNG"));
 }
 
 /// `GET /metrics` over a plain socket: the exporter speaks HTTP/1.1 and closes on request.

@@ -167,16 +167,37 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     progress.abort();
     let _ = progress.await;
-    let best = master.handle.lock().history().iter().map(|r| r.best_fitness).fold(f64::NEG_INFINITY, f64::max);
-    let done = master.handle.lock().history().len();
+    let history = master.handle.lock().history().to_vec();
+    let done = history.len();
     master.stop().await.context("gRPC server failed")?;
     if let Some(signal) = interrupted {
         say!("{signal}: stopped after {done} generations; continue with:");
         say!("  kinevo run --resume --run-dir {}", dir.display());
         return Ok(ExitCode::SUCCESS);
     }
-    if done > 0 {
-        say!("{name}: {done} generations, best fitness {best:.4}");
+    if let Some(last) = history.last() {
+        say!("{name}: {done} generations, best fitness {:.4} (mean {:.4})", last.best_fitness, last.mean_fitness);
+        if let Some((candidate, best)) =
+            last.individuals.iter().enumerate().max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))
+        {
+            let means: Vec<String> = last
+                .component_names
+                .iter()
+                .enumerate()
+                .map(|(k, c)| {
+                    let mean = best.trials.iter().map(|t| t.components[k]).sum::<f64>() / best.trials.len().max(1) as f64;
+                    format!("{c} {mean:.3}")
+                })
+                .collect();
+            say!("best individual: generation {}, candidate {candidate} (id {})", last.generation, best.id);
+            say!("  mean components: {}", means.join(", "));
+            say!("  replay it with:  kinevo replay --run-dir {} --individual best", dir.display());
+        }
+        let plot = dir.join("fitness.svg");
+        match super::plot::draw_history(&history, &plot) {
+            Ok(()) => say!("fitness plot: {}", plot.display()),
+            Err(e) => tracing::warn!("{e:#}"),
+        }
     }
     say!("run directory: {}", dir.display());
     say!("  history.jsonl   one JSON line per generation (every component of every trial)");

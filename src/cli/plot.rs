@@ -2,10 +2,11 @@
 //! mean and worst fitness per generation with a vertical line where the trial count rose, and
 //! the mean of each fitness component per generation below.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use kinevo_master::history::{GenerationRecord, read_history_file};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::output::say;
@@ -15,7 +16,7 @@ pub struct PlotArgs {
     /// The run directory.
     #[arg(long)]
     pub run_dir: PathBuf,
-    /// Output file (SVG; default RUN_DIR/fitness.svg).
+    /// Output file, SVG or PNG by its extension (default RUN_DIR/fitness.svg).
     #[arg(long, short = 'o')]
     pub out: Option<PathBuf>,
 }
@@ -35,20 +36,57 @@ pub fn run(args: PlotArgs) -> anyhow::Result<ExitCode> {
     let history = read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
     anyhow::ensure!(!history.is_empty(), "{} has no finished generation yet", args.run_dir.display());
     let out = args.out.unwrap_or_else(|| args.run_dir.join("fitness.svg"));
-    anyhow::ensure!(
-        out.extension().is_some_and(|e| e.eq_ignore_ascii_case("svg")),
-        "{}: kinevo plot writes SVG; name the file *.svg",
-        out.display()
-    );
-    draw(&history, &out).map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", out.display()))?;
+    draw_history(&history, &out)?;
     say!("{}: {} generations", out.display(), history.len());
     Ok(ExitCode::SUCCESS)
 }
 
-fn draw(history: &[GenerationRecord], out: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+/// The fitness figure of `history`, as SVG or PNG by `out`'s extension.
+pub fn draw_history(history: &[GenerationRecord], out: &Path) -> anyhow::Result<()> {
+    let drawn = match ImageFormat::of(out)? {
+        ImageFormat::Svg => draw(SVGBackend::new(out, SIZE).into_drawing_area(), history),
+        ImageFormat::Png => draw(BitMapBackend::new(out, SIZE).into_drawing_area(), history),
+    };
+    drawn.map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", out.display()))
+}
+
+const SIZE: (u32, u32) = (900, 800);
+
+/// The image formats kinevo draws, chosen by the output file's extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImageFormat {
+    Svg,
+    Png,
+}
+
+impl ImageFormat {
+    pub fn of(path: &Path) -> anyhow::Result<ImageFormat> {
+        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+            Some("svg") => Ok(ImageFormat::Svg),
+            Some("png") => Ok(ImageFormat::Png),
+            _ => anyhow::bail!("{}: kinevo draws SVG or PNG; name the file *.svg or *.png", path.display()),
+        }
+    }
+}
+
+/// Text is laid out with a font built into the binary (an ASCII subset of DejaVu Sans), so
+/// plots look the same everywhere and a fresh machine needs no system font library.
+pub fn register_fonts() {
+    static FONT: std::sync::Once = std::sync::Once::new();
+    FONT.call_once(|| {
+        let bytes = include_bytes!("../../assets/fonts/DejaVuSans-subset.ttf");
+        // The font is part of the binary and parsed in a test: it cannot be invalid.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
+    });
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, history: &[GenerationRecord]) -> Result<(), Box<dyn std::error::Error>>
+where
+    DB::ErrorType: 'static,
+{
+    register_fonts();
     let n = history.len() as u32;
     let x_max = n.max(2) - 1;
-    let root = SVGBackend::new(out, (900, 800)).into_drawing_area();
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(420);
 
@@ -101,4 +139,91 @@ fn draw(history: &[GenerationRecord], out: &std::path::Path) -> Result<(), Box<d
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
     root.present()?;
     Ok(())
+}
+
+/// A trial's paths in the robot's root frame (metres): the palm, and the ball.
+#[derive(Debug, Default)]
+pub struct TrialPaths {
+    pub palm: Vec<[f64; 3]>,
+    pub ball: Vec<[f64; 3]>,
+}
+
+/// The 3-D plot of a trial (the thesis' Figs. 4.5 and 4.7): the palm's path from its start
+/// (circle) to its end (cross), and the ball's. The root frame's z is up, so it is drawn as
+/// the vertical axis.
+pub fn draw_paths(paths: &TrialPaths, title: &str, out: &Path) -> anyhow::Result<()> {
+    let drawn = match ImageFormat::of(out)? {
+        ImageFormat::Svg => draw_paths_on(SVGBackend::new(out, (800, 700)).into_drawing_area(), paths, title),
+        ImageFormat::Png => draw_paths_on(BitMapBackend::new(out, (800, 700)).into_drawing_area(), paths, title),
+    };
+    drawn.map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", out.display()))
+}
+
+fn draw_paths_on<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    paths: &TrialPaths,
+    title: &str,
+) -> Result<(), Box<dyn std::error::Error>>
+where
+    DB::ErrorType: 'static,
+{
+    register_fonts();
+    root.fill(&WHITE)?;
+    let all = || paths.palm.iter().chain(&paths.ball);
+    let range = |axis: usize| {
+        let lo = all().map(|p| p[axis]).fold(f64::INFINITY, f64::min);
+        let hi = all().map(|p| p[axis]).fold(f64::NEG_INFINITY, f64::max);
+        let pad = ((hi - lo) * 0.1).max(0.01);
+        (lo - pad)..(hi + pad)
+    };
+    // Plot axes (x, y, z) = root frame (x, z, y): plotters' second axis is the vertical one.
+    let point = |p: &[f64; 3]| (p[0], p[2], p[1]);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(20)
+        .build_cartesian_3d(range(0), range(2), range(1))?;
+    chart.with_projection(|mut p| {
+        p.yaw = 0.6;
+        p.pitch = 0.35;
+        p.scale = 0.85;
+        p.into_matrix()
+    });
+    chart.configure_axes().x_labels(5).y_labels(5).z_labels(5).draw()?;
+    let (palm_colour, ball_colour) = (COLOURS[0], COLOURS[3]);
+    chart
+        .draw_series(LineSeries::new(paths.palm.iter().map(point), palm_colour.stroke_width(2)))?
+        .label("palm (x, y, z up)")
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], palm_colour));
+    chart
+        .draw_series(LineSeries::new(paths.ball.iter().map(point), ball_colour))?
+        .label("ball")
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], ball_colour));
+    if let (Some(start), Some(end)) = (paths.palm.first(), paths.palm.last()) {
+        chart.draw_series([Circle::new(point(start), 5, palm_colour.filled())])?;
+        chart.draw_series([Cross::new(point(end), 6, palm_colour.stroke_width(2))])?;
+    }
+    if let Some(ball) = paths.ball.first() {
+        chart.draw_series([Circle::new(point(ball), 8, ball_colour.filled())])?;
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    root.present()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_built_in_font_parses() {
+        let bytes = include_bytes!("../../assets/fonts/DejaVuSans-subset.ttf");
+        assert!(plotters::style::register_font("kinevo-test", FontStyle::Normal, bytes).is_ok());
+    }
+
+    #[test]
+    fn the_format_follows_the_extension() {
+        assert_eq!(ImageFormat::of(Path::new("a/fitness.SVG")).unwrap(), ImageFormat::Svg);
+        assert_eq!(ImageFormat::of(Path::new("fitness.png")).unwrap(), ImageFormat::Png);
+        assert!(ImageFormat::of(Path::new("fitness.pdf")).is_err());
+    }
 }

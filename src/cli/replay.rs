@@ -12,6 +12,7 @@ use kinevo_sim::network::Network;
 use kinevo_sim::trial::run_trial_observed;
 use kinevo_sim::{Component, NetworkShape};
 
+use crate::cli::plot::{TrialPaths, draw_paths};
 use crate::output::say;
 
 #[derive(Debug, clap::Args)]
@@ -28,9 +29,12 @@ pub struct ReplayArgs {
     /// Trial index (default: every trial of the generation).
     #[arg(long, short = 't')]
     pub trial: Option<u32>,
-    /// Folder for the per-step CSV files (default: RUN_DIR/replay).
+    /// Folder for the per-step CSV files and palm-path plots (default: RUN_DIR/replay).
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
+    /// Format of the 3-D palm-path plot: svg or png.
+    #[arg(long, default_value = "svg", value_parser = ["svg", "png"])]
+    pub plot_format: String,
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
@@ -81,9 +85,12 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     for k in trials {
         let mut net = network.clone();
         let mut csv = String::from(CSV_HEADER);
+        let mut paths = TrialPaths::default();
         let outcome = run_trial_observed(&experiment, &mut net, record.placement_seeds[k as usize], |v| {
             let s = v.scene;
             let (p, b) = (s.palm_position(), s.ball_position());
+            paths.palm.push([p.x, p.y, p.z].map(f64::from));
+            paths.ball.push([b.x, b.y, b.z].map(f64::from));
             let _ = write!(csv, "{},{},{},{},{},{},{}", v.step, p.x, p.y, p.z, b.x, b.y, b.z);
             for tip in s.fingertip_positions() {
                 let _ = write!(csv, ",{},{},{}", tip.x, tip.y, tip.z);
@@ -99,12 +106,16 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         });
         let path = out_dir.join(format!("g{generation}-c{candidate}-t{k}.csv"));
         std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
+        let plot = out_dir.join(format!("g{generation}-c{candidate}-t{k}-palm.{}", args.plot_format));
+        let title = format!("generation {generation}, candidate {candidate}, trial {k}: palm path");
+        draw_paths(&paths, &title, &plot)?;
         let recorded = &individual.trials[k as usize].components;
         let same = outcome.components.as_slice().iter().zip(recorded).all(|(a, b)| a.to_bits() == b.to_bits());
         all_match &= same;
         let values: Vec<String> = Component::ALL.iter().map(|c| format!("{c} {:.4}", outcome.components.get(*c))).collect();
         say!("trial {k}: {} — {}", values.join(", "), if same { "equal to the recorded components bit for bit" } else { "DIFFERENT from the recorded components" });
         say!("  trajectory: {}", path.display());
+        say!("  palm path:  {}", plot.display());
     }
     Ok(if all_match { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
