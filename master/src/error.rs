@@ -72,6 +72,16 @@ pub enum RunError {
         component: &'static str,
         value: f64,
     },
+    #[error("job {job}, trial {trial}: component {component} is {value}, outside its range [0, {max}]")]
+    OutOfRange {
+        job: JobId,
+        trial: u32,
+        component: &'static str,
+        value: f64,
+        max: String,
+    },
+    #[error("job {job} was never leased by this master: lease a job before reporting it")]
+    NeverLeased { job: JobId },
     #[error("generation {generation} has not finished (finished: {finished})")]
     UnknownGeneration { generation: u32, finished: u32 },
     #[error("generation {generation} has candidates 0..{count}, not {candidate}")]

@@ -71,6 +71,8 @@ pub enum RenewRefused {
     HeldByOther(String),
     /// The job is already reported.
     Done,
+    /// Nobody was ever given this job.
+    NeverLeased,
 }
 
 /// One generation's jobs.
@@ -195,6 +197,11 @@ impl JobBoard {
         }
     }
 
+    /// Whether the job was ever handed to a worker: only then can a report be for its genes.
+    pub fn was_leased(&self, candidate: u32) -> bool {
+        self.leased_before[candidate as usize]
+    }
+
     /// Records a job's results if it is still open.
     pub fn report(&mut self, candidate: u32, outcomes: Vec<TrialOutcome>) -> Reported {
         let slot = &mut self.slots[candidate as usize];
@@ -213,6 +220,7 @@ impl JobBoard {
         let slot = &mut self.slots[candidate as usize];
         match slot {
             Slot::Done(_) => return Err(RenewRefused::Done),
+            _ if !self.leased_before[candidate as usize] => return Err(RenewRefused::NeverLeased),
             Slot::Leased { worker: holder, .. } if holder != worker => {
                 return Err(RenewRefused::HeldByOther(holder.clone()));
             }

@@ -3,6 +3,7 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use kinevo_sim::Experiment;
 use tokio::net::TcpListener;
@@ -11,7 +12,7 @@ use tokio::task::JoinHandle;
 
 use crate::error::RunError;
 use crate::run::{ResumeReport, Run, RunOptions, check_experiment, load_teaching, stored_experiment, stored_teaching};
-use crate::service::{MasterHandle, serve};
+use crate::service::{MasterHandle, ServiceConfig, serve};
 
 /// Opens the run in `run_dir`: a new one from `experiment_file`, or with `resume` the newest
 /// valid checkpoint (of `experiment_file`, or of the copy in the run directory when none is
@@ -65,19 +66,26 @@ pub struct RunningMaster {
     pub addr: SocketAddr,
     shutdown: Option<oneshot::Sender<()>>,
     server: JoinHandle<Result<(), tonic::transport::Error>>,
+    grace: Duration,
 }
 
 impl RunningMaster {
     /// Binds `listen` (port 0 picks a free one) and serves `run` there. The bound address is
     /// also written to `master.addr` in the run directory, for scripts and batch jobs.
     pub async fn start(run: Run, listen: SocketAddr) -> std::io::Result<RunningMaster> {
+        Self::start_with(run, listen, ServiceConfig::default()).await
+    }
+
+    /// [`RunningMaster::start`] with the service configured.
+    pub async fn start_with(run: Run, listen: SocketAddr, config: ServiceConfig) -> std::io::Result<RunningMaster> {
         let addr_file: PathBuf = run.run_dir().join("master.addr");
         let listener = TcpListener::bind(listen).await?;
         let addr = listener.local_addr()?;
         std::fs::write(&addr_file, format!("{addr}\n"))?;
         let handle = MasterHandle::new(run);
         let (tx, rx) = oneshot::channel::<()>();
-        let server = tokio::spawn(serve(listener, handle.clone(), async {
+        let grace = config.shutdown_grace;
+        let server = tokio::spawn(serve(listener, handle.clone(), config, async {
             let _ = rx.await;
         }));
         Ok(RunningMaster {
@@ -85,6 +93,7 @@ impl RunningMaster {
             addr,
             shutdown: Some(tx),
             server,
+            grace,
         })
     }
 
@@ -93,16 +102,25 @@ impl RunningMaster {
         format!("http://{}", self.addr)
     }
 
-    /// Stops serving (open calls finish first) and waits for the server to end. Everything a
-    /// resume needs is already on disk: checkpoints are written as each generation finishes.
+    /// Stops serving and waits for the server to end: open calls get the shutdown grace to
+    /// finish, then their connections are dropped. Everything a resume needs is on disk:
+    /// checkpoints are written as each generation finishes.
     pub async fn stop(mut self) -> Result<(), tonic::transport::Error> {
         self.handle.close();
         if let Some(tx) = self.shutdown.take() {
             let _ = tx.send(());
         }
-        match self.server.await {
-            Ok(result) => result,
-            Err(join) => panic!("the gRPC server task panicked: {join}"),
+        match tokio::time::timeout(self.grace, &mut self.server).await {
+            Ok(Ok(result)) => result,
+            Ok(Err(join)) => panic!("the gRPC server task panicked: {join}"),
+            Err(_) => {
+                tracing::warn!(
+                    "connections still open {} s after shutdown began: dropping them",
+                    self.grace.as_secs_f64()
+                );
+                self.server.abort();
+                Ok(())
+            }
         }
     }
 }

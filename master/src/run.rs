@@ -107,6 +107,8 @@ pub struct RunStatus {
     pub connected_workers: usize,
     pub finished: bool,
     pub jobs: (usize, usize, usize),
+    /// Why the last finished generation could not be stored, until it is.
+    pub storage_error: Option<String>,
 }
 
 /// One candidate of a finished generation, for `GetIndividual`.
@@ -497,6 +499,10 @@ impl Run {
             telemetry::report("refused");
             return Err(RunError::UnknownJob(job));
         }
+        if !self.board.was_leased(job.candidate()) {
+            telemetry::report("refused");
+            return Err(RunError::NeverLeased { job });
+        }
         let outcomes = self.validate(job, trials).inspect_err(|_| telemetry::report("refused"))?;
         let trials = outcomes.len();
         let held = self.board.lease_age(job.candidate(), now);
@@ -546,6 +552,15 @@ impl Run {
                         value: components.get(c),
                     });
                 }
+                if let Some(c) = Component::ALL.into_iter().find(|&c| !c.admits(components.get(c))) {
+                    return Err(RunError::OutOfRange {
+                        job,
+                        trial: t.index,
+                        component: c.name(),
+                        value: components.get(c),
+                        max: c.max().map_or("unbounded".into(), |m| m.to_string()),
+                    });
+                }
                 Ok(TrialOutcome {
                     components,
                     failure: t.failure,
@@ -562,6 +577,7 @@ impl Run {
         }
         self.board.renew(job.candidate(), worker, now).map_err(|refused| match refused {
             RenewRefused::Done => RunError::AlreadyReported { job },
+            RenewRefused::NeverLeased => RunError::NeverLeased { job },
             RenewRefused::HeldByOther(holder) => RunError::LeaseLost { job, holder },
         })
     }
@@ -638,6 +654,7 @@ impl Run {
             connected_workers: connected,
             finished: self.is_finished(),
             jobs: self.board.counts(),
+            storage_error: self.commit_error.clone(),
         }
     }
 

@@ -66,6 +66,22 @@ impl Component {
         Self::ALL.into_iter().find(|c| c.name() == name)
     }
 
+    /// The values a trial can give this component: at least 0 and, except for the force (in
+    /// units of 100 N, unbounded), at most 1. The master refuses a report outside them.
+    pub const fn max(self) -> Option<f64> {
+        match self {
+            Component::Force => None,
+            _ => Some(1.0),
+        }
+    }
+
+    /// Whether `value` is one a trial can give (finite and within [`Component::max`]).
+    pub fn admits(self, value: f64) -> bool {
+        // Means of values in [0, 1] can round a hair past 1.
+        const SLACK: f64 = 1e-9;
+        value.is_finite() && value >= 0.0 && self.max().is_none_or(|max| value <= max + SLACK)
+    }
+
     /// All names, in order.
     pub fn names() -> Vec<&'static str> {
         Self::ALL.iter().map(|c| c.name()).collect()

@@ -78,6 +78,7 @@ fn print_status(s: &pb::GetStatusResponse, json: bool) {
             "evaluations_per_second": s.evaluations_per_second,
             "connected_workers": s.connected_workers,
             "jobs": { "done": s.jobs_done, "leased": s.jobs_leased, "waiting": s.jobs_waiting },
+            "storage_error": (!s.storage_error.is_empty()).then_some(&s.storage_error),
         });
         say!("{line}");
         return;
@@ -90,4 +91,7 @@ fn print_status(s: &pb::GetStatusResponse, json: bool) {
     say!("fitness        best {}  mean {}  worst {}", f(s.best_fitness), f(s.mean_fitness), f(s.worst_fitness));
     say!("throughput     {:.1} evaluations/s, {} workers", s.evaluations_per_second, s.connected_workers);
     say!("jobs           {} done, {} leased, {} waiting", s.jobs_done, s.jobs_leased, s.jobs_waiting);
+    if !s.storage_error.is_empty() {
+        say!("STORAGE        {}", s.storage_error);
+    }
 }

@@ -42,6 +42,7 @@ pub(super) fn status(s: RunStatus) -> pb::GetStatusResponse {
         jobs_done: s.jobs.0 as u32,
         jobs_leased: s.jobs.1 as u32,
         jobs_waiting: s.jobs.2 as u32,
+        storage_error: s.storage_error.unwrap_or_default(),
     }
 }
 

@@ -9,7 +9,7 @@ mod work_queue;
 
 use std::future::Future;
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use kinevo_proto::v1::{monitor_server::MonitorServer, work_queue_server::WorkQueueServer};
 use tokio::net::TcpListener;
@@ -24,6 +24,32 @@ pub use work_queue::WorkQueueService;
 /// Largest request accepted: a report of 64 trials is a few kilobytes, so anything near this
 /// is abuse, refused before it is decoded.
 pub const MAX_REQUEST_BYTES: usize = 1 << 20;
+
+/// How the service treats its clients; none of it changes a run's results.
+#[derive(Clone, Debug)]
+pub struct ServiceConfig {
+    /// A `WatchGenerations` client that takes no message for this long is cut off, so a stalled
+    /// reader holds no task and no buffer for ever.
+    pub stalled_stream: Duration,
+    /// HTTP/2 pings on idle connections; a peer that does not answer within
+    /// `keepalive_timeout` is disconnected (a crashed node leaves no half-open connection).
+    pub keepalive_interval: Duration,
+    pub keepalive_timeout: Duration,
+    /// On shutdown, open calls get this long to finish; then their connections are dropped (a
+    /// client that stopped reading would otherwise hold the master up for ever).
+    pub shutdown_grace: Duration,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        ServiceConfig {
+            stalled_stream: Duration::from_secs(60),
+            keepalive_interval: Duration::from_secs(30),
+            keepalive_timeout: Duration::from_secs(20),
+            shutdown_grace: Duration::from_secs(5),
+        }
+    }
+}
 
 /// A cheap, clonable handle to the run, shared by every handler.
 #[derive(Clone, Debug)]
@@ -107,6 +133,7 @@ impl MasterHandle {
 pub async fn serve(
     listener: TcpListener,
     handle: MasterHandle,
+    config: ServiceConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), tonic::transport::Error> {
     let (health_reporter, health) = tonic_health::server::health_reporter();
@@ -121,8 +148,11 @@ pub async fn serve(
     let reflection_v1alpha = reflection().build_v1alpha().expect("kinevo's own descriptors are valid");
     let work_queue = WorkQueueServer::new(WorkQueueService::new(handle.clone()))
         .max_decoding_message_size(MAX_REQUEST_BYTES);
-    let monitor = MonitorServer::new(MonitorService::new(handle)).max_decoding_message_size(MAX_REQUEST_BYTES);
+    let monitor = MonitorServer::new(MonitorService::new(handle, config.stalled_stream))
+        .max_decoding_message_size(MAX_REQUEST_BYTES);
     tonic::transport::Server::builder()
+        .http2_keepalive_interval(Some(config.keepalive_interval))
+        .http2_keepalive_timeout(Some(config.keepalive_timeout))
         .add_service(health)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)

@@ -1,6 +1,7 @@
 //! `kinevo.v1.Monitor`: what users call.
 
 use std::pin::Pin;
+use std::time::Duration;
 
 use kinevo_proto::v1::{self as pb, monitor_server::Monitor};
 use tokio::sync::{broadcast, mpsc};
@@ -14,11 +15,13 @@ use crate::error::RunError;
 #[derive(Debug, Clone)]
 pub struct MonitorService {
     handle: MasterHandle,
+    stalled_stream: Duration,
 }
 
 impl MonitorService {
-    pub fn new(handle: MasterHandle) -> Self {
-        MonitorService { handle }
+    /// A watcher that takes no message for `stalled_stream` is cut off.
+    pub fn new(handle: MasterHandle, stalled_stream: Duration) -> Self {
+        MonitorService { handle, stalled_stream }
     }
 }
 
@@ -58,26 +61,46 @@ impl Monitor for MonitorService {
         };
         let (tx, rx) = mpsc::channel(16);
         let handle = self.handle.clone();
+        let stall = self.stalled_stream;
+        // Sends one message, or gives up on a client that went away or stopped reading.
+        let send = move |tx: mpsc::Sender<Result<pb::GenerationRecord, Status>>, message| async move {
+            match tx.send_timeout(message, stall).await {
+                Ok(()) => Some(tx),
+                Err(mpsc::error::SendTimeoutError::Timeout(_)) => {
+                    tracing::warn!("a generation watcher read nothing for {} s: cut off", stall.as_secs());
+                    None
+                }
+                Err(mpsc::error::SendTimeoutError::Closed(_)) => None,
+            }
+        };
         tokio::spawn(async move {
             let mut next = from;
+            let mut tx = tx;
             for s in &past {
-                if tx.send(Ok(convert::generation_record(s))).await.is_err() {
+                let Some(open) = send(tx, Ok(convert::generation_record(s))).await else {
                     return;
-                }
+                };
+                tx = open;
                 next = s.record.generation + 1;
             }
             // A finished run (or a stopping server) has nothing more to send: end the stream so
             // clients, and a graceful shutdown, are not left waiting.
             let done = handle.done_streaming();
             tokio::pin!(done);
+            let mut ending = false;
             loop {
-                let item = tokio::select! {
-                    item = live.recv() => item,
-                    () = &mut done => {
-                        // Generations that finished just before the end are still sent.
-                        match live.try_recv() {
-                            Ok(s) => Ok(s),
-                            Err(_) => return,
+                let item = if ending {
+                    // Generations that finished just before the end are still sent.
+                    match live.try_recv() {
+                        Ok(s) => Ok(s),
+                        Err(_) => return,
+                    }
+                } else {
+                    tokio::select! {
+                        item = live.recv() => item,
+                        () = &mut done => {
+                            ending = true;
+                            continue;
                         }
                     }
                 };
@@ -92,9 +115,10 @@ impl Monitor for MonitorService {
                     ))),
                     Err(broadcast::error::RecvError::Closed) => return,
                 };
-                if tx.send(message).await.is_err() {
-                    return; // the client went away
-                }
+                let Some(open) = send(tx, message).await else {
+                    return;
+                };
+                tx = open;
             }
         });
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))

@@ -7,12 +7,14 @@ use crate::error::RunError;
 impl From<RunError> for Status {
     fn from(error: RunError) -> Status {
         let code = match &error {
-            RunError::StaleExperiment { .. } | RunError::LeaseLost { .. } | RunError::AlreadyReported { .. } => {
-                Code::FailedPrecondition
-            }
-            RunError::WrongTrials { .. } | RunError::WrongComponentCount { .. } | RunError::NonFinite { .. } => {
-                Code::InvalidArgument
-            }
+            RunError::StaleExperiment { .. }
+            | RunError::LeaseLost { .. }
+            | RunError::AlreadyReported { .. }
+            | RunError::NeverLeased { .. } => Code::FailedPrecondition,
+            RunError::WrongTrials { .. }
+            | RunError::WrongComponentCount { .. }
+            | RunError::NonFinite { .. }
+            | RunError::OutOfRange { .. } => Code::InvalidArgument,
             RunError::UnknownJob(_) | RunError::UnknownGeneration { .. } | RunError::UnknownCandidate { .. } => {
                 Code::NotFound
             }

@@ -1,0 +1,172 @@
+//! Hostile and broken clients: each gets the right status code or is cut off, the master keeps
+//! serving, and the history ends byte-identical to an undisturbed run.
+
+mod support;
+
+use std::time::Duration;
+
+use kinevo_master::{Run, RunningMaster, ServiceConfig};
+use kinevo_proto::v1::{self as pb, monitor_client::MonitorClient};
+use support::*;
+use tokio_stream::StreamExt;
+use tonic::Code;
+
+const PARENTS: usize = 3;
+const GENERATIONS: u32 = 120;
+/// Short, so that a lease that is never reported comes back quickly.
+const LEASE: Duration = Duration::from_millis(300);
+
+fn config() -> ServiceConfig {
+    ServiceConfig {
+        stalled_stream: Duration::from_millis(500),
+        shutdown_grace: Duration::from_secs(1),
+        ..ServiceConfig::default()
+    }
+}
+
+async fn start_master(dir: &std::path::Path) -> RunningMaster {
+    let run = Run::create(experiment(PARENTS, GENERATIONS), None, dir, options(LEASE)).unwrap();
+    RunningMaster::start_with(run, "127.0.0.1:0".parse().unwrap(), config()).await.unwrap()
+}
+
+async fn run_to_end(master: RunningMaster) -> Vec<u8> {
+    let dir = master.handle.lock().run_dir().to_owned();
+    let worker = tokio::spawn(stand_in_worker(master.url(), "honest".into()));
+    master.handle.finished().await;
+    worker.await.unwrap();
+    master.stop().await.unwrap();
+    std::fs::read(dir.join("history.jsonl")).unwrap()
+}
+
+fn the_job(reply: pb::LeaseResponse) -> pb::Job {
+    match reply.outcome {
+        Some(pb::lease_response::Outcome::Job(job)) => job,
+        other => panic!("expected a job, got {other:?}"),
+    }
+}
+
+fn report_of(id: &str, hash: &str, job: &pb::Job) -> pb::ReportRequest {
+    pb::ReportRequest {
+        worker: identity(id),
+        experiment_hash: hash.to_owned(),
+        job_id: job.job_id,
+        trials: results_for(job),
+        elapsed_s: 0.0,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
+    let clean = tempfile::tempdir().unwrap();
+    let expected = run_to_end(start_master(clean.path()).await).await;
+
+    let dir = tempfile::tempdir().unwrap();
+    let master = start_master(dir.path()).await;
+    let mut c = client(&master).await;
+    let hash = hash(&mut c).await;
+    let lease = |id: &'static str| pb::LeaseRequest {
+        worker: identity(id),
+        experiment_hash: hash.clone(),
+    };
+
+    // Idle connections that never speak HTTP/2 hold nothing up.
+    let idle: Vec<_> = (0..200)
+        .map(|_| std::net::TcpStream::connect(master.addr).unwrap())
+        .collect();
+
+    // A watcher that opens the stream and never reads.
+    // A small flow-control window, so that its buffers fill after a few generations.
+    let channel = tonic::transport::Endpoint::from_shared(master.url())
+        .unwrap()
+        .initial_stream_window_size(Some(16 * 1024))
+        .initial_connection_window_size(Some(16 * 1024))
+        .connect()
+        .await
+        .unwrap();
+    let mut stalled = MonitorClient::new(channel);
+    let mut stalled_stream = stalled
+        .watch_generations(pb::WatchGenerationsRequest { from: 0 })
+        .await
+        .unwrap()
+        .into_inner();
+
+    // A report for a job nobody was given, and a renewal of one.
+    let never = pb::ReportRequest {
+        worker: identity("forger"),
+        experiment_hash: hash.clone(),
+        job_id: 1,
+        trials: vec![],
+        elapsed_s: 0.0,
+    };
+    let err = c.report(never).await.unwrap_err();
+    assert_eq!(err.code(), Code::FailedPrecondition, "{err}");
+    assert!(err.message().contains("never leased"), "{}", err.message());
+    let err = c
+        .renew(pb::RenewRequest {
+            worker: identity("forger"),
+            job_id: 2,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(err.code(), Code::FailedPrecondition, "{err}");
+
+    // NaN and out-of-range components are refused, not averaged.
+    let job = the_job(c.lease(lease("sloppy")).await.unwrap().into_inner());
+    for (trial, component, value, what) in [
+        (0, 0, f64::NAN, "not a finite number"),
+        (1, 4, 1.5, "outside its range"),
+        (0, 7, -0.25, "outside its range"),
+        (1, 2, f64::INFINITY, "not a finite number"),
+    ] {
+        let mut bad = report_of("sloppy", &hash, &job);
+        bad.trials[trial].components[component] = value;
+        let err = c.report(bad).await.unwrap_err();
+        assert_eq!(err.code(), Code::InvalidArgument, "{value}: {err}");
+        assert!(err.message().contains(what), "{}", err.message());
+    }
+
+    // An oversized report is refused before it is decoded; the connection keeps working.
+    let mut huge = report_of("sloppy", &hash, &job);
+    huge.trials[0].components = vec![0.5; 200_000];
+    let err = c.report(huge).await.unwrap_err();
+    assert_eq!(err.code(), Code::OutOfRange, "{err}");
+    assert!(err.message().contains("too large"), "{}", err.message());
+
+    // The honest report of that job, twice: accepted, then a harmless duplicate.
+    let first = c.report(report_of("sloppy", &hash, &job)).await.unwrap().into_inner();
+    assert_eq!(first.outcome, pb::ReportOutcome::Accepted as i32);
+    let again = c.report(report_of("sloppy", &hash, &job)).await.unwrap().into_inner();
+    assert_eq!(again.outcome, pb::ReportOutcome::Duplicate as i32);
+
+    // A worker that leases and never reports: its job comes back after the lease.
+    let abandoned = the_job(c.lease(lease("vanishing")).await.unwrap().into_inner());
+    tokio::time::sleep(LEASE * 2).await;
+    // It went to the back of the queue: the rescuer finishes the generation and meets it.
+    let mut rescued = false;
+    for _ in 0..2 * PARENTS {
+        let job = match c.lease(lease("rescuer")).await.unwrap().into_inner().outcome {
+            Some(pb::lease_response::Outcome::Job(job)) => job,
+            _ => break,
+        };
+        rescued |= job.job_id == abandoned.job_id;
+        c.report(report_of("rescuer", &hash, &job)).await.unwrap();
+    }
+    assert!(rescued, "the abandoned job is handed out again");
+
+    // Through all of it the master served: an honest worker finishes the run.
+    let history = run_to_end(master).await;
+    assert!(history == expected, "the history differs from an undisturbed run");
+
+    // The stalled watcher was cut off: it gets what was buffered, then the stream ends.
+    let received = tokio::time::timeout(Duration::from_secs(10), async {
+        let mut n = 0;
+        while let Some(Ok(_)) = stalled_stream.next().await {
+            n += 1;
+        }
+        n
+    })
+    .await
+    .expect("the stalled stream ends instead of hanging");
+    assert!(received < GENERATIONS, "a watcher that never read got all {received} generations");
+    drop(idle);
+}
