@@ -155,6 +155,67 @@ fn a_master_killed_mid_run_resumes_and_its_workers_come_back_by_themselves() {
     assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after kill -9 of the master");
 }
 
+fn sigterm(child: &Child) {
+    let sent = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(sent.success());
+}
+
+#[test]
+fn sigterm_to_the_master_checkpoints_exits_0_and_the_resumed_run_is_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path());
+    let run_dir = dir.path().join("run");
+    let mut master = kinevo()
+        .env("RUST_LOG", "info")
+        .args(["master", "--listen", "127.0.0.1:0", "--lease-secs", "1", "--linger-secs", "2", "--experiment"])
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let addr = master_addr(&run_dir);
+    let _workers = Processes(vec![start_worker(&addr)]);
+    wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 2).then_some(()));
+    sigterm(&master);
+    let status = wait_exit(&mut master, Duration::from_secs(20));
+    let mut log = String::new();
+    std::io::Read::read_to_string(master.stderr.as_mut().unwrap(), &mut log).unwrap();
+    assert!(status.success(), "exit status {status:?}\n{log}");
+    assert!(log.contains("SIGTERM") && log.contains("checkpoint at generation"), "{log}");
+    assert!(generations_done(&run_dir) < 6, "stopped before the end");
+
+    std::fs::remove_file(run_dir.join("master.addr")).unwrap();
+    let mut resumed = start_master(None, &run_dir, &addr, true);
+    assert!(wait_exit(&mut resumed, Duration::from_secs(120)).success());
+    assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after SIGTERM to the master");
+}
+
+#[test]
+fn sigterm_to_a_worker_stops_it_with_exit_0_and_the_run_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_experiment(dir.path());
+    let run_dir = dir.path().join("run");
+    let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
+    let addr = master_addr(&run_dir);
+    let mut leaving = kinevo()
+        .env("RUST_LOG", "info")
+        .args(["worker", "--threads", "1", "--master", &format!("http://{addr}")])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _staying = Processes(vec![start_worker(&addr)]);
+    wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 1).then_some(()));
+    sigterm(&leaving);
+    let status = wait_exit(&mut leaving, Duration::from_secs(10));
+    let mut log = String::new();
+    std::io::Read::read_to_string(leaving.stderr.as_mut().unwrap(), &mut log).unwrap();
+    assert!(status.success(), "exit status {status:?}\n{log}");
+    assert!(log.contains("SIGTERM: stopping"), "{log}");
+    assert!(wait_exit(&mut master, Duration::from_secs(120)).success());
+    assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after SIGTERM to a worker");
+}
+
 #[test]
 fn kinevo_run_leaves_checkpoints_history_and_the_resolved_experiment() {
     let dir = tempfile::tempdir().unwrap();

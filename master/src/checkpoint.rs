@@ -15,12 +15,14 @@ use sha2::{Digest, Sha256};
 use crate::evolution::EvolutionState;
 
 const MAGIC: &[u8; 8] = b"KINEVOCK";
-/// The checkpoint format this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The checkpoint format this build writes. Format 1 (no finished jobs) is still read.
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER: usize = 8 + 4 + 8;
 const DIGEST: usize = 32;
 
-/// The state of a run between two generations.
+/// The state of a run at the start of a generation, with the jobs of that generation already
+/// reported (a checkpoint written on shutdown keeps them; results are deterministic, so
+/// resuming with them gives what re-running them would).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
     /// The experiment this state belongs to; resume refuses another.
@@ -28,6 +30,29 @@ pub struct Checkpoint {
     /// Lines of `history.jsonl` this state follows from (= generations finished).
     pub history_len: u32,
     pub evolution: EvolutionState,
+    pub finished_jobs: Vec<FinishedJob>,
+}
+
+/// One reported job of the checkpoint's generation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FinishedJob {
+    pub candidate: u32,
+    pub trials: Vec<FinishedTrial>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FinishedTrial {
+    /// In the order of `kinevo_sim::Component::ALL`.
+    pub components: Vec<f64>,
+    pub failure: Option<String>,
+}
+
+/// Format 1: a checkpoint between two generations only.
+#[derive(Deserialize)]
+struct CheckpointV1 {
+    experiment_hash: String,
+    history_len: u32,
+    evolution: EvolutionState,
 }
 
 /// What can go wrong reading or writing checkpoints.
@@ -86,7 +111,7 @@ impl Checkpoint {
             return Err(CheckpointError::BadMagic { path });
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != FORMAT_VERSION {
+        if version != FORMAT_VERSION && version != 1 {
             return Err(CheckpointError::Version { path, found: version });
         }
         let payload_len = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes"));
@@ -105,10 +130,20 @@ impl Checkpoint {
         if Sha256::digest(body).as_slice() != digest {
             return Err(CheckpointError::Checksum { path });
         }
-        postcard::from_bytes(&body[HEADER..]).map_err(|e| CheckpointError::Decode {
-            path,
+        let decode_error = |e: postcard::Error| CheckpointError::Decode {
+            path: path.clone(),
             message: e.to_string(),
-        })
+        };
+        if version == 1 {
+            let v1: CheckpointV1 = postcard::from_bytes(&body[HEADER..]).map_err(decode_error)?;
+            return Ok(Checkpoint {
+                experiment_hash: v1.experiment_hash,
+                history_len: v1.history_len,
+                evolution: v1.evolution,
+                finished_jobs: Vec::new(),
+            });
+        }
+        postcard::from_bytes(&body[HEADER..]).map_err(decode_error)
     }
 }
 
@@ -239,6 +274,13 @@ mod tests {
             experiment_hash: "abc".into(),
             history_len: n,
             evolution: Evolution::new(&e).state(),
+            finished_jobs: vec![FinishedJob {
+                candidate: 1,
+                trials: vec![FinishedTrial {
+                    components: vec![0.5; 8],
+                    failure: Some("exploded".into()),
+                }],
+            }],
         }
     }
 
@@ -247,6 +289,32 @@ mod tests {
         let c = checkpoint(3);
         assert_eq!(Checkpoint::decode(&c.encode(), Path::new("x")).unwrap(), c);
         let _: &RngState = &c.evolution.rng;
+    }
+
+    #[test]
+    fn format_1_files_are_still_read() {
+        #[derive(Serialize)]
+        struct V1<'a> {
+            experiment_hash: &'a str,
+            history_len: u32,
+            evolution: &'a EvolutionState,
+        }
+        let c = checkpoint(4);
+        let payload = postcard::to_stdvec(&V1 {
+            experiment_hash: &c.experiment_hash,
+            history_len: c.history_len,
+            evolution: &c.evolution,
+        })
+        .unwrap();
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend_from_slice(&1u32.to_le_bytes());
+        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&payload);
+        let digest = Sha256::digest(&bytes);
+        bytes.extend_from_slice(&digest);
+        let read = Checkpoint::decode(&bytes, Path::new("old.kvck")).unwrap();
+        assert_eq!(read.evolution, c.evolution);
+        assert!(read.finished_jobs.is_empty());
     }
 
     #[test]

@@ -242,6 +242,28 @@ impl JobBoard {
         Ok(self.lease_duration)
     }
 
+    /// The jobs reported so far, in candidate order.
+    pub fn finished(&self) -> Vec<(u32, &[TrialOutcome])> {
+        self.slots
+            .iter()
+            .enumerate()
+            .filter_map(|(c, s)| match s {
+                Slot::Done(o) => Some((c as u32, o.as_slice())),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Puts back a job reported before a restart (from a checkpoint).
+    pub fn restore(&mut self, candidate: u32, outcomes: Vec<TrialOutcome>) {
+        let c = candidate as usize;
+        if !matches!(self.slots[c], Slot::Done(_)) {
+            self.done += 1;
+        }
+        self.slots[c] = Slot::Done(outcomes);
+        self.leased_before[c] = true;
+    }
+
     /// The results of every job, in candidate order, once the board is complete.
     pub fn outcomes(&self) -> Option<Vec<Vec<TrialOutcome>>> {
         if !self.is_complete() {

@@ -17,7 +17,7 @@ use kinevo_sim::experiment::Mode;
 use kinevo_sim::teaching::TeachingFile;
 use kinevo_sim::{Component, Experiment, FitnessComponents, NetworkShape};
 
-use crate::checkpoint::{Checkpoint, CheckpointStore, write_atomically};
+use crate::checkpoint::{Checkpoint, CheckpointStore, FinishedJob, FinishedTrial, write_atomically};
 use crate::error::RunError;
 use crate::evolution::{Candidate, Evolution, TrialOutcome, TrialSpec};
 use crate::formula::FitnessFormula;
@@ -130,6 +130,8 @@ pub struct IndividualView {
 pub struct ResumeReport {
     pub checkpoint: PathBuf,
     pub generation: u32,
+    /// Jobs of that generation already reported before the stop.
+    pub jobs_done: usize,
     /// Newer checkpoint files that were corrupt or truncated, with the reason.
     pub skipped: Vec<String>,
 }
@@ -299,9 +301,34 @@ impl Run {
         let report = ResumeReport {
             checkpoint: restored.path.clone(),
             generation: state.generation,
+            jobs_done: ck.finished_jobs.len(),
             skipped: restored.skipped.iter().map(ToString::to_string).collect(),
         };
         let mut run = Self::assemble(experiment, teaching, formula, evolution, store, dir, options, history, timings);
+        let trials = run.evolution.trials_per_individual() as usize;
+        for job in &ck.finished_jobs {
+            let outcomes: Option<Vec<TrialOutcome>> = job
+                .trials
+                .iter()
+                .map(|t| {
+                    Some(TrialOutcome {
+                        components: FitnessComponents::from_slice(&t.components)?,
+                        failure: t.failure.clone(),
+                    })
+                })
+                .collect();
+            match outcomes {
+                Some(o) if (job.candidate as usize) < run.board.len() && o.len() == trials => {
+                    run.board.restore(job.candidate, o);
+                }
+                _ => {
+                    return Err(damaged(format!(
+                        "checkpoint {} holds a finished job that does not fit the generation",
+                        restored.path.display()
+                    )));
+                }
+            }
+        }
         // Cut both files back to exactly the committed generations: a crash between the history
         // line and the checkpoint leaves one line too many. The committed bytes stay as written.
         let path = run.dir.history_path();
@@ -358,12 +385,48 @@ impl Run {
         }
     }
 
+    /// The current state, with the jobs of this generation reported so far.
     fn checkpoint(&self) -> Checkpoint {
+        let finished_jobs = self
+            .board
+            .finished()
+            .into_iter()
+            .map(|(candidate, outcomes)| FinishedJob {
+                candidate,
+                trials: outcomes
+                    .iter()
+                    .map(|o| FinishedTrial {
+                        components: o.components.as_slice().to_vec(),
+                        failure: o.failure.clone(),
+                    })
+                    .collect(),
+            })
+            .collect();
         Checkpoint {
             experiment_hash: self.definition.hash.clone(),
             history_len: self.evolution.generation(),
             evolution: self.evolution.state(),
+            finished_jobs,
         }
+    }
+
+    /// Writes a checkpoint of the state now, keeping the jobs of the current generation that are
+    /// already reported (for a shutdown: jobs in flight are simply handed out again on resume).
+    /// Returns the file and how many of the generation's jobs it holds.
+    pub fn checkpoint_now(&mut self) -> Result<(PathBuf, usize, usize), RunError> {
+        if self.board.is_complete() && !self.is_finished() {
+            // A generation that could not be stored before: this is its last chance.
+            self.commit(Instant::now());
+        }
+        if let Some(e) = &self.commit_error {
+            return Err(RunError::Damaged {
+                dir: self.dir.root.clone(),
+                message: e.clone(),
+            });
+        }
+        let checkpoint = self.checkpoint();
+        let path = self.dir.checkpoints.write(&checkpoint)?;
+        Ok((path, checkpoint.finished_jobs.len(), self.board.len()))
     }
 
     fn timing_lines(&self) -> String {
@@ -593,6 +656,7 @@ impl Run {
             experiment_hash: self.definition.hash.clone(),
             history_len: next.generation(),
             evolution: next.state(),
+            finished_jobs: Vec::new(),
         };
         let written = RunDirectory::append(&self.dir.history_path(), self.dir.history_bytes, &line)
             .and_then(|()| self.dir.checkpoints.write(&checkpoint).map_err(RunError::from));

@@ -96,6 +96,65 @@ async fn stop_and_resume_is_byte_identical_to_an_uninterrupted_run() {
 }
 
 #[tokio::test]
+async fn a_checkpoint_taken_mid_generation_keeps_the_reported_jobs_and_resumes_identically() {
+    use kinevo_proto::v1 as pb;
+    let reference = uninterrupted().await;
+    let dir = tempfile::tempdir().unwrap();
+    run_until(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 2).await;
+    let (master, _) = resume(dir.path()).await;
+
+    // Two jobs of generation 2 reported, a third leased and never reported: then the stop.
+    let mut c = client(&master).await;
+    let hash = hash(&mut c).await;
+    let leaser = c.clone();
+    let lease = || {
+        let mut c = leaser.clone();
+        let hash = hash.clone();
+        async move {
+            let reply = c
+                .lease(pb::LeaseRequest {
+                    worker: identity("w"),
+                    experiment_hash: hash,
+                })
+                .await
+                .unwrap()
+                .into_inner();
+            match reply.outcome {
+                Some(pb::lease_response::Outcome::Job(job)) => job,
+                other => panic!("expected a job, got {other:?}"),
+            }
+        }
+    };
+    for _ in 0..2 {
+        let job = lease().await;
+        let report = pb::ReportRequest {
+            worker: identity("w"),
+            experiment_hash: hash.clone(),
+            job_id: job.job_id,
+            trials: results_for(&job),
+            elapsed_s: 0.0,
+        };
+        c.report(report).await.unwrap();
+    }
+    let _in_flight = lease().await;
+    let (path, done, jobs) = master.handle.lock().checkpoint_now().unwrap();
+    assert_eq!((done, jobs), (2, 2 * PARENTS));
+    assert!(path.ends_with("checkpoint-000002.kvck"), "{}", path.display());
+    master.stop().await.unwrap();
+
+    let (master, report) = resume(dir.path()).await;
+    assert_eq!((report.generation, report.jobs_done), (2, 2));
+    let status = master.handle.lock().status(std::time::Instant::now());
+    assert_eq!(status.jobs, (2, 0, 2 * PARENTS - 2), "the reported jobs are done, the one in flight waits");
+    run_to_end(master, 1).await;
+    assert_same(
+        &fs::read(dir.path().join("history.jsonl")).unwrap(),
+        &fs::read(reference.path().join("history.jsonl")).unwrap(),
+        "history",
+    );
+}
+
+#[tokio::test]
 async fn the_worker_count_does_not_change_the_results() {
     let reference = uninterrupted().await;
     let dir = tempfile::tempdir().unwrap();

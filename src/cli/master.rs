@@ -102,8 +102,9 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
             tracing::warn!("skipped a damaged checkpoint: {skipped}");
         }
         tracing::info!(
-            "resuming at generation {} from {}",
+            "resuming at generation {} ({} of its jobs already done) from {}",
             report.generation,
+            report.jobs_done,
             report.checkpoint.display()
         );
     }
@@ -125,7 +126,12 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         (kinevo_master::Run::create(experiment, teaching, &run_dir, options)?, None)
     };
     if let Some(report) = &resumed {
-        tracing::info!("resuming at generation {} from {}", report.generation, report.checkpoint.display());
+        tracing::info!(
+            "resuming at generation {} ({} of its jobs already done) from {}",
+            report.generation,
+            report.jobs_done,
+            report.checkpoint.display()
+        );
     }
     let workers = args.workers.unwrap_or_else(super::worker::default_threads).max(1);
     let dir = run.run_dir().to_owned();
@@ -167,13 +173,14 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     progress.abort();
     let _ = progress.await;
+    let saved = interrupted.is_some().then(|| save_on_stop(&master.handle));
     let history = master.handle.lock().history().to_vec();
     let done = history.len();
     master.stop().await.context("gRPC server failed")?;
-    if let Some(signal) = interrupted {
+    if let (Some(signal), Some(saved)) = (interrupted, saved) {
         say!("{signal}: stopped after {done} generations; continue with:");
         say!("  kinevo run --resume --run-dir {}", dir.display());
-        return Ok(ExitCode::SUCCESS);
+        return Ok(saved);
     }
     if let Some(last) = history.last() {
         say!("{name}: {done} generations, best fitness {:.4} (mean {:.4})", last.best_fitness, last.mean_fitness);
@@ -281,13 +288,35 @@ async fn serve_until_done(run: kinevo_master::Run, listen: SocketAddr, service: 
             tokio::time::sleep(linger).await;
         }
         signal = terminate() => {
-            // Checkpoints are written as each generation finishes: jobs in flight are simply
-            // handed out again on resume.
             tracing::info!("{signal}: stopping; resume with --resume --run-dir {}", dir.display());
+            let saved = save_on_stop(&master.handle);
+            master.stop().await.context("gRPC server failed")?;
+            return Ok(saved);
         }
     }
     master.stop().await.context("gRPC server failed")?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// On a stop signal: a checkpoint of the state now, with the jobs of the current generation
+/// already reported (jobs in flight are handed out again on resume). Exits non-zero only when
+/// that checkpoint cannot be written; the last good one is then still there.
+fn save_on_stop(handle: &kinevo_master::MasterHandle) -> ExitCode {
+    let mut run = handle.lock();
+    if run.is_finished() {
+        return ExitCode::SUCCESS;
+    }
+    let generation = run.generation();
+    match run.checkpoint_now() {
+        Ok((path, done, jobs)) => {
+            tracing::info!("checkpoint at generation {generation} with {done} of {jobs} jobs done: {}", path.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            tracing::error!("cannot write a checkpoint on stop: {e}; the last good checkpoint is kept");
+            ExitCode::FAILURE
+        }
+    }
 }
 
 /// Resolves on SIGINT or SIGTERM (SLURM and Kubernetes stop jobs with the latter).
