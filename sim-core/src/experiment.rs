@@ -612,6 +612,23 @@ impl Experiment {
         if ev.trials.initial == 0 {
             return Err(self.invalid("evolution.trials.initial must be at least 1"));
         }
+        // Sizes far beyond any experiment of the thesis are typos, and would make the master or
+        // a worker allocate without bound: refuse them with the limit rather than run out of memory.
+        let most_trials = u64::from(ev.trials.initial)
+            + u64::from(ev.trials.increment) * ev.trials.thresholds.len() as u64;
+        for (name, value, limit) in [
+            ("evolution.parents", ev.parents as u64, MAX_PARENTS),
+            ("trials per individual (initial + increment × thresholds)", most_trials, MAX_TRIALS),
+            ("task.steps", u64::from(t.steps()), MAX_STEPS),
+            ("network.kinesthetic_hidden", self.network.kinesthetic_hidden as u64, MAX_HIDDEN),
+            ("network.genetic_hidden", self.network.genetic_hidden as u64, MAX_HIDDEN),
+            ("teaching.demonstrations", u64::from(te.demonstrations(t.kind)), MAX_DEMONSTRATIONS),
+            ("teaching.steps", u64::from(te.steps(t.kind)), MAX_STEPS),
+        ] {
+            if value > limit {
+                return Err(self.invalid(format!("{name} is {value}; at most {limit} is accepted")));
+            }
+        }
         let thresholds = &ev.trials.thresholds;
         if thresholds.iter().any(|t| !t.is_finite()) || thresholds.windows(2).any(|w| w[0] >= w[1]) {
             return Err(self.invalid("evolution.trials.thresholds must be increasing"));
@@ -643,6 +660,13 @@ impl Experiment {
         Ok(())
     }
 }
+
+/// Upper bounds of [`Experiment::validate`]: each about 100× the largest the thesis used.
+const MAX_PARENTS: u64 = 10_000;
+const MAX_TRIALS: u64 = 10_000;
+const MAX_STEPS: u64 = 1_000_000;
+const MAX_HIDDEN: u64 = 10_000;
+const MAX_DEMONSTRATIONS: u64 = 100_000;
 
 fn positive(x: f64) -> bool {
     x.is_finite() && x > 0.0
