@@ -132,7 +132,13 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     }
     let elapsed = started.elapsed();
     master.handle.finished().await;
-    let history_lines = std::fs::read_to_string(dir.path().join("history.jsonl"))?.lines().count();
+    // Every job of every generation once in the history, with all its trials.
+    let history = kinevo_master::history::read_history_file(&dir.path().join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    let history_lines = history.len();
+    let in_history: usize = history.iter().map(|r| r.individuals.len()).sum();
+    let whole = history
+        .iter()
+        .all(|r| r.individuals.len() == 2 * parents && r.individuals.iter().all(|i| i.trials.len() == args.trials as usize));
     master.stop().await?;
 
     let jobs = reported.load(Ordering::Relaxed);
@@ -141,11 +147,13 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     say!("clients             {}", args.clients);
     say!("jobs reported       {jobs} (expected {})", generations as usize * 2 * parents);
     say!("generations         {history_lines}");
+    say!("jobs in history     {in_history}, each once with all {} trials: {}", args.trials, if whole { "yes" } else { "NO" });
     say!("wall time           {:.2} s", elapsed.as_secs_f64());
     say!("jobs/s              {:.0}", jobs as f64 / elapsed.as_secs_f64());
     say!("lease latency p50   {:.3} ms", pct(0.50).as_secs_f64() * 1e3);
     say!("lease latency p99   {:.3} ms", pct(0.99).as_secs_f64() * 1e3);
-    let complete = jobs == generations as usize * 2 * parents && history_lines == generations as usize;
+    let expected = generations as usize * 2 * parents;
+    let complete = jobs == expected && in_history == expected && whole && history_lines == generations as usize;
     Ok(if complete { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
@@ -184,7 +192,7 @@ async fn client_loop(channel: Channel, id: String, reported: Arc<AtomicUsize>) -
                         failure: String::new(),
                     })
                     .collect();
-                client
+                let outcome = client
                     .report(pb::ReportRequest {
                         worker: worker.clone(),
                         experiment_hash: hash.clone(),
@@ -192,8 +200,15 @@ async fn client_loop(channel: Channel, id: String, reported: Arc<AtomicUsize>) -
                         trials,
                         elapsed_s: 0.0,
                     })
-                    .await?;
-                reported.fetch_add(1, Ordering::Relaxed);
+                    .await?
+                    .into_inner()
+                    .outcome;
+                // Only accepted reports count: a duplicate or stale one would be work done twice.
+                if outcome == pb::ReportOutcome::Accepted as i32 {
+                    reported.fetch_add(1, Ordering::Relaxed);
+                } else {
+                    anyhow::bail!("job {} was reported twice (outcome {outcome})", job.job_id);
+                }
             }
             Some(pb::lease_response::Outcome::Wait(w)) => {
                 tokio::time::sleep(Duration::from_millis(w.retry_after_ms)).await;
