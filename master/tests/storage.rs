@@ -3,7 +3,8 @@
 //! intact, and carries on (or resumes) once the fault is fixed, with the same history as an
 //! undisturbed run.
 //!
-//! Mounting needs root (CI runs as root); elsewhere these tests say they were skipped.
+//! Mounting needs root (CI runs as root); elsewhere these tests say they were skipped, and
+//! under `KINEVO_CI=1` (set by `.ci/run`) they fail instead.
 
 mod support;
 
@@ -29,6 +30,7 @@ impl Tmpfs {
     fn mount(size: &str) -> Option<Tmpfs> {
         let uid = Command::new("id").arg("-u").output().ok()?;
         if String::from_utf8_lossy(&uid.stdout).trim() != "0" {
+            assert!(std::env::var("KINEVO_CI").as_deref() != Ok("1"), "the storage-fault tests need root");
             eprintln!("skipped: mounting a tmpfs for storage faults needs root");
             return None;
         }

@@ -1,0 +1,196 @@
+//! `deploy/slurm/kinevo.sbatch` on a real single-node SLURM (Debian's slurmctld, slurmd and
+//! munge, started by `tests/slurm/local-slurm.sh` on loopback). Needs root; on other machines the
+//! tests say they were skipped, and under `KINEVO_CI=1` (set by `.ci/run`) they fail instead.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const EXPERIMENT: &str = "name = \"slurm\"\nseed = 7\n[task]\nkind = \"grasp\"\nsteps = 60\ntable_off_steps = 15\n\
+                          [evolution]\nmode = \"pure\"\nparents = 3\ngenerations = GENERATIONS\n\
+                          [evolution.trials]\ninitial = 2\nincrement = 1\nthresholds = [0.3]\n\
+                          [fitness]\nformula = \"0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ\"\n";
+
+/// A running single-node SLURM; stopped on drop.
+struct Slurm {
+    dir: tempfile::TempDir,
+    env: Vec<(String, String)>,
+}
+
+impl Slurm {
+    fn start() -> Option<Slurm> {
+        let required = std::env::var("KINEVO_CI").is_ok_and(|v| v == "1");
+        let uid = Command::new("id").arg("-u").output().unwrap();
+        if String::from_utf8_lossy(&uid.stdout).trim() != "0" {
+            assert!(!required, "the SLURM tests need root");
+            eprintln!("skipped: a local SLURM needs root");
+            return None;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let out = Command::new(script()).arg("start").arg(dir.path()).output().unwrap();
+        if !out.status.success() {
+            let why = String::from_utf8_lossy(&out.stderr).into_owned();
+            assert!(!required, "cannot start a local SLURM: {why}");
+            eprintln!("skipped: cannot start a local SLURM: {why}");
+            return None;
+        }
+        let env = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| l.strip_prefix("export ")?.split_once('='))
+            .map(|(k, v)| {
+                let v = v.replace("$PATH", &std::env::var("PATH").unwrap_or_default());
+                (k.to_owned(), v)
+            })
+            .collect();
+        Some(Slurm { dir, env })
+    }
+
+    fn command(&self, program: &str) -> Command {
+        let mut c = Command::new(program);
+        c.envs(self.env.iter().map(|(k, v)| (k, v))).stdin(Stdio::null());
+        c
+    }
+
+    /// `scontrol show job ID` as key=value pairs.
+    fn job(&self, id: &str) -> Vec<(String, String)> {
+        let out = self.command("scontrol").args(["show", "job", id]).output().unwrap();
+        String::from_utf8_lossy(&out.stdout)
+            .split_whitespace()
+            .filter_map(|kv| kv.split_once('='))
+            .map(|(k, v)| (k.to_owned(), v.to_owned()))
+            .collect()
+    }
+
+    fn job_field(&self, id: &str, field: &str) -> String {
+        self.job(id).into_iter().find(|(k, _)| k == field).map(|(_, v)| v).unwrap_or_default()
+    }
+
+    /// Submits the batch script; returns the job id.
+    fn submit(&self, work: &Path, experiment: &Path, run_dir: &Path, wait: bool) -> String {
+        let mut c = self.command("sbatch");
+        c.arg("--parsable").arg(format!("--chdir={}", work.display()));
+        if wait {
+            c.arg("--wait");
+        }
+        let out = c
+            .arg(repo().join("deploy/slurm/kinevo.sbatch"))
+            .arg(experiment)
+            .arg(run_dir)
+            .env("KINEVO", env!("CARGO_BIN_EXE_kinevo"))
+            .env("RUST_LOG", "info")
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "sbatch failed: {}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).trim().split(';').next().unwrap().to_owned()
+    }
+}
+
+impl Drop for Slurm {
+    fn drop(&mut self) {
+        let _ = Command::new(script()).arg("stop").arg(self.dir.path()).status();
+    }
+}
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn script() -> PathBuf {
+    repo().join("tests/slurm/local-slurm.sh")
+}
+
+fn write_experiment(dir: &Path, generations: u32) -> PathBuf {
+    let file = dir.join("slurm.toml");
+    std::fs::write(&file, EXPERIMENT.replace("GENERATIONS", &generations.to_string())).unwrap();
+    file
+}
+
+/// The same experiment run by `kinevo run` outside SLURM: the history a SLURM run must equal.
+fn reference_history(dir: &Path, experiment: &Path) -> Vec<u8> {
+    let run_dir = dir.join("reference");
+    let out = Command::new(env!("CARGO_BIN_EXE_kinevo"))
+        .args(["run", "--workers", "1", "--experiment"])
+        .arg(experiment)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::read(run_dir.join("history.jsonl")).unwrap()
+}
+
+fn history_lines(run_dir: &Path) -> usize {
+    std::fs::read_to_string(run_dir.join("history.jsonl")).map_or(0, |t| t.lines().count())
+}
+
+fn job_log(work: &Path, id: &str) -> String {
+    std::fs::read_to_string(work.join(format!("kinevo-{id}.log"))).unwrap_or_default()
+}
+
+fn wait_until<T>(limit: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn the_batch_script_runs_an_experiment_to_the_end_on_slurm() {
+    let Some(slurm) = Slurm::start() else { return };
+    let work = tempfile::tempdir().unwrap();
+    let experiment = write_experiment(work.path(), 6);
+    let run_dir = work.path().join("shared/run");
+    let id = slurm.submit(work.path(), &experiment, &run_dir, true);
+    let log = job_log(work.path(), &id);
+    assert_eq!(slurm.job_field(&id, "JobState"), "COMPLETED", "{log}");
+    assert_eq!(history_lines(&run_dir), 6, "{log}");
+    assert!(log.contains("run finished: 6 generations"), "{log}");
+    let history = std::fs::read(run_dir.join("history.jsonl")).unwrap();
+    assert!(history == reference_history(work.path(), &experiment), "the SLURM run's history differs from kinevo run's");
+}
+
+#[test]
+fn a_job_sent_sigterm_checkpoints_requeues_itself_and_resumes_from_the_checkpoint() {
+    let Some(slurm) = Slurm::start() else { return };
+    let work = tempfile::tempdir().unwrap();
+    let generations = 60;
+    let experiment = write_experiment(work.path(), generations);
+    let run_dir = work.path().join("shared/run");
+    let id = slurm.submit(work.path(), &experiment, &run_dir, false);
+    wait_until(Duration::from_secs(120), "5 generations", || (history_lines(&run_dir) >= 5).then_some(()));
+
+    // What SLURM does before the time limit (--signal=B:TERM@…): SIGTERM to the batch shell.
+    let sent = slurm.command("scancel").args(["--signal=TERM", "--batch", &id]).status().unwrap();
+    assert!(sent.success());
+    let mut released = false;
+    wait_until(Duration::from_secs(240), "the requeued job to complete", || {
+        let job = slurm.job(&id);
+        let field = |f: &str| job.iter().find(|(k, _)| k == f).map(|(_, v)| v.as_str()).unwrap_or("");
+        // SLURM holds a requeued job back for about two minutes; release it now.
+        if field("JobState") == "PENDING" && field("Restarts") == "1" && !released {
+            released = slurm
+                .command("scontrol")
+                .args(["update", &format!("JobId={id}"), "StartTime=now"])
+                .status()
+                .unwrap()
+                .success();
+        }
+        (field("JobState") == "COMPLETED").then_some(())
+    });
+    let log = job_log(work.path(), &id);
+    assert_eq!(slurm.job_field(&id, "Restarts"), "1", "{log}");
+    assert!(log.contains("SIGTERM: stopping") && log.contains("checkpoint at generation"), "{log}");
+    assert!(log.contains("(restart 1): resuming"), "{log}");
+    assert!(log.contains("resuming at generation"), "{log}");
+    assert_eq!(history_lines(&run_dir), generations as usize, "{log}");
+    let history = std::fs::read(run_dir.join("history.jsonl")).unwrap();
+    assert!(
+        history == reference_history(work.path(), &experiment),
+        "the requeued run's history differs from an uninterrupted kinevo run"
+    );
+}
