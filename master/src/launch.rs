@@ -78,6 +78,17 @@ impl RunningMaster {
 
     /// [`RunningMaster::start`] with the service configured.
     pub async fn start_with(run: Run, listen: SocketAddr, config: ServiceConfig) -> std::io::Result<RunningMaster> {
+        if let Some(tls) = &config.tls {
+            // Parse the certificate and key now, so a bad file is an error at start-up rather
+            // than a server that silently never comes up.
+            let identity = tonic::transport::Identity::from_pem(&tls.cert_pem, &tls.key_pem);
+            tonic::transport::Server::builder()
+                .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))
+                .map_err(|e| {
+                    let why = std::error::Error::source(&e).map_or(e.to_string(), |s| s.to_string());
+                    std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("TLS certificate or key: {why}"))
+                })?;
+        }
         let addr_file: PathBuf = run.run_dir().join("master.addr");
         let listener = TcpListener::bind(listen).await?;
         let addr = listener.local_addr()?;

@@ -25,4 +25,4 @@ pub mod telemetry;
 pub use error::RunError;
 pub use launch::{RunningMaster, open_run};
 pub use run::{Run, RunOptions};
-pub use service::{MasterHandle, ServiceConfig, serve};
+pub use service::{MasterHandle, ServiceConfig, TlsIdentity, serve};

@@ -1,12 +1,13 @@
 //! The `kinevo.v1` protocol: the `WorkQueue` service that workers call and the `Monitor`
 //! service that users call, generated from `kinevo/v1/*.proto` by tonic and prost.
 //!
-//! Only the wire types live here; converting them to domain types is the master's and the
-//! worker's business.
+//! Besides the wire types, [`auth`]: the shared token, as both sides present and check it.
+//! Converting wire types to domain types is the master's and the worker's business.
 
-#![allow(missing_debug_implementations, clippy::all)]
+pub mod auth;
 
 /// The generated `kinevo.v1` package.
+#[allow(missing_debug_implementations, clippy::all)]
 pub mod v1 {
     tonic::include_proto!("kinevo.v1");
 }

@@ -25,6 +25,8 @@ pub struct MasterArgs {
     pub resume: bool,
     #[command(flatten)]
     pub service: ServiceArgs,
+    #[command(flatten)]
+    pub security: super::security::ServerArgs,
 }
 
 /// Settings of the service that do not change a run's results.
@@ -87,6 +89,12 @@ pub struct RunArgs {
 
 pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
+    // Every file is read before the run directory is touched: a typo costs nothing.
+    let config = kinevo_master::ServiceConfig {
+        token: args.security.token()?,
+        tls: args.security.tls()?,
+        ..Default::default()
+    };
     let (run, resumed) = match (&args.experiment, args.resume) {
         (Some(file), false) => {
             let experiment = kinevo_sim::Experiment::load(file)?;
@@ -108,7 +116,7 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
             report.checkpoint.display()
         );
     }
-    serve_until_done(run, args.listen, &args.service).await
+    serve_until_done(run, args.listen, &args.service, config).await
 }
 
 pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
@@ -151,6 +159,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             threads: 1,
             worker_id: format!("local-{i}"),
             give_up_after: Some(Duration::from_secs(30)),
+            security: Default::default(),
         };
         let mut stop = stop_tx.subscribe();
         handles.push(tokio::spawn(kinevo_worker::run_worker(config, async move {
@@ -266,17 +275,28 @@ fn default_run_dir(name: &str) -> PathBuf {
     Path::new("runs").join(format!("{name}-{secs}"))
 }
 
-async fn serve_until_done(run: kinevo_master::Run, listen: SocketAddr, service: &ServiceArgs) -> anyhow::Result<ExitCode> {
+async fn serve_until_done(
+    run: kinevo_master::Run,
+    listen: SocketAddr,
+    service: &ServiceArgs,
+    config: kinevo_master::ServiceConfig,
+) -> anyhow::Result<ExitCode> {
+    let secured = match (config.tls.is_some(), config.token.is_some()) {
+        (true, true) => "TLS, token required",
+        (true, false) => "TLS, no token",
+        (false, true) => "plaintext, token required",
+        (false, false) => "plaintext, no token",
+    };
     let linger = Duration::from_secs(service.linger_secs);
     let dir = run.run_dir().to_owned();
     let name = run.experiment().name.clone();
     let hash = run.definition().hash.clone();
-    let master = RunningMaster::start(run, listen)
+    let master = RunningMaster::start_with(run, listen, config)
         .await
         .with_context(|| format!("cannot serve on {listen}"))?;
     service.serve_metrics(&master.handle)?;
     tracing::info!(
-        "master of {name} serving on {} (experiment {}), run directory {}",
+        "master of {name} serving on {} ({secured}; experiment {}), run directory {}",
         master.addr,
         &hash[..12],
         dir.display()

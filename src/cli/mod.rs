@@ -6,6 +6,7 @@ mod plot;
 mod presets;
 mod replay;
 mod rescore;
+mod security;
 mod stats;
 mod teach;
 mod worker;

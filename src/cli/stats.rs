@@ -17,13 +17,21 @@ pub struct StatsArgs {
     /// One JSON object per line, for scripts.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub security: super::security::ClientArgs,
 }
 
 pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
-    let mut client = MonitorClient::connect(args.master.clone())
+    let security = args.security.security()?;
+    let channel = security
+        .endpoint(&args.master)
+        .map_err(anyhow::Error::msg)?
+        .connect()
         .await
         .with_context(|| format!("cannot reach the master at {}", args.master))?;
-    let status = client.get_status(pb::GetStatusRequest {}).await?.into_inner();
+    let mut client = MonitorClient::with_interceptor(channel, security.interceptor());
+    let refused = |s: tonic::Status| anyhow::anyhow!("the master at {} refused: {}", args.master, s.message());
+    let status = client.get_status(pb::GetStatusRequest {}).await.map_err(refused)?.into_inner();
     if !args.watch {
         print_status(&status, args.json);
         return Ok(ExitCode::SUCCESS);
@@ -34,7 +42,8 @@ pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
     }
     let mut stream = client
         .watch_generations(pb::WatchGenerationsRequest { from: 0 })
-        .await?
+        .await
+        .map_err(refused)?
         .into_inner();
     while let Some(record) = stream.message().await? {
         if args.json {

@@ -19,6 +19,8 @@ pub struct WorkerArgs {
     /// Give up after this many seconds without reaching the master (default: keep trying).
     #[arg(long)]
     pub give_up_after: Option<u64>,
+    #[command(flatten)]
+    pub security: super::security::ClientArgs,
 }
 
 pub fn default_threads() -> usize {
@@ -38,6 +40,7 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
         threads: args.threads.unwrap_or_else(default_threads).max(1),
         worker_id: args.id.unwrap_or_else(default_id),
         give_up_after: args.give_up_after.map(Duration::from_secs),
+        security: args.security.security()?,
     };
     tracing::info!("worker {} with {} threads, master {}", config.worker_id, config.threads, config.master);
     let summary = run_worker(config, async {

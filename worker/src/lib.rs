@@ -15,7 +15,10 @@ use kinevo_proto::v1::{self as pb, work_queue_client::WorkQueueClient};
 use kinevo_sim::network::Network;
 use kinevo_sim::trial::{TrialOutcome, run_trial};
 use kinevo_sim::{Experiment, NetworkShape};
+use kinevo_proto::auth::{AttachToken, ClientSecurity};
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
+
 use tonic::{Code, Status};
 
 /// How a worker finds its master and how much of the machine it uses.
@@ -29,12 +32,16 @@ pub struct WorkerConfig {
     pub worker_id: String,
     /// Give up after this long without reaching the master (`None`: never).
     pub give_up_after: Option<Duration>,
+    /// TLS and token, for a master that asks for them.
+    pub security: ClientSecurity,
 }
+
+type Client = WorkQueueClient<InterceptedService<Channel, AttachToken>>;
 
 /// Why a worker stopped with an error.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkerError {
-    #[error("invalid master address {0:?}: use http://HOST:PORT")]
+    #[error("{0}")]
     Address(String),
     #[error("the master at {master} has not answered for {waited:?}; giving up")]
     Unreachable { master: String, waited: Duration },
@@ -75,8 +82,10 @@ fn is_transient(status: &Status) -> bool {
 
 /// Runs the worker loop until the master says stop or `shutdown` resolves.
 pub async fn run_worker(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Result<WorkerSummary, WorkerError> {
-    let endpoint = Endpoint::from_shared(config.master.clone())
-        .map_err(|_| WorkerError::Address(config.master.clone()))?
+    let endpoint = config
+        .security
+        .endpoint(&config.master)
+        .map_err(WorkerError::Address)?
         .connect_timeout(Duration::from_secs(5))
         .tcp_nodelay(true);
     let mut worker = Worker {
@@ -111,7 +120,7 @@ pub async fn run_worker(config: WorkerConfig, shutdown: impl Future<Output = ()>
 struct Worker {
     config: WorkerConfig,
     endpoint: Endpoint,
-    client: Option<WorkQueueClient<Channel>>,
+    client: Option<Client>,
     cache: HashMap<String, Arc<Definition>>,
     /// The hash of the experiment the master runs, as last fetched.
     current: Option<String>,
@@ -183,7 +192,7 @@ impl Worker {
                 if self.away_since.is_some() {
                     tracing::info!("reached the master at {}", self.config.master);
                 }
-                self.client = Some(WorkQueueClient::new(channel));
+                self.client = Some(WorkQueueClient::with_interceptor(channel, self.config.security.interceptor()));
                 Ok(())
             }
             Err(e) => {
@@ -235,7 +244,7 @@ impl Worker {
         }
     }
 
-    async fn fetch_experiment(&mut self, client: &mut WorkQueueClient<Channel>) -> Result<String, Status> {
+    async fn fetch_experiment(&mut self, client: &mut Client) -> Result<String, Status> {
         let reply = client
             .get_experiment(pb::GetExperimentRequest {
                 worker: identity(&self.config),
@@ -261,7 +270,7 @@ impl Worker {
     }
 
     /// Runs the job's trials on the worker's threads, renewing the lease while they run.
-    async fn simulate(&self, client: &mut WorkQueueClient<Channel>, definition: Arc<Definition>, job: &pb::Job) -> Vec<pb::TrialResult> {
+    async fn simulate(&self, client: &mut Client, definition: Arc<Definition>, job: &pb::Job) -> Vec<pb::TrialResult> {
         let threads = self.config.threads.max(1);
         let genes = job.genes.clone();
         let seeds: Vec<(u32, u64)> = job.trials.iter().map(|t| (t.index, t.placement_seed)).collect();

@@ -14,7 +14,10 @@ use std::time::{Duration, Instant};
 use kinevo_proto::v1::{monitor_server::MonitorServer, work_queue_server::WorkQueueServer};
 use tokio::net::TcpListener;
 use tokio::sync::{broadcast, watch};
+use kinevo_proto::auth::{RequireToken, Token};
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::server::TcpIncoming;
+use tonic::transport::{Identity, ServerTlsConfig};
 
 use crate::run::{GenerationSummary, Run};
 
@@ -38,6 +41,24 @@ pub struct ServiceConfig {
     /// On shutdown, open calls get this long to finish; then their connections are dropped (a
     /// client that stopped reading would otherwise hold the master up for ever).
     pub shutdown_grace: Duration,
+    /// Workers and monitors must present this token; health and reflection stay open (probes
+    /// send none).
+    pub token: Option<Token>,
+    /// Serve TLS with this certificate chain and key (PEM) instead of plaintext.
+    pub tls: Option<TlsIdentity>,
+}
+
+/// A server certificate chain and its private key, PEM-encoded.
+#[derive(Clone)]
+pub struct TlsIdentity {
+    pub cert_pem: Vec<u8>,
+    pub key_pem: Vec<u8>,
+}
+
+impl std::fmt::Debug for TlsIdentity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TlsIdentity(…)")
+    }
 }
 
 impl Default for ServiceConfig {
@@ -47,6 +68,8 @@ impl Default for ServiceConfig {
             keepalive_interval: Duration::from_secs(30),
             keepalive_timeout: Duration::from_secs(20),
             shutdown_grace: Duration::from_secs(5),
+            token: None,
+            tls: None,
         }
     }
 }
@@ -146,11 +169,21 @@ pub async fn serve(
     };
     let reflection_v1 = reflection().build_v1().expect("kinevo's own descriptors are valid");
     let reflection_v1alpha = reflection().build_v1alpha().expect("kinevo's own descriptors are valid");
-    let work_queue = WorkQueueServer::new(WorkQueueService::new(handle.clone()))
-        .max_decoding_message_size(MAX_REQUEST_BYTES);
-    let monitor = MonitorServer::new(MonitorService::new(handle, config.stalled_stream))
-        .max_decoding_message_size(MAX_REQUEST_BYTES);
-    tonic::transport::Server::builder()
+    let auth = RequireToken(config.token.clone());
+    let work_queue = InterceptedService::new(
+        WorkQueueServer::new(WorkQueueService::new(handle.clone())).max_decoding_message_size(MAX_REQUEST_BYTES),
+        auth.clone(),
+    );
+    let monitor = InterceptedService::new(
+        MonitorServer::new(MonitorService::new(handle, config.stalled_stream)).max_decoding_message_size(MAX_REQUEST_BYTES),
+        auth,
+    );
+    let mut server = tonic::transport::Server::builder();
+    if let Some(tls) = &config.tls {
+        let identity = Identity::from_pem(&tls.cert_pem, &tls.key_pem);
+        server = server.tls_config(ServerTlsConfig::new().identity(identity))?;
+    }
+    server
         .http2_keepalive_interval(Some(config.keepalive_interval))
         .http2_keepalive_timeout(Some(config.keepalive_timeout))
         .add_service(health)
