@@ -305,7 +305,10 @@ async fn serve_until_done(
     tokio::select! {
         () = handle.finished() => {
             tracing::info!("run finished; serving {}s more so workers hear it", linger.as_secs());
-            tokio::time::sleep(linger).await;
+            tokio::select! {
+                () = tokio::time::sleep(linger) => {}
+                signal = terminate() => tracing::info!("{signal}: stopping"),
+            }
         }
         signal = terminate() => {
             tracing::info!("{signal}: stopping; resume with --resume --run-dir {}", dir.display());
