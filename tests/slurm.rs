@@ -77,6 +77,9 @@ impl Slurm {
             .arg(experiment)
             .arg(run_dir)
             .env("KINEVO", env!("CARGO_BIN_EXE_kinevo"))
+            // Each test cluster numbers its jobs from 1: the default port (from the job id)
+            // would collide between tests running at once.
+            .env("KINEVO_PORT", free_port().to_string())
             .env("RUST_LOG", "info")
             .output()
             .unwrap();
@@ -89,6 +92,10 @@ impl Drop for Slurm {
     fn drop(&mut self) {
         let _ = Command::new(script()).arg("stop").arg(self.dir.path()).status();
     }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
 fn repo() -> PathBuf {
@@ -128,13 +135,17 @@ fn job_log(work: &Path, id: &str) -> String {
     std::fs::read_to_string(work.join(format!("kinevo-{id}.log"))).unwrap_or_default()
 }
 
-fn wait_until<T>(limit: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+/// Polls `f` until it gives a value; on time-out, fails with `what` and the job's state and log.
+fn wait_until<T>(limit: Duration, what: &str, slurm: &Slurm, work: &Path, id: &str, mut f: impl FnMut() -> Option<T>) -> T {
     let deadline = Instant::now() + limit;
     loop {
         if let Some(v) = f() {
             return v;
         }
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        if Instant::now() > deadline {
+            let state: Vec<String> = slurm.job(id).into_iter().map(|(k, v)| format!("{k}={v}")).collect();
+            panic!("timed out waiting for {what}\njob: {}\nlog:\n{}", state.join(" "), job_log(work, id));
+        }
         std::thread::sleep(Duration::from_millis(100));
     }
 }
@@ -162,13 +173,15 @@ fn a_job_sent_sigterm_checkpoints_requeues_itself_and_resumes_from_the_checkpoin
     let experiment = write_experiment(work.path(), generations);
     let run_dir = work.path().join("shared/run");
     let id = slurm.submit(work.path(), &experiment, &run_dir, false);
-    wait_until(Duration::from_secs(120), "5 generations", || (history_lines(&run_dir) >= 5).then_some(()));
+    wait_until(Duration::from_secs(120), "5 generations", &slurm, work.path(), &id, || {
+        (history_lines(&run_dir) >= 5).then_some(())
+    });
 
     // What SLURM does before the time limit (--signal=B:TERM@…): SIGTERM to the batch shell.
     let sent = slurm.command("scancel").args(["--signal=TERM", "--batch", &id]).status().unwrap();
     assert!(sent.success());
     let mut released = false;
-    wait_until(Duration::from_secs(240), "the requeued job to complete", || {
+    wait_until(Duration::from_secs(240), "the requeued job to complete", &slurm, work.path(), &id, || {
         let job = slurm.job(&id);
         let field = |f: &str| job.iter().find(|(k, _)| k == f).map(|(_, v)| v.as_str()).unwrap_or("");
         // SLURM holds a requeued job back for about two minutes; release it now.

@@ -45,15 +45,6 @@ fn the_job(reply: pb::LeaseResponse) -> pb::Job {
     }
 }
 
-fn report_of(id: &str, hash: &str, job: &pb::Job) -> pb::ReportRequest {
-    pb::ReportRequest {
-        worker: identity(id),
-        experiment_hash: hash.to_owned(),
-        job_id: job.job_id,
-        trials: results_for(job),
-        elapsed_s: 0.0,
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
@@ -118,7 +109,7 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
         (0, 7, -0.25, "outside its range"),
         (1, 2, f64::INFINITY, "not a finite number"),
     ] {
-        let mut bad = report_of("sloppy", &hash, &job);
+        let mut bad = report_for("sloppy", &hash, &job);
         bad.trials[trial].components[component] = value;
         let err = c.report(bad).await.unwrap_err();
         assert_eq!(err.code(), Code::InvalidArgument, "{value}: {err}");
@@ -126,16 +117,16 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
     }
 
     // An oversized report is refused before it is decoded; the connection keeps working.
-    let mut huge = report_of("sloppy", &hash, &job);
+    let mut huge = report_for("sloppy", &hash, &job);
     huge.trials[0].components = vec![0.5; 200_000];
     let err = c.report(huge).await.unwrap_err();
     assert_eq!(err.code(), Code::OutOfRange, "{err}");
     assert!(err.message().contains("too large"), "{}", err.message());
 
     // The honest report of that job, twice: accepted, then a harmless duplicate.
-    let first = c.report(report_of("sloppy", &hash, &job)).await.unwrap().into_inner();
+    let first = c.report(report_for("sloppy", &hash, &job)).await.unwrap().into_inner();
     assert_eq!(first.outcome, pb::ReportOutcome::Accepted as i32);
-    let again = c.report(report_of("sloppy", &hash, &job)).await.unwrap().into_inner();
+    let again = c.report(report_for("sloppy", &hash, &job)).await.unwrap().into_inner();
     assert_eq!(again.outcome, pb::ReportOutcome::Duplicate as i32);
 
     // A worker that leases and never reports: its job comes back after the lease.
@@ -149,7 +140,7 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
             _ => break,
         };
         rescued |= job.job_id == abandoned.job_id;
-        c.report(report_of("rescuer", &hash, &job)).await.unwrap();
+        c.report(report_for("rescuer", &hash, &job)).await.unwrap();
     }
     assert!(rescued, "the abandoned job is handed out again");
 

@@ -127,14 +127,7 @@ async fn a_checkpoint_taken_mid_generation_keeps_the_reported_jobs_and_resumes_i
     };
     for _ in 0..2 {
         let job = lease().await;
-        let report = pb::ReportRequest {
-            worker: identity("w"),
-            experiment_hash: hash.clone(),
-            job_id: job.job_id,
-            trials: results_for(&job),
-            elapsed_s: 0.0,
-        };
-        c.report(report).await.unwrap();
+        c.report(report_for("w", &hash, &job)).await.unwrap();
     }
     let _in_flight = lease().await;
     let (path, done, jobs) = master.handle.lock().checkpoint_now().unwrap();

@@ -28,15 +28,6 @@ async fn lease(c: &mut pb::work_queue_client::WorkQueueClient<tonic::transport::
     .into_inner()
 }
 
-fn report(id: &str, hash: &str, job: &pb::Job) -> pb::ReportRequest {
-    pb::ReportRequest {
-        worker: identity(id),
-        experiment_hash: hash.to_owned(),
-        job_id: job.job_id,
-        trials: results_for(job),
-        elapsed_s: 0.0,
-    }
-}
 
 #[tokio::test]
 async fn lease_report_round_trip() {
@@ -57,7 +48,7 @@ async fn lease_report_round_trip() {
     assert_eq!(j.trials.len(), 2);
     assert_eq!(j.genes.len(), 23 * 8 + 9 * 10, "pure mode: every weight evolves");
     assert_eq!(j.lease_ms, 30_000);
-    let outcome = c.report(report("w", &hash, &j)).await.unwrap().into_inner().outcome;
+    let outcome = c.report(report_for("w", &hash, &j)).await.unwrap().into_inner().outcome;
     assert_eq!(outcome, pb::ReportOutcome::Accepted as i32);
 
     let mut m = MonitorClient::connect(master.url()).await.unwrap();
@@ -69,7 +60,7 @@ async fn lease_report_round_trip() {
     // Finish generation 0: its record appears with every component's mean.
     for _ in 0..3 {
         let j = job(lease(&mut c, "w", &hash).await);
-        c.report(report("w", &hash, &j)).await.unwrap();
+        c.report(report_for("w", &hash, &j)).await.unwrap();
     }
     let gens = m
         .list_generations(pb::ListGenerationsRequest { from: 0, to: None })
@@ -101,17 +92,17 @@ async fn an_expired_lease_is_requeued_and_its_late_report_changes_nothing() {
 
     let slow = job(lease(&mut c, "slow", &hash).await);
     let other = job(lease(&mut c, "fast", &hash).await);
-    c.report(report("fast", &hash, &other)).await.unwrap();
+    c.report(report_for("fast", &hash, &other)).await.unwrap();
     assert!(matches!(lease(&mut c, "fast", &hash).await.outcome, Some(pb::lease_response::Outcome::Wait(_))));
 
     tokio::time::sleep(Duration::from_millis(400)).await;
     let again = job(lease(&mut c, "fast", &hash).await);
     assert_eq!(again.job_id, slow.job_id, "the expired job is handed out again");
-    c.report(report("fast", &hash, &again)).await.unwrap();
+    c.report(report_for("fast", &hash, &again)).await.unwrap();
     let history = std::fs::read(dir.path().join("history.jsonl")).unwrap();
     assert_eq!(history.iter().filter(|&&b| b == b'\n').count(), 1);
 
-    let mut late = report("slow", &hash, &slow);
+    let mut late = report_for("slow", &hash, &slow);
     // Even a late report with other numbers cannot change a finished generation.
     late.trials[0].components[0] = 0.999;
     let outcome = c.report(late).await.unwrap().into_inner().outcome;
@@ -127,8 +118,8 @@ async fn a_duplicate_report_is_harmless() {
     let mut c = client(&master).await;
     let hash = hash(&mut c).await;
     let j = job(lease(&mut c, "w", &hash).await);
-    c.report(report("w", &hash, &j)).await.unwrap();
-    let mut again = report("w", &hash, &j);
+    c.report(report_for("w", &hash, &j)).await.unwrap();
+    let mut again = report_for("w", &hash, &j);
     again.trials[0].components[0] = 0.5;
     let outcome = c.report(again).await.unwrap().into_inner().outcome;
     assert_eq!(outcome, pb::ReportOutcome::Duplicate as i32);
@@ -146,19 +137,19 @@ async fn bad_reports_get_the_right_status_codes() {
     let hash = hash(&mut c).await;
     let j = job(lease(&mut c, "w", &hash).await);
 
-    let mut short = report("w", &hash, &j);
+    let mut short = report_for("w", &hash, &j);
     short.trials[1].components.pop();
     let err = c.report(short).await.unwrap_err();
     assert_eq!(err.code(), Code::InvalidArgument);
     assert!(err.message().contains("expected 8 fitness components, got 7"), "{}", err.message());
 
-    let mut nan = report("w", &hash, &j);
+    let mut nan = report_for("w", &hash, &j);
     nan.trials[0].components[3] = f64::NAN;
     let err = c.report(nan).await.unwrap_err();
     assert_eq!(err.code(), Code::InvalidArgument);
     assert!(err.message().contains("close_near"), "{}", err.message());
 
-    let mut missing = report("w", &hash, &j);
+    let mut missing = report_for("w", &hash, &j);
     missing.trials.pop();
     assert_eq!(c.report(missing).await.unwrap_err().code(), Code::InvalidArgument);
 
@@ -171,10 +162,10 @@ async fn bad_reports_get_the_right_status_codes() {
         .unwrap_err();
     assert_eq!(err.code(), Code::FailedPrecondition);
     assert!(err.message().contains("0123abcd") && err.message().contains(&hash), "{}", err.message());
-    let err = c.report(report("w", "0123abcd", &j)).await.unwrap_err();
+    let err = c.report(report_for("w", "0123abcd", &j)).await.unwrap_err();
     assert_eq!(err.code(), Code::FailedPrecondition);
 
-    let mut unknown = report("w", &hash, &j);
+    let mut unknown = report_for("w", &hash, &j);
     unknown.job_id = (7u64 << 32) | 1;
     assert_eq!(c.report(unknown).await.unwrap_err().code(), Code::NotFound);
 

@@ -108,15 +108,21 @@ fn temporaries(run_dir: &Path) -> Vec<String> {
         .collect()
 }
 
+/// A run in `run_dir` with a stand-in worker, five generations in (still running).
+async fn five_generations_in(run_dir: &Path) -> (RunningMaster, tokio::task::JoinHandle<usize>) {
+    let master = start(experiment(PARENTS, GENERATIONS), run_dir, LEASE).await;
+    let mut finished = master.handle.subscribe();
+    let worker = tokio::spawn(stand_in_worker(master.url(), "w".into()));
+    while finished.recv().await.unwrap().record.generation < 5 {}
+    (master, worker)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_run_directory_turned_read_only_mid_run_stalls_the_run_and_it_goes_on_once_writable() {
     let Some(fs) = Tmpfs::mount("8m") else { return };
     let expected = reference().await;
     let run_dir = fs.path().join("run");
-    let master = start(experiment(PARENTS, GENERATIONS), &run_dir, LEASE).await;
-    let mut finished = master.handle.subscribe();
-    let worker = tokio::spawn(stand_in_worker(master.url(), "w".into()));
-    while finished.recv().await.unwrap().record.generation < 5 {}
+    let (master, worker) = five_generations_in(&run_dir).await;
     fs.remount("ro");
 
     let error = storage_error(&master).await;
@@ -141,10 +147,7 @@ async fn a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_the_run_resumes_
     let Some(fs) = Tmpfs::mount("8m") else { return };
     let expected = reference().await;
     let run_dir = fs.path().join("run");
-    let master = start(experiment(PARENTS, GENERATIONS), &run_dir, LEASE).await;
-    let mut finished = master.handle.subscribe();
-    let worker = tokio::spawn(stand_in_worker(master.url(), "w".into()));
-    while finished.recv().await.unwrap().record.generation < 5 {}
+    let (master, worker) = five_generations_in(&run_dir).await;
 
     // Fill the file system to the last block.
     let filler = fs.path().join("filler");

@@ -35,13 +35,18 @@ fi
 [ "$(id -u)" = 0 ] || { echo "local-slurm.sh: needs root (slurmd runs jobs as their users)" >&2; exit 1; }
 
 # 1. Packages: downloaded once, unpacked per cache.
+# Several test clusters may start at once: one of them fetches, the others wait for it.
 mkdir -p "$cache"
+exec 9>"$cache/.lock"
+flock 9
 if [ ! -e "$cache/.unpacked" ]; then
   (cd "$cache" && { apt-get download "${packages[@]}" >/dev/null 2>&1 || { apt-get update -qq >/dev/null && apt-get download "${packages[@]}" >/dev/null; }; })
   rm -rf "$cache/root" && mkdir -p "$cache/root"
   for deb in "$cache"/*.deb; do dpkg -x "$deb" "$cache/root"; done
   touch "$cache/.unpacked"
 fi
+flock -u 9
+exec 9>&-
 root=$cache/root
 lib=$root/usr/lib/x86_64-linux-gnu
 export LD_LIBRARY_PATH=$lib:$lib/slurm-wlm${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}

@@ -80,6 +80,17 @@ pub fn results_for(job: &pb::Job) -> Vec<pb::TrialResult> {
         .collect()
 }
 
+/// The stand-in worker's report of `job`.
+pub fn report_for(id: &str, hash: &str, job: &pb::Job) -> pb::ReportRequest {
+    pb::ReportRequest {
+        worker: identity(id),
+        experiment_hash: hash.to_owned(),
+        job_id: job.job_id,
+        trials: results_for(job),
+        elapsed_s: 0.0,
+    }
+}
+
 pub async fn hash(client: &mut WorkQueueClient<Channel>) -> String {
     client
         .get_experiment(pb::GetExperimentRequest { worker: identity("t") })
