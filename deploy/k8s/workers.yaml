@@ -19,7 +19,8 @@ spec:
         app.kubernetes.io/name: kinevo
         app.kubernetes.io/component: worker
     spec:
-      terminationGracePeriodSeconds: 10
+      # Time to finish and report the job in hand on SIGTERM (kinevo worker allows 30 s).
+      terminationGracePeriodSeconds: 40
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001

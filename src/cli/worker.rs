@@ -45,7 +45,7 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
     tracing::info!("worker {} with {} threads, master {}", config.worker_id, config.threads, config.master);
     let summary = run_worker(config, async {
         let signal = super::master::terminate().await;
-        tracing::info!("{signal}: stopping; the job in hand goes back to the queue when its lease expires");
+        tracing::info!("{signal}: stopping; finishing the job in hand (up to {} s)", kinevo_worker::FINISH_GRACE.as_secs());
     })
     .await?;
     tracing::info!("{} jobs, {} trials; {}", summary.jobs, summary.trials, summary.reason);

@@ -99,23 +99,43 @@ pub async fn run_worker(config: WorkerConfig, shutdown: impl Future<Output = ()>
         last_complaint: None,
     };
     tokio::pin!(shutdown);
+    enum Round {
+        Stepped(Option<String>),
+        /// Told to stop; whether the step in progress ended within the grace.
+        Stopped { in_time: bool },
+    }
     loop {
-        tokio::select! {
-            biased;
-            () = &mut shutdown => {
-                worker.summary.reason = "shutdown requested".into();
-                return Ok(worker.summary);
-            }
-            step = worker.step() => match step? {
-                Some(reason) => {
-                    worker.summary.reason = reason;
-                    return Ok(worker.summary);
+        let jobs_before = worker.summary.jobs;
+        let round = {
+            let step = worker.step();
+            tokio::pin!(step);
+            tokio::select! {
+                biased;
+                () = &mut shutdown => {
+                    // Stop leasing, but finish and report the job in hand (or end the wait in
+                    // progress) within the grace; past it, the job is left to its lease.
+                    Round::Stopped { in_time: matches!(tokio::time::timeout(FINISH_GRACE, &mut step).await, Ok(Ok(_))) }
                 }
-                None => continue,
+                step = &mut step => Round::Stepped(step?),
             }
+        };
+        match round {
+            Round::Stepped(None) => continue,
+            Round::Stepped(Some(reason)) => worker.summary.reason = reason,
+            Round::Stopped { in_time: false } => {
+                worker.summary.reason = "shutdown requested; the job in hand is left to its lease".into();
+            }
+            Round::Stopped { in_time: true } if worker.summary.jobs > jobs_before => {
+                worker.summary.reason = "shutdown requested; the job in hand was finished and reported".into();
+            }
+            Round::Stopped { in_time: true } => worker.summary.reason = "shutdown requested".into(),
         }
+        return Ok(worker.summary);
     }
 }
+
+/// How long a worker told to stop may take to finish the job in hand.
+pub const FINISH_GRACE: Duration = Duration::from_secs(30);
 
 struct Worker {
     config: WorkerConfig,
