@@ -163,3 +163,32 @@ fn output_into_a_closed_pipe_stops_quietly() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+#[test]
+fn a_missing_token_file_or_tls_key_is_one_clear_line_and_leaves_no_run_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let run_dir = dir.path().join("run");
+    let master = |extra: &[&str]| {
+        kinevo()
+            .args(["master", "--listen", "127.0.0.1:0", "--experiment"])
+            .arg(&file)
+            .arg("--run-dir")
+            .arg(&run_dir)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = master(&["--token-file", "/nonexistent/token"]);
+    assert_one_clear_line(&out, "cannot read the token file /nonexistent/token");
+    let out = master(&["--tls-cert", "/nonexistent/cert.pem", "--tls-key", "/nonexistent/key.pem"]);
+    assert_one_clear_line(&out, "cannot read the TLS certificate /nonexistent/cert.pem");
+    assert!(!run_dir.exists(), "nothing was started");
+
+    let worker = kinevo()
+        .args(["worker", "--master", "https://127.0.0.1:1", "--give-up-after", "1"])
+        .output()
+        .unwrap();
+    assert_one_clear_line(&worker, "--tls-ca");
+}

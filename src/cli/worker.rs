@@ -42,6 +42,8 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
         give_up_after: args.give_up_after.map(Duration::from_secs),
         security: args.security.security()?,
     };
+    // A bad address or a TLS URL without a CA is a usage error: say so before anything else.
+    config.security.endpoint(&config.master).map_err(anyhow::Error::msg)?;
     tracing::info!("worker {} with {} threads, master {}", config.worker_id, config.threads, config.master);
     let summary = run_worker(config, async {
         let signal = super::master::terminate().await;
