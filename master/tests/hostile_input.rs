@@ -4,6 +4,8 @@
 //! is usable. The suite runs a bounded number of cases; for a longer search:
 //!
 //!     PROPTEST_CASES=200000 cargo test --release -p kinevo-master --test hostile_input
+//!
+//! Coverage-guided fuzzing of the same three readers lives in `fuzz/` (cargo-fuzz).
 
 use std::path::Path;
 
