@@ -155,6 +155,13 @@ fn a_master_killed_mid_run_resumes_and_its_workers_come_back_by_themselves() {
     assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after kill -9 of the master");
 }
 
+/// What a finished child with piped stderr wrote there.
+fn stderr_of(child: &mut Child) -> String {
+    let mut log = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut log).unwrap();
+    log
+}
+
 fn sigterm(child: &Child) {
     let sent = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
     assert!(sent.success());
@@ -179,8 +186,7 @@ fn sigterm_to_the_master_checkpoints_exits_0_and_the_resumed_run_is_identical() 
     wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 2).then_some(()));
     sigterm(&master);
     let status = wait_exit(&mut master, Duration::from_secs(20));
-    let mut log = String::new();
-    std::io::Read::read_to_string(master.stderr.as_mut().unwrap(), &mut log).unwrap();
+    let log = stderr_of(&mut master);
     assert!(status.success(), "exit status {status:?}\n{log}");
     assert!(log.contains("SIGTERM") && log.contains("checkpoint at generation"), "{log}");
     assert!(generations_done(&run_dir) < 6, "stopped before the end");
@@ -208,8 +214,7 @@ fn sigterm_to_a_worker_stops_it_with_exit_0_and_the_run_goes_on() {
     wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 1).then_some(()));
     sigterm(&leaving);
     let status = wait_exit(&mut leaving, Duration::from_secs(10));
-    let mut log = String::new();
-    std::io::Read::read_to_string(leaving.stderr.as_mut().unwrap(), &mut log).unwrap();
+    let log = stderr_of(&mut leaving);
     assert!(status.success(), "exit status {status:?}\n{log}");
     assert!(log.contains("SIGTERM: stopping"), "{log}");
     assert!(wait_exit(&mut master, Duration::from_secs(120)).success());

@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::evolution::EvolutionState;
+use kinevo_sim::FitnessComponents;
+
+use crate::evolution::{EvolutionState, TrialOutcome};
 
 const MAGIC: &[u8; 8] = b"KINEVOCK";
 /// The checkpoint format this build writes. Format 1 (no finished jobs) is still read.
@@ -40,11 +42,41 @@ pub struct FinishedJob {
     pub trials: Vec<FinishedTrial>,
 }
 
+/// One trial of a finished job. Not the history's `TrialRecord`: that one skips an absent
+/// failure when serialised, which postcard (not self-describing) cannot read back.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FinishedTrial {
     /// In the order of `kinevo_sim::Component::ALL`.
     pub components: Vec<f64>,
     pub failure: Option<String>,
+}
+
+impl FinishedJob {
+    pub fn of(candidate: u32, outcomes: &[TrialOutcome]) -> Self {
+        FinishedJob {
+            candidate,
+            trials: outcomes
+                .iter()
+                .map(|o| FinishedTrial {
+                    components: o.components.as_slice().to_vec(),
+                    failure: o.failure.clone(),
+                })
+                .collect(),
+        }
+    }
+
+    /// The job's outcomes; `None` when a trial has the wrong number of components.
+    pub fn outcomes(&self) -> Option<Vec<TrialOutcome>> {
+        self.trials
+            .iter()
+            .map(|t| {
+                Some(TrialOutcome {
+                    components: FitnessComponents::from_slice(&t.components)?,
+                    failure: t.failure.clone(),
+                })
+            })
+            .collect()
+    }
 }
 
 /// Format 1: a checkpoint between two generations only.

@@ -245,13 +245,7 @@ impl Evolution {
                 genes: hex::encode(&c.genotype.0),
                 fitness: fitness[i],
                 selected: survivors.contains(&i),
-                trials: trials
-                    .iter()
-                    .map(|t| TrialRecord {
-                        components: t.components.as_slice().to_vec(),
-                        failure: t.failure.clone(),
-                    })
-                    .collect(),
+                trials: trials.iter().map(TrialRecord::of).collect(),
             })
             .collect();
         GenerationRecord {

@@ -7,7 +7,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::evolution::individual_fitness;
+use kinevo_sim::FitnessComponents;
+
+use crate::evolution::{TrialOutcome, individual_fitness};
 use crate::formula::FitnessFormula;
 use crate::mutation::Origin;
 
@@ -77,17 +79,36 @@ impl GenerationRecord {
         self.individuals
             .iter()
             .map(|ind| {
-                let trials: Vec<kinevo_sim::trial::TrialOutcome> = ind
-                    .trials
-                    .iter()
-                    .map(|t| kinevo_sim::trial::TrialOutcome {
-                        components: kinevo_sim::FitnessComponents::from_slice(&t.components).unwrap_or_default(),
-                        failure: t.failure.clone(),
-                    })
-                    .collect();
+                let trials: Vec<TrialOutcome> = ind.trials.iter().map(TrialRecord::outcome).collect();
                 individual_fitness(formula, &trials)
             })
             .collect()
+    }
+
+    /// The fittest candidate and its index; ties go to the lower index, as in selection.
+    pub fn best_candidate(&self) -> Option<(usize, &IndividualRecord)> {
+        self.individuals
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))
+    }
+}
+
+impl TrialRecord {
+    pub fn of(outcome: &TrialOutcome) -> Self {
+        TrialRecord {
+            components: outcome.components.as_slice().to_vec(),
+            failure: outcome.failure.clone(),
+        }
+    }
+
+    /// The outcome as the master scored it (a record with the wrong component count reads as
+    /// all zeros).
+    pub fn outcome(&self) -> TrialOutcome {
+        TrialOutcome {
+            components: FitnessComponents::from_slice(&self.components).unwrap_or_default(),
+            failure: self.failure.clone(),
+        }
     }
 }
 

@@ -17,7 +17,7 @@ use kinevo_sim::experiment::Mode;
 use kinevo_sim::teaching::TeachingFile;
 use kinevo_sim::{Component, Experiment, FitnessComponents, NetworkShape};
 
-use crate::checkpoint::{Checkpoint, CheckpointStore, FinishedJob, FinishedTrial, write_atomically};
+use crate::checkpoint::{Checkpoint, CheckpointStore, FinishedJob, write_atomically};
 use crate::error::RunError;
 use crate::evolution::{Candidate, Evolution, TrialOutcome, TrialSpec};
 use crate::formula::FitnessFormula;
@@ -307,16 +307,7 @@ impl Run {
         let mut run = Self::assemble(experiment, teaching, formula, evolution, store, dir, options, history, timings);
         let trials = run.evolution.trials_per_individual() as usize;
         for job in &ck.finished_jobs {
-            let outcomes: Option<Vec<TrialOutcome>> = job
-                .trials
-                .iter()
-                .map(|t| {
-                    Some(TrialOutcome {
-                        components: FitnessComponents::from_slice(&t.components)?,
-                        failure: t.failure.clone(),
-                    })
-                })
-                .collect();
+            let outcomes = job.outcomes();
             match outcomes {
                 Some(o) if (job.candidate as usize) < run.board.len() && o.len() == trials => {
                     run.board.restore(job.candidate, o);
@@ -391,16 +382,7 @@ impl Run {
             .board
             .finished()
             .into_iter()
-            .map(|(candidate, outcomes)| FinishedJob {
-                candidate,
-                trials: outcomes
-                    .iter()
-                    .map(|o| FinishedTrial {
-                        components: o.components.as_slice().to_vec(),
-                        failure: o.failure.clone(),
-                    })
-                    .collect(),
-            })
+            .map(|(candidate, outcomes)| FinishedJob::of(candidate, outcomes))
             .collect();
         Checkpoint {
             experiment_hash: self.definition.hash.clone(),

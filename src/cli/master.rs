@@ -106,15 +106,7 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
         _ => open_run(args.experiment.as_deref(), &args.run_dir, args.resume, options)?,
     };
     if let Some(report) = &resumed {
-        for skipped in &report.skipped {
-            tracing::warn!("skipped a damaged checkpoint: {skipped}");
-        }
-        tracing::info!(
-            "resuming at generation {} ({} of its jobs already done) from {}",
-            report.generation,
-            report.jobs_done,
-            report.checkpoint.display()
-        );
+        log_resume(report);
     }
     serve_until_done(run, args.listen, &args.service, config).await
 }
@@ -134,12 +126,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         (kinevo_master::Run::create(experiment, teaching, &run_dir, options)?, None)
     };
     if let Some(report) = &resumed {
-        tracing::info!(
-            "resuming at generation {} ({} of its jobs already done) from {}",
-            report.generation,
-            report.jobs_done,
-            report.checkpoint.display()
-        );
+        log_resume(report);
     }
     let workers = args.workers.unwrap_or_else(super::worker::default_threads).max(1);
     let dir = run.run_dir().to_owned();
@@ -193,9 +180,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(last) = history.last() {
         say!("{name}: {done} generations, best fitness {:.4} (mean {:.4})", last.best_fitness, last.mean_fitness);
-        if let Some((candidate, best)) =
-            last.individuals.iter().enumerate().max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))
-        {
+        if let Some((candidate, best)) = last.best_candidate() {
             let means: Vec<String> = last
                 .component_names
                 .iter()
@@ -266,6 +251,19 @@ async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) 
             left
         );
     }
+}
+
+/// Where a resumed run starts, and the damaged checkpoints passed over on the way.
+fn log_resume(report: &kinevo_master::run::ResumeReport) {
+    for skipped in &report.skipped {
+        tracing::warn!("skipped a damaged checkpoint: {skipped}");
+    }
+    tracing::info!(
+        "resuming at generation {} ({} of its jobs already done) from {}",
+        report.generation,
+        report.jobs_done,
+        report.checkpoint.display()
+    );
 }
 
 fn default_run_dir(name: &str) -> PathBuf {

@@ -49,13 +49,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         .get(generation as usize)
         .with_context(|| format!("generation {generation} has not finished ({} have)", history.len()))?;
     let candidate = if args.individual == "best" {
-        record
-            .individuals
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))
-            .map(|(i, _)| i)
-            .context("the generation has no candidates")?
+        record.best_candidate().map(|(i, _)| i).context("the generation has no candidates")?
     } else {
         let c: usize = args.individual.parse().with_context(|| format!("--individual {:?}: use best or a candidate index", args.individual))?;
         anyhow::ensure!(c < record.individuals.len(), "generation {generation} has candidates 0..{}", record.individuals.len());

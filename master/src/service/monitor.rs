@@ -62,25 +62,13 @@ impl Monitor for MonitorService {
         let (tx, rx) = mpsc::channel(16);
         let handle = self.handle.clone();
         let stall = self.stalled_stream;
-        // Sends one message, or gives up on a client that went away or stopped reading.
-        let send = move |tx: mpsc::Sender<Result<pb::GenerationRecord, Status>>, message| async move {
-            match tx.send_timeout(message, stall).await {
-                Ok(()) => Some(tx),
-                Err(mpsc::error::SendTimeoutError::Timeout(_)) => {
-                    tracing::warn!("a generation watcher read nothing for {} s: cut off", stall.as_secs());
-                    None
-                }
-                Err(mpsc::error::SendTimeoutError::Closed(_)) => None,
-            }
-        };
         tokio::spawn(async move {
+            let send = |message| send_or_cut_off(&tx, message, stall);
             let mut next = from;
-            let mut tx = tx;
             for s in &past {
-                let Some(open) = send(tx, Ok(convert::generation_record(s))).await else {
+                if !send(Ok(convert::generation_record(s))).await {
                     return;
-                };
-                tx = open;
+                }
                 next = s.record.generation + 1;
             }
             // A finished run (or a stopping server) has nothing more to send: end the stream so
@@ -115,10 +103,9 @@ impl Monitor for MonitorService {
                     ))),
                     Err(broadcast::error::RecvError::Closed) => return,
                 };
-                let Some(open) = send(tx, message).await else {
+                if !send(message).await {
                     return;
-                };
-                tx = open;
+                }
             }
         });
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
@@ -128,5 +115,22 @@ impl Monitor for MonitorService {
         let r = request.into_inner();
         let view = self.handle.lock().individual(r.generation, r.candidate)?;
         Ok(Response::new(convert::individual(view)))
+    }
+}
+
+/// Sends one message of a stream; false when the client went away or took nothing for `stall`
+/// (it is then cut off).
+async fn send_or_cut_off(
+    tx: &mpsc::Sender<Result<pb::GenerationRecord, Status>>,
+    message: Result<pb::GenerationRecord, Status>,
+    stall: Duration,
+) -> bool {
+    match tx.send_timeout(message, stall).await {
+        Ok(()) => true,
+        Err(mpsc::error::SendTimeoutError::Timeout(_)) => {
+            tracing::warn!("a generation watcher read nothing for {} s: cut off", stall.as_secs());
+            false
+        }
+        Err(mpsc::error::SendTimeoutError::Closed(_)) => false,
     }
 }
