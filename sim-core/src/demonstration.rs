@@ -22,9 +22,11 @@ use crate::trial::{TaskScore, placement};
 
 /// Joint damping while the arm is free, N·m·s/rad.
 const JOINT_DAMPING: f64 = 1.5;
-/// The aligning torque's stiffness (N·m per rad) and damping (N·m·s/rad).
+/// The aligning torque's stiffness (N·m per rad) and damping (N·m·s/rad). The damping holds the
+/// hand's rotation, which carries the wrist joints' armature: with 0.2 the palm swung past
+/// palm-down and 3 of 16 move demonstrations missed the goal; with 0.6 none do.
 const ALIGN_STIFFNESS: f64 = 3.0;
-const ALIGN_DAMPING: f64 = 0.2;
+const ALIGN_DAMPING: f64 = 0.6;
 /// Finger target while grasping. The thesis set 2/3 of the joint range because closing to the
 /// limit squeezed its ball out (§4.6.1); here the output range already ends where the grip
 /// holds — `finger_closure`, 20–30° past the angle at which the fingers meet the ball — and 2/3

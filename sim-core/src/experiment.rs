@@ -144,7 +144,7 @@ const TABLE_ON_AT: u32 = 220;
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
     /// Physics sub-steps per 0.01 s control step (rapier's `num_solver_iterations`). Default 3:
-    /// with the hand welded to the arm, 3 hold the ball on every placement; 2 do not.
+    /// 3 hold the ball on every placement of the grasp proof; 2 hold none.
     pub solver_iterations: usize,
     /// rapier's `num_internal_pgs_iterations`. Default 2: with 1 the hand slips at friction 0.5.
     pub pgs_iterations: usize,
@@ -181,6 +181,12 @@ pub struct SceneConfig {
     /// Arm PD gains (every one of the 9 joints; the torso carries ≈ 12 kg).
     pub arm_stiffness: f64,
     pub arm_damping: f64,
+    /// Armature of every arm joint, kg·m²: the rotor inertia a geared joint reflects onto its
+    /// link (MuJoCo's joint `armature`), added to each arm link's rotational inertia. Default
+    /// 0.05. The arm's joints are impulse joints, solved link by link: without armature its
+    /// lightest links (the 36 g wrist, the shoulder's zero-length links) twist off their axes and
+    /// the palm lands 1–2 cm from where the encoders say.
+    pub arm_armature: f64,
     /// Finger PD gains of the impulse-joint phalanges.
     pub finger_stiffness: f64,
     pub finger_damping: f64,
@@ -210,7 +216,8 @@ impl Default for SceneConfig {
             arm_max_speed: 90.0,
             arm_max_torque: 100.0,
             arm_stiffness: 1000.0,
-            arm_damping: 20.0,
+            arm_damping: 40.0,
+            arm_armature: 0.05,
             finger_stiffness: 20.0,
             finger_damping: 0.5,
             finger_closure: 75.0,
@@ -637,6 +644,7 @@ impl Experiment {
             ("ball_mass", sc.ball_mass),
             ("arm_stiffness", sc.arm_stiffness),
             ("arm_damping", sc.arm_damping),
+            ("arm_armature", sc.arm_armature),
             ("arm_max_speed", sc.arm_max_speed),
             ("arm_max_torque", sc.arm_max_torque),
             ("finger_stiffness", sc.finger_stiffness),

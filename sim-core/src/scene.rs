@@ -1,14 +1,17 @@
 //! The physical scene in rapier3d: an iCub-like torso and right arm fixed in front of a table, a
 //! hand with real phalanges, and a ball. Built as PHYSICS.md measured it to hold a ball:
 //!
-//! - the torso + arm as one **multibody** (reduced coordinates, exact joints) from the iKin DH
-//!   table, every joint a `ForceBased` PD position motor (k = 1000 N·m/rad, d = 20);
-//! - the hand (palm with 4 touch patches) as a rigid body **welded** to the arm's last link, and
-//!   the fingers as **impulse revolute joints** on the hand, capsule phalanges with `ForceBased`
-//!   motors (k = 20, d = 0.5), a truly opposing two-phalanx thumb. Welding keeps the 14 finger
-//!   joints and the palm's contacts off the arm's mass matrix: rapier solves against that matrix
-//!   for every constraint row touching a multibody link, and the weld has only 6 (−13 % of the
-//!   instructions per step); it also lets 3 sub-steps hold the ball where 4 were needed;
+//! - the torso + arm as a chain of **impulse revolute joints** from the iKin DH table, every joint
+//!   a `ForceBased` PD position motor (k = 1000 N·m/rad, d = 40), every link carrying the
+//!   joint's armature (0.05 kg·m² of reflected rotor inertia, as MuJoCo's `armature`). A
+//!   reduced-coordinate multibody arm was exact but cost 43 % more instructions per step: rapier
+//!   rebuilds its mass matrix every sub-step and solves against it for every constraint row.
+//!   Solved link by link, the chain needs the armature to keep its light links on their axes
+//!   (the palm lands within 5 mm of the encoders' forward kinematics while moving) and d = 40
+//!   to damp the torso's sway under the arm (with d = 20 the hand bobs ±3 cm when it stops);
+//! - the hand (palm with 4 touch patches) on the arm's last link, the fingers as impulse
+//!   revolute joints on it, capsule phalanges with `ForceBased` motors (k = 20, d = 0.5), a
+//!   truly opposing two-phalanx thumb;
 //! - 3 sub-steps and 2 internal PGS iterations per 0.01 s control step, friction 1;
 //! - arm set-points slewed at 90°/s at most, as the robot's position control does;
 //! - robot–robot contacts off; the hand, the forearm, the upper arm and the chest collide with the
@@ -50,7 +53,7 @@ fn floor_groups() -> InteractionGroups {
 /// Masses of the arm's links (URDF iCubGazeboV2_5, ICUB.md A3), by DH link; the locked torso
 /// roll's mass goes to the pitch link, the chest's to the yaw link.
 const LINK_MASS: [f32; 10] = [0.671 + 0.426, 0.0, 7.638, 0.115, 0.238, 0.359 + 0.745, 0.268, 0.635, 0.036, 0.05];
-/// The rest of r_hand's 0.248 kg sits on the welded hand body.
+/// The rest of r_hand's 0.248 kg sits on the last link, with the palm.
 const HAND_MASS: f32 = 0.198;
 
 /// The arm's colliding links: (DH link index, capsule radius). Each capsule runs along the link's
@@ -129,7 +132,9 @@ pub struct Contacts {
 pub struct Scene {
     world: PhysicsWorld,
     config: SceneConfig,
-    arm: [MultibodyJointHandle; ARM_DOF],
+    arm: [ImpulseJointHandle; ARM_DOF],
+    /// Viscous damping of the freed arm joints (kinesthetic teaching), N·m·s/rad.
+    free_damping: f64,
     /// The body of every moving DH link (None for the locked torso roll), by RIGHT_ARM index.
     links: [Option<RigidBodyHandle>; RIGHT_ARM.len()],
     arm_colliders: Vec<ColliderHandle>,
@@ -164,6 +169,9 @@ impl Scene {
         ip.dt = DT as f32;
         ip.num_solver_iterations = config.solver_iterations.max(1);
         ip.num_internal_pgs_iterations = config.pgs_iterations.max(1);
+        // CCD off: nothing here moves fast enough to tunnel (the ball falls 15 cm at most, onto a
+        // 3 cm table or the floor), and its checks cost 3 % of a step.
+        ip.max_ccd_substeps = 0;
         let friction = config.friction as f32;
 
         // Table and floor.
@@ -200,29 +208,38 @@ impl Scene {
             Some(ball),
         );
 
-        // Arm: the fixed base at H0, then one body per moving DH link; the locked torso roll
-        // is folded into the yaw joint's parent frame.
+        // Arm: the fixed base at H0, then one body per moving DH link, placed at `home`; the
+        // locked torso roll is folded into the yaw joint's parent frame.
         let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(&h0())));
         let mut parent = base;
+        let mut parent_pose = h0();
         let mut parent_extra = Isometry3::identity();
         let mut arm = Vec::with_capacity(ARM_DOF);
         let mut links = [None; RIGHT_ARM.len()];
         let mut arm_colliders = Vec::new();
         let mut hand = base;
         let x_to_z = Isometry3::rotation(Vector3::y() * -std::f64::consts::FRAC_PI_2);
+        let mut k_home = 0;
         for (i, l) in RIGHT_ARM.iter().enumerate() {
             if i == TORSO_ROLL {
                 parent_extra = l.transform(0.0);
                 continue;
             }
-            let body = world.insert_body(RigidBodyBuilder::dynamic().can_sleep(false));
-            let mass = LINK_MASS[i];
-            // The mass carrier collides with nothing; the link's capsule (below) does.
-            world.insert_collider(
-                ColliderBuilder::ball(if mass > 1.0 { 0.08 } else { 0.03 })
-                    .mass(mass)
-                    .collision_groups(InteractionGroups::none()),
-                Some(body),
+            let q = home[k_home];
+            k_home += 1;
+            let pose = parent_pose * parent_extra * l.transform(q);
+            // The link's mass as the URDF gives it (the hand's on the last link), as a solid ball
+            // plus the armature: the rotor inertia geared joints reflect onto their link. Without
+            // it an impulse-joint chain gives its lightest links (the 36 g wrist, the shoulder's
+            // zero-length links) almost no stiffness and they twist off their axes.
+            let mass = LINK_MASS[i] + if i == RIGHT_ARM.len() - 1 { HAND_MASS } else { 0.0 };
+            let radius = if mass > 1.0 { 0.08 } else { 0.03 };
+            let inertia = 0.4 * mass * radius * radius + config.arm_armature as f32;
+            let body = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_pose(&pose))
+                    .additional_mass_properties(MassProperties::new(Vector::ZERO, mass, Vector::splat(inertia)))
+                    .can_sleep(false),
             );
             if let Some(&(_, radius)) = ARM_CAPSULES.iter().find(|(k, _)| *k == i) {
                 // The body's frame is DH frame i; the previous frame's origin sits at
@@ -245,19 +262,17 @@ impl Scene {
                 .local_frame2(to_pose(&frame2))
                 .limits(JointAxis::AngX, [l.min as f32, l.max as f32])
                 .motor_model(JointAxis::AngX, MotorModel::ForceBased)
-                .motor_position(JointAxis::AngX, 0.0, config.arm_stiffness as f32, config.arm_damping as f32)
+                .motor_position(JointAxis::AngX, q as f32, config.arm_stiffness as f32, config.arm_damping as f32)
                 .motor_max_force(JointAxis::AngX, config.arm_max_torque as f32)
                 .contacts_enabled(false)
                 .build();
-            let handle = world
-                .insert_multibody_joint(parent, body, joint)
-                .expect("a DH chain is a tree");
-            arm.push(handle);
+            arm.push(world.insert_impulse_joint(parent, body, joint));
             parent = body;
+            parent_pose = pose;
             parent_extra = Isometry3::identity();
             hand = body;
         }
-        let arm: [MultibodyJointHandle; ARM_DOF] = arm.try_into().expect("nine arm joints");
+        let arm: [ImpulseJointHandle; ARM_DOF] = arm.try_into().expect("nine arm joints");
 
         let mut scene = Scene {
             world,
@@ -274,44 +289,16 @@ impl Scene {
             closure: 0.0,
             set_points: *home,
             arm_free: false,
+            free_damping: 0.0,
         };
-        scene.place_arm(home);
         scene.set_arm_targets(home);
         scene.build_hand();
         scene
     }
 
-    /// Moves the multibody to `q` (a non-zero start needs displacements + forward kinematics).
-    fn place_arm(&mut self, q: &[f64; ARM_DOF]) {
-        let links: Vec<usize> = self
-            .arm
-            .iter()
-            .map(|&h| self.world.multibody_joints.get(h).expect("arm").1)
-            .collect();
-        let (mb, _) = self.world.multibody_joints.get_mut(self.arm[0]).expect("arm");
-        let mut disp = vec![0.0f32; mb.ndofs()];
-        for (i, &link) in links.iter().enumerate() {
-            let id = mb.link(link).expect("arm link").assembly_id();
-            disp[id] = q[i] as f32;
-        }
-        mb.apply_displacements(&disp);
-        mb.forward_kinematics(&self.world.bodies, true);
-        mb.update_rigid_bodies(&mut self.world.bodies, true);
-    }
-
     fn build_hand(&mut self) {
         let friction = self.config.friction as f32;
         let hand_pose = *self.world.bodies[self.hand].position();
-        // The hand is its own rigid body welded to the arm's last link: the finger joints and
-        // palm contacts then couple to that one body, and only the weld's 6 rows are solved
-        // against the arm's 9-DOF mass matrix (rapier needs an LU solve per coupled row).
-        let wrist = self.hand;
-        self.hand = self.world.insert_body(RigidBodyBuilder::dynamic().pose(hand_pose).can_sleep(false));
-        self.world.insert_collider(
-            ColliderBuilder::ball(0.03).mass(HAND_MASS).collision_groups(InteractionGroups::none()),
-            Some(self.hand),
-        );
-        self.world.insert_impulse_joint(wrist, self.hand, FixedJointBuilder::new().contacts_enabled(false));
         let [hx, hy, hz] = PALM_HALF;
         // Four palm patches (2 × 2 over the face), their faces flush with the palm frame's z = 0.
         for (k, patch) in self.palm.iter_mut().enumerate() {
@@ -403,15 +390,15 @@ impl Scene {
             let target = l.clamp(q[i]);
             let sp = &mut self.set_points[i];
             *sp += (target - *sp).clamp(-max_step, max_step);
-            let (mb, link) = self.world.multibody_joints.get_mut(h).expect("arm joint");
-            let link = mb.link_mut(link).expect("arm link");
-            link.joint.data.set_motor_position(JointAxis::AngX, *sp as f32, k, d);
+            let joint = self.world.impulse_joints.get_mut(h, false).expect("arm joint");
+            joint.data.set_motor_position(JointAxis::AngX, *sp as f32, k, d);
         }
     }
 
     /// Frees the arm and torso joints (kinesthetic teaching: a teacher's force moves the arm) or
-    /// gives them back their motors, holding the current pose. rapier locks a joint whose motor
-    /// has zero gains, so freeing removes the motor axis instead.
+    /// gives them back their motors, holding the current pose. A freed joint keeps only the
+    /// viscous damping of [`Scene::compensate_gravity`] (a velocity motor towards 0); rapier locks
+    /// a joint whose motor has zero gains, so without damping the motor axis is removed.
     pub fn set_arm_free(&mut self, free: bool) {
         if free == self.arm_free {
             return;
@@ -420,28 +407,38 @@ impl Scene {
         let current = self.arm_angles();
         let (k, d) = (self.config.arm_stiffness as f32, self.config.arm_damping as f32);
         for (i, &h) in self.arm.iter().enumerate() {
-            let (mb, link) = self.world.multibody_joints.get_mut(h).expect("arm joint");
-            let data = &mut mb.link_mut(link).expect("arm link").joint.data;
-            if free {
-                data.motor_axes.remove(JointAxesMask::ANG_X);
-            } else {
+            let data = &mut self.world.impulse_joints.get_mut(h, true).expect("arm joint").data;
+            if !free {
                 data.set_motor_position(JointAxis::AngX, current[i] as f32, k, d);
+            } else if self.free_damping > 0.0 {
+                data.set_motor_velocity(JointAxis::AngX, 0.0, self.free_damping as f32);
+            } else {
+                data.motor_axes.remove(JointAxesMask::ANG_X);
             }
         }
         self.set_points = current;
     }
 
     /// Kinesthetic teaching: switches gravity off for every robot body (the compensation a
-    /// person's hand gives a compliant robot) and sets the arm joints' viscous damping (N·m·s/rad),
-    /// so that the teacher's force alone moves the arm.
+    /// person's hand gives a compliant robot) and sets the freed arm joints' viscous damping
+    /// (N·m·s/rad), so that the teacher's force alone moves the arm.
     pub fn compensate_gravity(&mut self, joint_damping: f64) {
         let ball = self.ball;
         let handles: Vec<RigidBodyHandle> = self.world.bodies.iter().map(|(h, _)| h).filter(|&h| h != ball).collect();
         for h in handles {
             self.world.bodies[h].set_gravity_scale(0.0, true);
         }
-        let (mb, _) = self.world.multibody_joints.get_mut(self.arm[0]).expect("arm");
-        mb.damping_mut().fill(joint_damping as f32);
+        self.free_damping = joint_damping;
+        if self.arm_free {
+            for &h in &self.arm {
+                let data = &mut self.world.impulse_joints.get_mut(h, true).expect("arm joint").data;
+                if joint_damping > 0.0 {
+                    data.set_motor_velocity(JointAxis::AngX, 0.0, joint_damping as f32);
+                } else {
+                    data.motor_axes.remove(JointAxesMask::ANG_X);
+                }
+            }
+        }
     }
 
     /// The teacher's hand on the palm for the coming step: a force (N) at the palm centre and a
@@ -488,8 +485,14 @@ impl Scene {
     pub fn arm_angles(&self) -> [f64; ARM_DOF] {
         let mut q = [0.0; ARM_DOF];
         for (i, &h) in self.arm.iter().enumerate() {
-            let (mb, link) = self.world.multibody_joints.get(h).expect("arm joint");
-            q[i] = f64::from(mb.link(link).expect("arm link").joint().coords()[3]);
+            let joint = self.world.impulse_joints.get(h).expect("arm joint");
+            let r1 = self.world.bodies[joint.body1()].rotation() * joint.data.local_frame1.rotation;
+            let r2 = self.world.bodies[joint.body2()].rotation() * joint.data.local_frame2.rotation;
+            // The relative rotation is about the joint's x axis: angle = 2·asin(x) on the
+            // hemisphere w ≥ 0.
+            let rel = r1.inverse() * r2;
+            let x = if rel.w < 0.0 { -rel.x } else { rel.x };
+            q[i] = 2.0 * f64::from(x.clamp(-1.0, 1.0)).asin();
         }
         q
     }
