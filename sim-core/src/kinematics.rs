@@ -2,7 +2,7 @@
 //! ICUB.md A1): forward kinematics of the torso + right arm to the palm frame and of the torso +
 //! neck to the right eye, and a damped least-squares inverse kinematics on the same chain.
 //!
-//! The simulator builds its multibody arm from the same table, so the palm computed here and the
+//! The simulator builds its arm from the same table, so the palm computed here and the
 //! simulated palm agree to the joint error. Torso roll is locked at 0 (SPEC §4): its DH transform
 //! is kept with q = 0.
 
@@ -127,12 +127,36 @@ pub fn palm_pose(arm: &[f64; ARM_DOF]) -> Isometry3<f64> {
 
 /// The right eye frame (z = optical axis) for torso pitch and yaw and neck tilt and pan.
 pub fn eye_pose(torso_pitch: f64, torso_yaw: f64, neck_tilt: f64, neck_pan: f64) -> Isometry3<f64> {
-    let mut t = h0() * RIGHT_ARM[0].transform(torso_pitch) * RIGHT_ARM[TORSO_ROLL].transform(0.0);
-    let q = [torso_yaw, neck_tilt, 0.0, neck_pan, 0.0, 0.0];
-    for (l, qi) in RIGHT_EYE_AFTER_TORSO.iter().zip(q) {
-        t *= l.transform(qi);
+    EyeChain::new(torso_pitch, torso_yaw).eye(neck_tilt, neck_pan)
+}
+
+/// The eye chain with the torso's part multiplied out once: the neck reflex and the camera
+/// project several points, and try several neck angles, per step with the torso fixed.
+#[derive(Clone, Copy, Debug)]
+pub struct EyeChain {
+    /// Root → the neck-pitch link's parent frame.
+    torso: Isometry3<f64>,
+}
+
+impl EyeChain {
+    pub fn new(torso_pitch: f64, torso_yaw: f64) -> EyeChain {
+        let torso = h0()
+            * RIGHT_ARM[0].transform(torso_pitch)
+            * RIGHT_ARM[TORSO_ROLL].transform(0.0)
+            * RIGHT_EYE_AFTER_TORSO[0].transform(torso_yaw);
+        EyeChain { torso }
     }
-    t
+
+    /// The eye frame for neck tilt and pan; the neck roll and the eye's own joints stay at 0.
+    pub fn eye(&self, neck_tilt: f64, neck_pan: f64) -> Isometry3<f64> {
+        let [_, tilt, roll, pan, eye_tilt, eye_pan] = RIGHT_EYE_AFTER_TORSO;
+        self.torso
+            * tilt.transform(neck_tilt)
+            * roll.transform(0.0)
+            * pan.transform(neck_pan)
+            * eye_tilt.transform(0.0)
+            * eye_pan.transform(0.0)
+    }
 }
 
 /// A palm target: position and the directions the fingers and the palm face should point.

@@ -17,7 +17,7 @@
 
 use nalgebra::{Point3, Vector3};
 
-use crate::kinematics::{ARM_DOF, ARM_JOINTS, NECK_PAN, NECK_TILT, RIGHT_ARM, RIGHT_EYE_AFTER_TORSO, eye_pose};
+use crate::kinematics::{ARM_DOF, ARM_JOINTS, EyeChain, NECK_PAN, NECK_TILT, RIGHT_ARM, RIGHT_EYE_AFTER_TORSO};
 use crate::network::SENSOR_INPUTS;
 use crate::scene::{Contacts, Scene};
 
@@ -32,7 +32,11 @@ const NECK_SPEED: f64 = 0.02;
 /// Projects a root-frame point into the right eye's image: pixel (u, v) and whether it lies in
 /// front of the camera.
 pub fn project(torso: [f64; 2], neck: [f64; 2], point: &Vector3<f64>) -> ([f64; 2], bool) {
-    let eye = eye_pose(torso[0], torso[1], neck[0], neck[1]);
+    project_from(&EyeChain::new(torso[0], torso[1]).eye(neck[0], neck[1]), point)
+}
+
+/// Projects a root-frame point into the image of a camera at `eye`.
+fn project_from(eye: &nalgebra::Isometry3<f64>, point: &Vector3<f64>) -> ([f64; 2], bool) {
     let p = eye.inverse_transform_point(&Point3::from(*point));
     let z = p.z.max(1e-3);
     let u = FOCAL_PX * p.x / z + IMAGE_WIDTH / 2.0;
@@ -64,13 +68,14 @@ impl Neck {
     pub fn track(&mut self, torso: [f64; 2], ball: &Vector3<f64>) {
         const H: f64 = 1e-4;
         let centre = [IMAGE_WIDTH / 2.0, IMAGE_HEIGHT / 2.0];
-        let (uv, _) = project(torso, self.angles, ball);
+        let chain = EyeChain::new(torso[0], torso[1]);
+        let (uv, _) = project_from(&chain.eye(self.angles[0], self.angles[1]), ball);
         let e = [uv[0] - centre[0], uv[1] - centre[1]];
         let mut j = [[0.0; 2]; 2];
         for k in 0..2 {
             let mut a = self.angles;
             a[k] += H;
-            let (uvk, _) = project(torso, a, ball);
+            let (uvk, _) = project_from(&chain.eye(a[0], a[1]), ball);
             j[0][k] = (uvk[0] - uv[0]) / H;
             j[1][k] = (uvk[1] - uv[1]) / H;
         }
@@ -120,9 +125,9 @@ pub fn inputs(
     contacts: &Contacts,
     out: &mut [f64; SENSOR_INPUTS],
 ) {
-    let torso = [arm[0], arm[1]];
-    let (p, _) = project(torso, neck.angles, palm);
-    let (b, _) = project(torso, neck.angles, ball);
+    let eye = EyeChain::new(arm[0], arm[1]).eye(neck.angles[0], neck.angles[1]);
+    let (p, _) = project_from(&eye, palm);
+    let (b, _) = project_from(&eye, ball);
     out[0] = (0.5 + (p[0] - b[0]) / (2.0 * IMAGE_WIDTH)).clamp(0.0, 1.0);
     out[1] = (0.5 + (p[1] - b[1]) / (2.0 * IMAGE_HEIGHT)).clamp(0.0, 1.0);
     for k in 0..2 {
