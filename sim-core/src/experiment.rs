@@ -143,10 +143,12 @@ const TABLE_ON_AT: u32 = 220;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
-    /// Physics sub-steps per 0.01 s control step (rapier's `num_solver_iterations`). Default 3:
-    /// 3 hold the ball on every placement of the grasp proof; 2 hold none.
+    /// Physics sub-steps per 0.01 s control step (rapier's `num_solver_iterations`). Default 2.
+    /// Sub-steps are what a step costs (rapier rebuilds every joint's constraint rows in each);
+    /// PGS iterations are cheaper. The grasp proof's 20 placements held: 2 sub-steps × 3 PGS
+    /// iterations 20 (also at friction 0.9), 2 × 2 17, 3 × 2 20 at 1.25× the cost, 1 × 6 none.
     pub solver_iterations: usize,
-    /// rapier's `num_internal_pgs_iterations`. Default 2: with 1 the hand slips at friction 0.5.
+    /// rapier's `num_internal_pgs_iterations` per sub-step. Default 3.
     pub pgs_iterations: usize,
     /// Friction of every contact (iCub_SIM used 1). Default 1.0.
     pub friction: f64,
@@ -187,7 +189,9 @@ pub struct SceneConfig {
     /// lightest links (the 36 g wrist, the shoulder's zero-length links) twist off their axes and
     /// the palm lands 1–2 cm from where the encoders say.
     pub arm_armature: f64,
-    /// Finger PD gains of the impulse-joint phalanges.
+    /// Finger PD gains of the impulse-joint phalanges. Default k = 40, d = 0.5: an impulse
+    /// motor's grip grows with the solver's effort, and at 2 sub-steps × 3 PGS iterations k = 20
+    /// held none of the grasp proof's placements, 30 and 60 held all.
     pub finger_stiffness: f64,
     pub finger_damping: f64,
     /// Angle of each finger joint at full closure. Default 75°: the fingers meet the ball near
@@ -198,8 +202,8 @@ pub struct SceneConfig {
 impl Default for SceneConfig {
     fn default() -> Self {
         SceneConfig {
-            solver_iterations: 3,
-            pgs_iterations: 2,
+            solver_iterations: 2,
+            pgs_iterations: 3,
             friction: 1.0,
             ball_diameter: 0.07,
             ball_mass: 0.25,
@@ -218,7 +222,7 @@ impl Default for SceneConfig {
             arm_stiffness: 1000.0,
             arm_damping: 40.0,
             arm_armature: 0.05,
-            finger_stiffness: 20.0,
+            finger_stiffness: 40.0,
             finger_damping: 0.5,
             finger_closure: 75.0,
         }

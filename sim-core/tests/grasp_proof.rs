@@ -109,7 +109,7 @@ fn the_hand_holds_the_ball_in_every_area() {
 #[test]
 #[ignore]
 fn sweep_solver_settings() {
-    for (iters, pgs) in [(4, 2), (3, 2), (2, 2), (4, 1), (5, 1)] {
+    for (iters, pgs) in [(3, 2), (2, 3), (2, 2), (2, 4), (1, 6)] {
         let config = SceneConfig { solver_iterations: iters, pgs_iterations: pgs, ..SceneConfig::default() };
         let t = std::time::Instant::now();
         let mut held = 0;
