@@ -409,6 +409,35 @@ fn replay_of_the_best_individual_reproduces_its_recorded_components_bit_for_bit(
     assert_eq!(paths, 2, "palm and ball paths of 60 steps");
 }
 
+/// A cluster's workers share one binary, and then the machine that simulates a job does not
+/// matter: two separate processes replaying the same job write the same components and the same
+/// per-step trajectory, to the last bit, and both equal what the worker process reported.
+#[test]
+fn two_processes_simulating_the_same_job_agree_bit_for_bit() {
+    let (dir, _) = full_run(1);
+    let run_dir = dir.path().join("run");
+    let replay = |out: &str| {
+        let out_dir = dir.path().join(out);
+        let o = kinevo()
+            .args(["replay", "--generation", "1", "--individual", "0", "--trial", "1", "--run-dir"])
+            .arg(&run_dir)
+            .arg("--out-dir")
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+        let csv = std::fs::read(out_dir.join("g1-c0-t1.csv")).unwrap();
+        (stdout, csv)
+    };
+    let (first, first_csv) = replay("first");
+    let (second, second_csv) = replay("second");
+    assert!(first.contains("bit for bit"), "the replay equals the worker's report: {first}");
+    let components = |s: &str| s.lines().filter(|l| l.starts_with("trial ")).map(str::to_owned).collect::<Vec<_>>();
+    assert_eq!(components(&first), components(&second));
+    assert!(first_csv == second_csv, "the two trajectories differ");
+}
+
 #[test]
 fn the_plot_of_a_finished_run_has_one_point_per_generation_in_every_series() {
     let (dir, _) = full_run(1);
