@@ -93,9 +93,16 @@ pub fn h0() -> Isometry3<f64> {
 }
 
 impl DhLink {
-    /// The link's transform at joint angle `q`.
+    /// The link's transform at joint angle `q`: `rotation(q) · fixed()` multiplied out by hand,
+    /// with one sine and cosine per angle (the camera and the reflex evaluate ~20 per step).
     pub fn transform(&self, q: f64) -> Isometry3<f64> {
-        self.rotation(q) * self.fixed()
+        let (s, c) = (0.5 * (self.offset + q)).sin_cos();
+        let (sa, ca) = (0.5 * self.alpha).sin_cos();
+        // Rz(θ)·Rx(α) as quaternions (w, i, j, k): (c, 0, 0, s)·(ca, sa, 0, 0).
+        let rotation = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c * ca, c * sa, s * sa, s * ca));
+        // Rz(θ)·(a, 0, d), with cos θ and sin θ from the half angle.
+        let (cos, sin) = (c * c - s * s, 2.0 * s * c);
+        Isometry3::from_parts(Translation3::new(self.a * cos, self.a * sin, self.d), rotation)
     }
 
     /// `Rz(offset + q)`.
@@ -221,6 +228,18 @@ pub fn solve_ik(start: &[f64; ARM_DOF], target: &PalmTarget, iterations: usize) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_links_transform_is_its_rotation_times_its_fixed_part() {
+        for l in RIGHT_ARM.iter().chain(RIGHT_EYE_AFTER_TORSO.iter()) {
+            for q in [-2.0, -0.3, 0.0, 0.7, 1.9] {
+                let fast = l.transform(q);
+                let composed = l.rotation(q) * l.fixed();
+                assert!((fast.translation.vector - composed.translation.vector).norm() < 1e-12);
+                assert!(fast.rotation.angle_to(&composed.rotation) < 1e-9, "{l:?} at {q}");
+            }
+        }
+    }
 
     #[test]
     fn palm_is_in_front_and_to_the_right_at_a_bent_arm_pose() {
