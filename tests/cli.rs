@@ -55,6 +55,27 @@ fn a_bad_experiment_file_stops_the_master_with_one_clear_line() {
     assert_one_clear_line(&master_with(&zero).0, "evolution.trials.initial");
 }
 
+/// A formula that is infinite or NaN where its components are 0 or 1 would put a non-finite
+/// fitness in the history, which JSON cannot hold: refused before anything is written.
+#[test]
+fn a_formula_that_is_not_a_finite_number_is_refused_at_start() {
+    for (formula, at) in [("dist/(touch-touch)", "dist = 0, touch = 0"), ("1/0", "any components"), ("1e308*1e308*dist", "dist = 0")] {
+        let (out, dir) = master_with(&GOOD.replace("0.5*dist + 0.5*grasp", formula));
+        assert_one_clear_line(&out, at);
+        assert!(!dir.path().join("run/history.jsonl").exists(), "{formula}: nothing written");
+    }
+}
+
+/// Task lengths are checked with the task's defaults filled in (its table window), so what the
+/// master accepts every worker accepts too.
+#[test]
+fn a_task_too_short_for_its_table_window_is_refused_at_start() {
+    let short_grasp = GOOD.replace("kind = \"grasp\"", "kind = \"grasp\"\nsteps = 5");
+    assert_one_clear_line(&master_with(&short_grasp).0, "task.steps");
+    let short_move = GOOD.replace("kind = \"grasp\"", "kind = \"move\"\nsteps = 100");
+    assert_one_clear_line(&master_with(&short_move).0, "task.steps");
+}
+
 #[test]
 fn a_missing_experiment_file_is_named() {
     let out = kinevo()

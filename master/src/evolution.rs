@@ -264,16 +264,26 @@ impl Evolution {
     }
 }
 
-/// The mean over trials of the formula's score; a failed trial scores 0.
+/// The mean over trials of the formula's score. A failed trial scores 0, and so does a trial
+/// the formula gives no finite number for (a formula such as `1/(dist-0.3)` at dist = 0.3: the
+/// corners of the component cube were checked when it was parsed, its inside cannot be): a
+/// history never holds a non-finite fitness.
 pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> f64 {
     if trials.is_empty() {
         return 0.0;
     }
-    let total: f64 = trials
-        .iter()
-        .map(|t| if t.failure.is_some() { 0.0 } else { formula.evaluate(&t.components) })
-        .sum();
-    total / trials.len() as f64
+    let score = |t: &TrialOutcome| {
+        let v = if t.failure.is_some() { 0.0 } else { formula.evaluate(&t.components) };
+        if v.is_finite() { v } else { 0.0 }
+    };
+    let n = trials.len() as f64;
+    let mean = trials.iter().map(score).sum::<f64>() / n;
+    if mean.is_finite() {
+        mean
+    } else {
+        // Finite scores whose sum overflows (1e308 + 1e308): divide before summing.
+        trials.iter().map(|t| score(t) / n).sum()
+    }
 }
 
 #[cfg(test)]
@@ -309,6 +319,21 @@ mod tests {
             assert_eq!(c[i].origin, Origin::Initial);
             assert_eq!(c[4 + i].parent, Some(c[i].id));
         }
+    }
+
+    #[test]
+    fn a_trial_without_a_finite_score_scores_zero_and_the_fitness_stays_finite() {
+        let trial = |dist: f64| {
+            let mut components = FitnessComponents::default();
+            components.set(kinevo_sim::Component::Dist, dist);
+            TrialOutcome { components, failure: None }
+        };
+        // Finite at every corner, infinite at dist = 0.5.
+        let formula = FitnessFormula::parse("1/(dist-0.5)").unwrap();
+        assert_eq!(individual_fitness(&formula, &[trial(0.5), trial(1.0)]), 1.0);
+        let huge = FitnessFormula::parse("1e308*dist").unwrap();
+        let f = individual_fitness(&huge, &[trial(1.0), trial(1.0)]);
+        assert!(f.is_finite() && f > 9e307, "{f}");
     }
 
     #[test]

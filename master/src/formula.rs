@@ -29,6 +29,10 @@ pub enum FormulaError {
     Syntax { message: String, position: usize },
     #[error("fitness formula is empty")]
     Empty,
+    #[error(
+        "fitness formula gives {value} at {at} (a division by zero or an overflow); every component lies in [0, 1], so the formula must be a finite number for all of them"
+    )]
+    NonFinite { at: String, value: f64 },
 }
 
 /// Deepest nesting the parser accepts.
@@ -82,10 +86,37 @@ impl FitnessFormula {
                 position: 1,
             });
         }
-        Ok(FitnessFormula {
+        let formula = FitnessFormula {
             source: source.trim().to_owned(),
             program: parser.program,
-        })
+        };
+        formula.check_finite_at_the_corners()?;
+        Ok(formula)
+    }
+
+    /// Refuses a formula that is infinite or NaN where its components are 0 or 1 (every corner
+    /// of the unit cube they live in): `1/0`, `dist/touch`, `1e308*1e308*dist`. A formula that is
+    /// non-finite only inside the cube (`1/(dist-0.3)`) passes; its trial then scores 0 (see
+    /// [`crate::evolution::individual_fitness`]).
+    fn check_finite_at_the_corners(&self) -> Result<(), FormulaError> {
+        let used = self.components();
+        // At most 2^9 corners: nine components exist.
+        for corner in 0u32..(1 << used.len()) {
+            let mut c = FitnessComponents::default();
+            for (k, &component) in used.iter().enumerate() {
+                c.set(component, f64::from((corner >> k) & 1));
+            }
+            let value = self.evaluate(&c);
+            if !value.is_finite() {
+                let at = if used.is_empty() {
+                    "any components".to_owned()
+                } else {
+                    used.iter().map(|&u| format!("{} = {}", u.name(), c.get(u))).collect::<Vec<_>>().join(", ")
+                };
+                return Err(FormulaError::NonFinite { at, value });
+            }
+        }
+        Ok(())
     }
 
     /// The formula as written.
@@ -364,6 +395,22 @@ fn max_stack_depth(program: &[Op]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn formulas_that_divide_by_zero_or_overflow_are_refused_with_where() {
+        for (formula, at) in [
+            ("dist/(touch-touch)", "dist = 0, touch = 0"),
+            ("1/0", "any components"),
+            ("1e308*1e308*dist", "dist = 0"),
+            ("grasp/touch", "grasp = 0, touch = 0"),
+        ] {
+            let err = FitnessFormula::parse(formula).unwrap_err();
+            assert!(matches!(err, FormulaError::NonFinite { .. }), "{formula}: {err}");
+            assert!(err.to_string().contains(at), "{formula}: {err}");
+        }
+        // Division is fine where the divisor cannot reach 0.
+        assert!(FitnessFormula::parse("grasp/(1+force)").is_ok());
+    }
 
     /// Thesis eq. 4.2, 4.10, 4.12 and 4.13, as the presets write them.
     pub const EQ_4_2: &str =

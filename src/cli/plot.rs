@@ -51,6 +51,8 @@ pub fn draw_history(history: &[GenerationRecord], out: &Path) -> anyhow::Result<
 }
 
 const SIZE: (u32, u32) = (900, 800);
+/// The largest magnitude a fitness axis shows: plotters' key points overflow on wider ranges.
+const AXIS_LIMIT: f64 = 1e9;
 
 /// The image formats kinevo draws, chosen by the output file's extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -90,8 +92,11 @@ where
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(420);
 
-    let lo = history.iter().map(|r| r.worst_fitness).fold(0.0f64, f64::min);
-    let hi = history.iter().map(|r| r.best_fitness).fold(0.0f64, f64::max).max(1e-3) * 1.05;
+    // Only finite values up to AXIS_LIMIT set a range or are drawn: an infinite range would
+    // never finish laying out its key points, a huge one overflows them.
+    let finite = |v: &f64| v.is_finite() && v.abs() <= AXIS_LIMIT;
+    let lo = history.iter().map(|r| r.worst_fitness).filter(finite).fold(0.0f64, f64::min).max(-AXIS_LIMIT);
+    let hi = (history.iter().map(|r| r.best_fitness).filter(finite).fold(0.0f64, f64::max).max(1e-3) * 1.05).min(AXIS_LIMIT);
     let mut chart = ChartBuilder::on(&top)
         .caption("fitness", ("sans-serif", 20))
         .margin(10)
@@ -114,14 +119,14 @@ where
     ];
     for (name, value, colour) in series {
         chart
-            .draw_series(LineSeries::new(history.iter().map(|r| (r.generation, value(r))), colour))?
+            .draw_series(LineSeries::new(history.iter().map(|r| (r.generation, value(r))).filter(|p| finite(&p.1)), colour))?
             .label(name)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
     }
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
 
     let names = &history[0].component_names;
-    let c_hi = history.iter().flat_map(|r| r.component_means.iter().copied()).fold(0.0f64, f64::max).max(1e-3) * 1.05;
+    let c_hi = (history.iter().flat_map(|r| r.component_means.iter().copied()).filter(finite).fold(0.0f64, f64::max).max(1e-3) * 1.05).min(AXIS_LIMIT);
     let mut chart = ChartBuilder::on(&bottom)
         .caption("mean of each component", ("sans-serif", 20))
         .margin(10)
@@ -132,7 +137,10 @@ where
     for (k, name) in names.iter().enumerate() {
         let colour = COLOURS[k % COLOURS.len()];
         chart
-            .draw_series(LineSeries::new(history.iter().map(|r| (r.generation, r.component_means[k])), colour))?
+            .draw_series(LineSeries::new(
+                history.iter().map(|r| (r.generation, r.component_means[k])).filter(|p| finite(&p.1)),
+                colour,
+            ))?
             .label(name.as_str())
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
     }
@@ -218,6 +226,35 @@ mod tests {
     fn the_built_in_font_parses() {
         let bytes = include_bytes!("../../assets/fonts/DejaVuSans-subset.ttf");
         assert!(plotters::style::register_font("kinevo-test", FontStyle::Normal, bytes).is_ok());
+    }
+
+    /// A plot of any history finishes: non-finite values (which a history can no longer hold,
+    /// but a hand-edited one might) are left out rather than stretching an axis to infinity.
+    #[test]
+    fn a_history_with_non_finite_values_is_drawn() {
+        let record = |generation: u32, best: f64, mean: f64| GenerationRecord {
+            generation,
+            trials_per_individual: 4,
+            placement_seeds: vec![],
+            mutation_rate: 0.0,
+            best_fitness: best,
+            mean_fitness: mean,
+            worst_fitness: -best,
+            component_names: vec!["dist".into()],
+            component_means: vec![mean],
+            failed_trials: 0,
+            individuals: vec![],
+        };
+        let history = vec![record(0, 0.5, 0.2), record(1, f64::INFINITY, f64::NAN), record(2, 1e308, 0.3)];
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("fitness.svg");
+        // A hang fails the test instead of stalling the suite.
+        let (done, finished) = std::sync::mpsc::channel();
+        let path = out.clone();
+        std::thread::spawn(move || done.send(draw_history(&history, &path).map_err(|e| e.to_string())));
+        let drawn = finished.recv_timeout(std::time::Duration::from_secs(60)).expect("the plot finished within 60 s");
+        drawn.unwrap();
+        assert!(std::fs::read_to_string(&out).unwrap().contains("</svg>"));
     }
 
     #[test]
