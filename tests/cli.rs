@@ -235,3 +235,47 @@ fn a_missing_token_file_or_tls_key_is_one_clear_line_and_leaves_no_run_directory
         .unwrap();
     assert_one_clear_line(&worker, "--tls-ca");
 }
+
+/// Two masters on one run directory would both write its history: the second `--resume` is
+/// refused with one line naming the first one's pid, and the first goes on untouched.
+#[test]
+fn a_second_master_on_a_run_directory_in_use_is_refused_naming_the_holder() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let run_dir = dir.path().join("run");
+    let master = |resume: bool| {
+        let mut c = kinevo();
+        c.args(["master", "--listen", "127.0.0.1:0", "--run-dir"]).arg(&run_dir);
+        if resume {
+            c.arg("--resume");
+        } else {
+            c.arg("--experiment").arg(&file);
+        }
+        c
+    };
+    let first = master(false).stderr(Stdio::null()).spawn().unwrap();
+    wait_for_file(&run_dir.join("master.addr"));
+    Command::new("kill").args(["-TERM", &first.id().to_string()]).status().unwrap();
+    assert!(first.wait_with_output().unwrap().status.success());
+    std::fs::remove_file(run_dir.join("master.addr")).unwrap();
+
+    let mut holder = master(true).stderr(Stdio::null()).spawn().unwrap();
+    wait_for_file(&run_dir.join("master.addr"));
+    let checkpoints = std::fs::read_dir(run_dir.join("checkpoints")).unwrap().count();
+    let mut second = master(true).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while second.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = second.kill();
+            panic!("a second master started on a run directory in use");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let second = second.wait_with_output().unwrap();
+    assert_one_clear_line(&second, &format!("in use by another master (pid {} on ", holder.id()));
+    assert_eq!(std::fs::read_dir(run_dir.join("checkpoints")).unwrap().count(), checkpoints, "the second wrote nothing");
+    assert!(holder.try_wait().unwrap().is_none(), "the holder keeps running");
+    Command::new("kill").args(["-TERM", &holder.id().to_string()]).status().unwrap();
+    assert!(holder.wait().unwrap().success());
+}

@@ -28,6 +28,11 @@ pub enum RunError {
         dir.display()
     )]
     AlreadyStarted { dir: PathBuf },
+    #[error(
+        "run directory {} is in use by another master ({holder}): stop that one first, or choose another --run-dir",
+        dir.display()
+    )]
+    Locked { dir: PathBuf, holder: String },
     #[error("run directory {} holds no checkpoint to resume: start it without --resume", dir.display())]
     NothingToResume { dir: PathBuf },
     #[error(

@@ -143,12 +143,48 @@ struct RunDirectory {
     checkpoints: CheckpointStore,
     /// Bytes of `history.jsonl` that belong to committed generations.
     history_bytes: u64,
+    /// `RUN_DIR/lock`, held exclusively for the life of the run: two masters writing one
+    /// history would interleave and truncate each other's lines. The OS releases it when the
+    /// process ends, however it ends.
+    _lock: fs::File,
 }
 
 const EXPERIMENT_FILE: &str = "experiment.toml";
 const TEACHING_FILE: &str = "teaching.json";
 const HISTORY_FILE: &str = "history.jsonl";
 const TIMING_FILE: &str = "timing.jsonl";
+const LOCK_FILE: &str = "lock";
+
+/// Takes `dir/lock` (the directory must exist) and writes who holds it; refuses with the holder's
+/// pid and host when another process has it.
+fn lock_run_directory(dir: &Path) -> Result<fs::File, RunError> {
+    let path = dir.join(LOCK_FILE);
+    let mut file = OpenOptions::new()
+        .create(true)
+        .read(true)
+        .write(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(RunDirectory::io(&path))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(fs::TryLockError::WouldBlock) => {
+            let holder = fs::read_to_string(&path).unwrap_or_default();
+            let holder = if holder.trim().is_empty() { "a process that has not said who it is".to_owned() } else { holder.trim().to_owned() };
+            return Err(RunError::Locked { dir: dir.to_owned(), holder });
+        }
+        Err(fs::TryLockError::Error(source)) => return Err(RunError::Io { path, source }),
+    }
+    let host = fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "an unnamed host".to_owned());
+    let who = format!("pid {} on {host}\n", std::process::id());
+    file.set_len(0).and_then(|()| file.write_all(who.as_bytes())).map_err(RunDirectory::io(&path))?;
+    Ok(file)
+}
 
 impl RunDirectory {
     fn history_path(&self) -> PathBuf {
@@ -237,6 +273,11 @@ impl Run {
             return Err(RunError::AlreadyStarted { dir: dir.to_owned() });
         }
         fs::create_dir_all(dir).map_err(RunDirectory::io(dir))?;
+        let lock = lock_run_directory(dir)?;
+        // A master that started in the meantime and already checkpointed owns the directory.
+        if !store.list()?.is_empty() {
+            return Err(RunError::AlreadyStarted { dir: dir.to_owned() });
+        }
         let experiment_path = dir.join(EXPERIMENT_FILE);
         write_atomically(
             &dir.join(".experiment.toml.tmp"),
@@ -255,7 +296,7 @@ impl Run {
             fs::write(&path, b"").map_err(RunDirectory::io(&path))?;
         }
         let evolution = Evolution::new(&experiment);
-        let run = Self::assemble(experiment, teaching, formula, evolution, store, dir, options, Vec::new(), Vec::new());
+        let run = Self::assemble(experiment, teaching, formula, evolution, store, lock, dir, options, Vec::new(), Vec::new());
         run.dir.checkpoints.write(&run.checkpoint())?;
         Ok(run)
     }
@@ -270,6 +311,11 @@ impl Run {
     ) -> Result<(Run, ResumeReport), RunError> {
         let formula = check_experiment(&experiment)?;
         let store = CheckpointStore::new(dir.join("checkpoints"), options.keep_checkpoints);
+        if store.list()?.is_empty() {
+            return Err(RunError::NothingToResume { dir: dir.to_owned() });
+        }
+        // Before reading anything: the holder may be writing.
+        let lock = lock_run_directory(dir)?;
         let Some(restored) = store.newest_valid()? else {
             return Err(RunError::NothingToResume { dir: dir.to_owned() });
         };
@@ -304,7 +350,7 @@ impl Run {
             jobs_done: ck.finished_jobs.len(),
             skipped: restored.skipped.iter().map(ToString::to_string).collect(),
         };
-        let mut run = Self::assemble(experiment, teaching, formula, evolution, store, dir, options, history, timings);
+        let mut run = Self::assemble(experiment, teaching, formula, evolution, store, lock, dir, options, history, timings);
         let trials = run.evolution.trials_per_individual() as usize;
         for job in &ck.finished_jobs {
             let outcomes = job.outcomes();
@@ -339,6 +385,7 @@ impl Run {
         formula: FitnessFormula,
         evolution: Evolution,
         checkpoints: CheckpointStore,
+        lock: fs::File,
         dir: &Path,
         options: RunOptions,
         history: Vec<GenerationRecord>,
@@ -363,6 +410,7 @@ impl Run {
                 root: dir.to_owned(),
                 checkpoints,
                 history_bytes: 0,
+                _lock: lock,
             },
             options,
             history,

@@ -24,6 +24,7 @@ impl From<RunError> for Status {
             | RunError::Teaching(_)
             | RunError::NoTeachingFile { .. }
             | RunError::AlreadyStarted { .. }
+            | RunError::Locked { .. }
             | RunError::NothingToResume { .. }
             | RunError::ExperimentMismatch { .. } => Code::FailedPrecondition,
         };
