@@ -12,7 +12,7 @@ data:
     # Thesis §4.6.2: grasping by evolution alone. Every weight of a 14-unit genetic group evolves from
     # random genes with bit-flip mutation, scored by eq. 4.2. The baseline the combined experiments beat.
     # 2,000 generations as the thesis ran them (its third threshold fell after 1,800). Expected wall
-    # time on 2 cores: about 2 h if every generation stays at 4 trials, 8 h at 16 (≈ 3.6 s per
+    # time on 2 cores: about 1 h if every generation stays at 4 trials, 3.7 h at 16 (≈ 1.65 s per
     # generation per 4 trials per individual; teaching none).
     name = "grasp-pure"
     description = "Grasping, pure evolution (14 genetic hidden units, bitflip), fitness eq. 4.2"
