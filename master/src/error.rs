@@ -47,6 +47,11 @@ pub enum RunError {
     },
     #[error("run directory {}: {message}", dir.display())]
     Damaged { dir: PathBuf, message: String },
+    #[error(
+        "{} {what} while the run was writing it: the run stops saving generations; put the file back, or resume the run from its checkpoints in a copy of the run directory",
+        path.display()
+    )]
+    ChangedUnderTheRun { path: PathBuf, what: &'static str },
     #[error("checkpoint: {0}")]
     Checkpoint(#[from] CheckpointError),
     #[error("{}: {source}", path.display())]

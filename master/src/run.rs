@@ -143,6 +143,9 @@ struct RunDirectory {
     checkpoints: CheckpointStore,
     /// Bytes of `history.jsonl` that belong to committed generations.
     history_bytes: u64,
+    /// The file `history.jsonl` was when the run opened it (device, inode): a file deleted and
+    /// recreated, or replaced, under the run is not the run's history.
+    history_file: Option<(u64, u64)>,
     /// `RUN_DIR/lock`, held exclusively for the life of the run: two masters writing one
     /// history would interleave and truncate each other's lines. The OS releases it when the
     /// process ends, however it ends.
@@ -159,13 +162,10 @@ const LOCK_FILE: &str = "lock";
 /// pid and host when another process has it.
 fn lock_run_directory(dir: &Path) -> Result<fs::File, RunError> {
     let path = dir.join(LOCK_FILE);
-    let mut file = OpenOptions::new()
-        .create(true)
-        .read(true)
-        .write(true)
-        .truncate(false)
-        .open(&path)
-        .map_err(RunDirectory::io(&path))?;
+    // Created, then held through a read-only descriptor: a file open for writing would keep the
+    // file system from being remounted read-only (and flock needs no write access).
+    OpenOptions::new().create(true).append(true).open(&path).map_err(RunDirectory::io(&path))?;
+    let file = fs::File::open(&path).map_err(RunDirectory::io(&path))?;
     match file.try_lock() {
         Ok(()) => {}
         Err(fs::TryLockError::WouldBlock) => {
@@ -182,7 +182,7 @@ fn lock_run_directory(dir: &Path) -> Result<fs::File, RunError> {
         .filter(|h| !h.is_empty())
         .unwrap_or_else(|| "an unnamed host".to_owned());
     let who = format!("pid {} on {host}\n", std::process::id());
-    file.set_len(0).and_then(|()| file.write_all(who.as_bytes())).map_err(RunDirectory::io(&path))?;
+    fs::write(&path, who).map_err(RunDirectory::io(&path))?;
     Ok(file)
 }
 
@@ -198,14 +198,33 @@ impl RunDirectory {
         }
     }
 
+    /// The identity (device, inode) of the file at `path`.
+    fn identity(path: &Path) -> Result<(u64, u64), RunError> {
+        use std::os::unix::fs::MetadataExt;
+        let m = fs::metadata(path).map_err(Self::io(path))?;
+        Ok((m.dev(), m.ino()))
+    }
+
     /// Appends one line after the committed bytes, cutting off whatever a failed attempt left.
-    fn append(path: &Path, committed: u64, line: &str) -> Result<(), RunError> {
-        let mut file = OpenOptions::new()
-            .create(true)
-            .write(true)
-            .truncate(false)
-            .open(path)
-            .map_err(Self::io(path))?;
+    /// The file must still be the one the run wrote (`expected`, when given) and hold at least
+    /// the committed bytes: a file deleted, replaced or cut short under the run is a storage
+    /// error, never a place to write (extending a fresh file to `committed` would fill it with
+    /// NUL bytes).
+    fn append(path: &Path, committed: u64, line: &str, expected: Option<(u64, u64)>) -> Result<(), RunError> {
+        use std::os::unix::fs::MetadataExt;
+        let changed = |what| RunError::ChangedUnderTheRun { path: path.to_owned(), what };
+        let mut file = match OpenOptions::new().write(true).open(path) {
+            Ok(file) => file,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(changed("was deleted")),
+            Err(e) => return Err(Self::io(path)(e)),
+        };
+        let meta = file.metadata().map_err(Self::io(path))?;
+        if expected.is_some_and(|id| id != (meta.dev(), meta.ino())) {
+            return Err(changed("was replaced by another file"));
+        }
+        if meta.len() < committed {
+            return Err(changed("was cut short"));
+        }
         file.set_len(committed).map_err(Self::io(path))?;
         use std::io::Seek;
         file.seek(std::io::SeekFrom::End(0)).map_err(Self::io(path))?;
@@ -410,6 +429,7 @@ impl Run {
                 root: dir.to_owned(),
                 checkpoints,
                 history_bytes: 0,
+                history_file: RunDirectory::identity(&dir.join(HISTORY_FILE)).ok(),
                 _lock: lock,
             },
             options,
@@ -688,7 +708,7 @@ impl Run {
             evolution: next.state(),
             finished_jobs: Vec::new(),
         };
-        let written = RunDirectory::append(&self.dir.history_path(), self.dir.history_bytes, &line)
+        let written = RunDirectory::append(&self.dir.history_path(), self.dir.history_bytes, &line, self.dir.history_file)
             .and_then(|()| self.dir.checkpoints.write(&checkpoint).map_err(RunError::from));
         if let Err(e) = written {
             let message = format!(
@@ -714,7 +734,7 @@ impl Run {
         .expect("timings serialise")
             + "\n";
         // Timings are informative only: losing one costs no result.
-        match RunDirectory::append(&self.dir.root.join(TIMING_FILE), self.timing_bytes, &timing) {
+        match RunDirectory::append(&self.dir.root.join(TIMING_FILE), self.timing_bytes, &timing, None) {
             Ok(()) => self.timing_bytes += timing.len() as u64,
             Err(e) => tracing::warn!(error = %e, "cannot append to timing.jsonl"),
         }

@@ -182,3 +182,23 @@ async fn a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_the_run_resumes_
     master.stop().await.unwrap();
     assert!(history(&run_dir) == expected, "the history differs from an undisturbed run");
 }
+
+/// A history deleted under a running master is not recreated (it used to come back as
+/// hundreds of kilobytes of NUL bytes): the master reports a storage error and stops saving.
+/// Needs no root.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_history_deleted_mid_run_is_a_storage_error_and_never_rewritten() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let (master, worker) = five_generations_in(&run_dir).await;
+    std::fs::remove_file(run_dir.join("history.jsonl")).unwrap();
+
+    let error = storage_error(&master).await;
+    assert!(error.contains("history.jsonl was deleted"), "{error}");
+    let stuck = master.handle.lock().generation();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert_eq!(master.handle.lock().generation(), stuck, "no generation is saved without its history");
+    assert!(!run_dir.join("history.jsonl").exists(), "the master wrote no new history");
+    master.stop().await.unwrap();
+    worker.abort();
+}

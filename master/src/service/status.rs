@@ -18,7 +18,10 @@ impl From<RunError> for Status {
             RunError::UnknownJob(_) | RunError::UnknownGeneration { .. } | RunError::UnknownCandidate { .. } => {
                 Code::NotFound
             }
-            RunError::Io { .. } | RunError::Checkpoint(_) | RunError::Damaged { .. } => Code::Internal,
+            RunError::Io { .. }
+            | RunError::Checkpoint(_)
+            | RunError::Damaged { .. }
+            | RunError::ChangedUnderTheRun { .. } => Code::Internal,
             RunError::Experiment(_)
             | RunError::Formula { .. }
             | RunError::Teaching(_)
