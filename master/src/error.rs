@@ -28,6 +28,8 @@ pub enum RunError {
         dir.display()
     )]
     AlreadyStarted { dir: PathBuf },
+    #[error("a worker id of {len} bytes is too long: at most {max}")]
+    WorkerIdTooLong { len: usize, max: usize },
     #[error(
         "run directory {} is in use by another master ({holder}): stop that one first, or choose another --run-dir",
         dir.display()

@@ -157,6 +157,8 @@ const TEACHING_FILE: &str = "teaching.json";
 const HISTORY_FILE: &str = "history.jsonl";
 const TIMING_FILE: &str = "timing.jsonl";
 const LOCK_FILE: &str = "lock";
+/// The longest worker id the master accepts (a host name and a pid fit many times over).
+pub const MAX_WORKER_ID_BYTES: usize = 256;
 
 /// Takes `dir/lock` (the directory must exist) and writes who holds it; refuses with the holder's
 /// pid and host when another process has it.
@@ -249,6 +251,8 @@ pub struct Run {
     timing_bytes: u64,
     generation_started: Option<Instant>,
     workers: HashMap<String, Instant>,
+    /// Size of `workers` after it was last pruned.
+    workers_after_pruning: usize,
     evaluations: VecDeque<Instant>,
     first_evaluation: Option<Instant>,
     /// The last failure to commit a finished generation, shown until a commit succeeds.
@@ -438,6 +442,7 @@ impl Run {
             timing_bytes: 0,
             generation_started: None,
             workers: HashMap::new(),
+            workers_after_pruning: 0,
             evaluations: VecDeque::new(),
             first_evaluation: None,
             commit_error: None,
@@ -550,18 +555,35 @@ impl Run {
         Ok(())
     }
 
-    fn saw_worker(&mut self, worker: &str, now: Instant) {
+    /// Notes that `worker` called now. Ids are bounded, and workers silent for a lease period
+    /// are forgotten (amortised: whenever the table has doubled since it was last pruned), so
+    /// distinct ids cannot grow the master's memory without bound.
+    fn saw_worker(&mut self, worker: &str, now: Instant) -> Result<(), RunError> {
+        if worker.len() > MAX_WORKER_ID_BYTES {
+            return Err(RunError::WorkerIdTooLong { len: worker.len(), max: MAX_WORKER_ID_BYTES });
+        }
         if let Some(seen) = self.workers.get_mut(worker) {
             *seen = now;
-        } else {
-            self.workers.insert(worker.to_owned(), now);
+            return Ok(());
         }
+        self.workers.insert(worker.to_owned(), now);
+        if self.workers.len() >= 2 * self.workers_after_pruning.max(32) {
+            let lease = self.options.lease;
+            self.workers.retain(|_, seen| now.duration_since(*seen) <= lease);
+            self.workers_after_pruning = self.workers.len();
+        }
+        Ok(())
+    }
+
+    /// Workers the master currently remembers (for tests of its memory bound).
+    pub fn remembered_workers(&self) -> usize {
+        self.workers.len()
     }
 
     /// Hands out the next job, or says to wait or stop.
     pub fn lease(&mut self, worker: &str, experiment_hash: &str, now: Instant) -> Result<LeaseGrant, RunError> {
         self.check_hash(experiment_hash)?;
-        self.saw_worker(worker, now);
+        self.saw_worker(worker, now)?;
         if self.board.is_complete() && !self.is_finished() {
             // A generation whose commit failed earlier: try again before anything else.
             self.commit(now);
@@ -602,7 +624,7 @@ impl Run {
         now: Instant,
     ) -> Result<(ReportOutcome, Option<GenerationSummary>), RunError> {
         self.check_hash(experiment_hash)?;
-        self.saw_worker(worker, now);
+        self.saw_worker(worker, now)?;
         let current = self.evolution.generation();
         if job.generation() < current {
             telemetry::report("stale");
@@ -683,8 +705,9 @@ impl Run {
     }
 
     /// Extends a lease.
-    pub fn renew(&mut self, worker: &str, job: JobId, now: Instant) -> Result<Duration, RunError> {
-        self.saw_worker(worker, now);
+    pub fn renew(&mut self, worker: &str, experiment_hash: &str, job: JobId, now: Instant) -> Result<Duration, RunError> {
+        self.check_hash(experiment_hash)?;
+        self.saw_worker(worker, now)?;
         if job.generation() != self.evolution.generation() || job.candidate() as usize >= self.board.len() {
             return Err(RunError::UnknownJob(job));
         }

@@ -96,6 +96,7 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
         .renew(pb::RenewRequest {
             worker: identity("forger"),
             job_id: 2,
+            experiment_hash: hash.clone(),
         })
         .await
         .unwrap_err();
@@ -160,4 +161,49 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
     .expect("the stalled stream ends instead of hanging");
     assert!(received < GENERATIONS, "a watcher that never read got all {received} generations");
     drop(idle);
+}
+
+/// Worker identities cannot exhaust the master: ids are bounded, a renewal must name the
+/// experiment like a lease does, and workers silent for a lease period are forgotten.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn worker_identities_are_bounded_checked_and_forgotten() {
+    let dir = tempfile::tempdir().unwrap();
+    let master = start_master(dir.path()).await;
+    let mut c = client(&master).await;
+    let hash = hash(&mut c).await;
+
+    let huge = "w".repeat(100 << 10);
+    let err = c
+        .lease(pb::LeaseRequest { worker: identity(&huge), experiment_hash: hash.clone() })
+        .await
+        .unwrap_err();
+    assert_eq!(err.code(), Code::InvalidArgument, "{err}");
+    assert!(err.message().contains("too long"), "{}", err.message());
+    let err = c
+        .renew(pb::RenewRequest { worker: identity(&huge), job_id: 1, experiment_hash: hash.clone() })
+        .await
+        .unwrap_err();
+    assert_eq!(err.code(), Code::InvalidArgument, "{err}");
+    assert_eq!(master.handle.lock().remembered_workers(), 0, "a refused id is not remembered");
+
+    let err = c
+        .renew(pb::RenewRequest { worker: identity("w"), job_id: 1, experiment_hash: "another".into() })
+        .await
+        .unwrap_err();
+    assert_eq!(err.code(), Code::FailedPrecondition, "{err}");
+
+    // 300 distinct ids now, then new ones after a lease period: the old ones are forgotten.
+    let t0 = std::time::Instant::now();
+    let mut run = master.handle.lock();
+    for i in 0..300 {
+        run.lease(&format!("w{i}"), &hash, t0).unwrap();
+    }
+    assert_eq!(run.remembered_workers(), 300);
+    let later = t0 + 2 * LEASE;
+    for i in 0..300 {
+        run.lease(&format!("late{i}"), &hash, later).unwrap();
+    }
+    assert!(run.remembered_workers() < 400, "{} remembered", run.remembered_workers());
+    drop(run);
+    master.stop().await.unwrap();
 }

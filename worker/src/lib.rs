@@ -308,7 +308,12 @@ impl Worker {
                     });
                 }
                 () = tokio::time::sleep(renew_every) => {
-                    let _ = client.renew(pb::RenewRequest { worker: identity(&self.config), job_id: job.job_id }).await;
+                    let renewal = pb::RenewRequest {
+                        worker: identity(&self.config),
+                        job_id: job.job_id,
+                        experiment_hash: job.experiment_hash.clone(),
+                    };
+                    let _ = client.renew(renewal).await;
                 }
             }
         }

@@ -14,7 +14,8 @@ impl From<RunError> for Status {
             RunError::WrongTrials { .. }
             | RunError::WrongComponentCount { .. }
             | RunError::NonFinite { .. }
-            | RunError::OutOfRange { .. } => Code::InvalidArgument,
+            | RunError::OutOfRange { .. }
+            | RunError::WorkerIdTooLong { .. } => Code::InvalidArgument,
             RunError::UnknownJob(_) | RunError::UnknownGeneration { .. } | RunError::UnknownCandidate { .. } => {
                 Code::NotFound
             }

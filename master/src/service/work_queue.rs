@@ -92,7 +92,7 @@ impl WorkQueue for WorkQueueService {
         let lease = self
             .handle
             .lock()
-            .renew(worker_id(&r.worker), JobId(r.job_id), MasterHandle::now())?;
+            .renew(worker_id(&r.worker), &r.experiment_hash, JobId(r.job_id), MasterHandle::now())?;
         Ok(Response::new(pb::RenewResponse {
             lease_ms: lease.as_millis() as u64,
         }))
