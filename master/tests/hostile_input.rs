@@ -144,10 +144,16 @@ proptest! {
     #[test]
     fn the_formula_parser_never_panics_and_what_it_accepts_evaluates(
         source in formula_text(),
-        values in prop::array::uniform8(prop_oneof![0.0..=1.0f64, Just(0.0), Just(f64::MAX)]),
+        corner in prop::array::uniform8(prop_oneof![Just(0.0), Just(1.0)]),
+        inside in prop::array::uniform8(0.0..=1.0f64),
     ) {
         if let Ok(f) = FitnessFormula::parse(&source) {
-            let _ = f.evaluate(&FitnessComponents(values));
+            // What the parser accepts is a finite number wherever components are 0 or 1 ...
+            let at_corner = f.evaluate(&FitnessComponents(corner));
+            prop_assert!(at_corner.is_finite(), "{} gives {} at {:?}", f.source(), at_corner, corner);
+            // ... and evaluates anywhere in the cube without panicking (it may be non-finite
+            // inside, as 1/(dist-0.3) is; such a trial scores 0).
+            let _ = f.evaluate(&FitnessComponents(inside));
             prop_assert_eq!(FitnessFormula::parse(f.source()).unwrap(), f);
         }
     }
@@ -159,7 +165,8 @@ proptest! {
         truncate in any::<bool>(),
         resigned in any::<bool>(),
     ) {
-        let mut bytes = valid_checkpoint();
+        let original = valid_checkpoint();
+        let mut bytes = original.clone();
         for (at, value) in flips {
             let i = at.index(bytes.len());
             bytes[i] ^= value;
@@ -170,7 +177,15 @@ proptest! {
         if resigned {
             bytes = resign(bytes);
         }
-        let _ = Checkpoint::decode(&bytes, Path::new("fuzzed.kvck"));
+        let damaged = bytes != original;
+        match Checkpoint::decode(&bytes, Path::new("fuzzed.kvck")) {
+            // Without a fresh checksum, no damage gets through; what is accepted is a checkpoint.
+            Ok(c) => {
+                prop_assert!(!damaged || resigned, "a damaged checkpoint passed its checksum");
+                prop_assert_eq!(Checkpoint::decode(&c.encode(), Path::new("again.kvck")).unwrap(), c);
+            }
+            Err(_) => prop_assert!(damaged, "an intact checkpoint was refused"),
+        }
     }
 
     #[test]

@@ -240,13 +240,20 @@ mod tests {
         for _ in 0..4 {
             m.observe(&obs(false, 1.0)); // open while far
         }
-        for _ in 0..10 {
-            m.observe(&obs(true, 0.2)); // touching, closing
+        // Touching: still open for 4 steps, half closed at the 5th, closed from the 6th.
+        for k in 1..=10 {
+            let extension = match k {
+                1..=4 => 1.0,
+                5 => 0.5,
+                _ => 0.0,
+            };
+            m.observe(&obs(true, extension));
         }
         let c = m.finish();
         assert!(close(c.get(Component::OpenFar), 1.0));
-        // p_c reaches 5 at the 5th touching step: 6 steps counted from there.
-        assert!(close(c.get(Component::CloseNear), 0.8));
+        // p_c reaches 5 at the 5th touching step: steps 5–10 count, (0.5 + 5·1) / 6. Counting
+        // from the 4th contact would give 5.5 / 7, from the 6th 1.0.
+        assert!(close(c.get(Component::CloseNear), 5.5 / 6.0), "{}", c.get(Component::CloseNear));
         assert!(close(c.get(Component::Touch), 1.0));
     }
 

@@ -76,29 +76,35 @@ fn a_thousand_random_networks_never_panic_or_leak_nan() {
 fn inputs_are_in_the_unit_interval_and_touch_inputs_follow_contacts() {
     let e = experiment("grasp", 150);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut net = random_network(&e, &mut rng);
-    let mut steps = 0;
-    let mut previous: Option<kinevo_sim::scene::Contacts> = None;
+    // Random networks until one touches something: the touch inputs must be seen switching on.
     let mut touched = 0;
-    run_trial_observed(&e, &mut net, 3, |view| {
-        steps += 1;
-        assert_eq!(view.inputs.len(), SENSOR_INPUTS);
-        assert!(view.inputs.iter().all(|x| (0.0..=1.0).contains(x)), "step {}: {:?}", view.step, view.inputs);
-        // The inputs of a step are what the hand felt after the step before.
-        if let Some(c) = previous {
-            for k in 0..4 {
-                assert_eq!(view.inputs[13 + k], f64::from(u8::from(c.palm_patches[k])));
+    for placement in 0..20 {
+        let mut net = random_network(&e, &mut rng);
+        let mut steps = 0;
+        let mut previous: Option<kinevo_sim::scene::Contacts> = None;
+        run_trial_observed(&e, &mut net, placement, |view| {
+            steps += 1;
+            assert_eq!(view.inputs.len(), SENSOR_INPUTS);
+            assert!(view.inputs.iter().all(|x| (0.0..=1.0).contains(x)), "step {}: {:?}", view.step, view.inputs);
+            // The inputs of a step are what the hand felt after the step before.
+            if let Some(c) = previous {
+                for k in 0..4 {
+                    assert_eq!(view.inputs[13 + k], f64::from(u8::from(c.palm_patches[k])));
+                }
+                for k in 0..5 {
+                    assert_eq!(view.inputs[17 + k], f64::from(u8::from(c.fingertips[k])));
+                }
+                touched += usize::from(c.palm_patches.iter().chain(&c.fingertips).any(|&t| t));
             }
-            for k in 0..5 {
-                assert_eq!(view.inputs[17 + k], f64::from(u8::from(c.fingertips[k])));
-            }
-            touched += usize::from(c.palm_patches.iter().chain(&c.fingertips).any(|&t| t));
+            previous = Some(view.scene.contacts());
+            assert!(view.outputs.iter().all(|y| (0.0..=1.0).contains(y)));
+        });
+        assert_eq!(steps, 150);
+        if touched > 0 {
+            break;
         }
-        previous = Some(view.scene.contacts());
-        assert!(view.outputs.iter().all(|y| (0.0..=1.0).contains(y)));
-    });
-    assert_eq!(steps, 150);
-    let _ = touched;
+    }
+    assert!(touched > 0, "no random network touched anything in 20 trials");
 }
 
 #[test]
