@@ -34,10 +34,14 @@ pub struct RunOptions {
     pub keep_checkpoints: usize,
 }
 
+/// How long a worker may hold a job by default (`kinevo master --lease-secs`): a grasp job of 16
+/// trials takes about 6 s on one core, so 2 minutes leaves room for a slow or busy machine.
+pub const DEFAULT_LEASE: Duration = Duration::from_secs(120);
+
 impl Default for RunOptions {
     fn default() -> Self {
         RunOptions {
-            lease: Duration::from_secs(60),
+            lease: DEFAULT_LEASE,
             keep_checkpoints: 3,
         }
     }

@@ -33,7 +33,7 @@ pub struct MasterArgs {
 #[derive(Debug, clap::Args)]
 pub struct ServiceArgs {
     /// Seconds a worker may hold a job before it is handed to another.
-    #[arg(long, default_value_t = 120)]
+    #[arg(long, default_value_t = kinevo_master::run::DEFAULT_LEASE.as_secs())]
     pub lease_secs: u64,
     /// Checkpoints kept in RUN_DIR/checkpoints.
     #[arg(long, default_value_t = 3)]
