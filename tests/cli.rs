@@ -279,3 +279,42 @@ fn a_second_master_on_a_run_directory_in_use_is_refused_naming_the_holder() {
     Command::new("kill").args(["-TERM", &holder.id().to_string()]).status().unwrap();
     assert!(holder.wait().unwrap().success());
 }
+
+/// CPU seconds a process has used (Linux: /proc/PID/stat, in clock ticks of 1/100 s).
+fn cpu_seconds(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    let fields: Vec<&str> = stat.rsplit_once(") ").unwrap().1.split_whitespace().collect();
+    (fields[11].parse::<f64>().unwrap() + fields[12].parse::<f64>().unwrap()) / 100.0
+}
+
+/// Idle TCP connections cannot exhaust a master: with `ulimit -n 64` and 100 connections that
+/// never speak, it neither spins (it used to burn a full core on EMFILE) nor stops answering,
+/// because silent connections are closed and accept errors back off.
+#[test]
+fn idle_connections_beyond_the_descriptor_limit_neither_spin_nor_block_the_master() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let run_dir = dir.path().join("run");
+    let command = format!(
+        "ulimit -n 64 && exec {} master --listen 127.0.0.1:0 --handshake-timeout-secs 1 --experiment {} --run-dir {}",
+        env!("CARGO_BIN_EXE_kinevo"),
+        file.display(),
+        run_dir.display()
+    );
+    let mut master = Command::new("sh").args(["-c", &command]).stdin(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let addr = wait_for_file(&run_dir.join("master.addr"));
+    let idle: Vec<std::net::TcpStream> = (0..100).filter_map(|_| std::net::TcpStream::connect(&addr).ok()).collect();
+    assert!(idle.len() >= 64, "the backlog takes the connections: {}", idle.len());
+
+    let before = cpu_seconds(master.id());
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_seconds(master.id()) - before;
+    assert!(used < 0.5, "the master used {used:.2} s of CPU in 2 s with idle connections");
+
+    let stats = kinevo().args(["stats", "--master", &format!("http://{addr}")]).output().unwrap();
+    assert!(stats.status.success(), "{}", String::from_utf8_lossy(&stats.stderr));
+    drop(idle);
+    Command::new("kill").args(["-TERM", &master.id().to_string()]).status().unwrap();
+    assert!(master.wait().unwrap().success());
+}

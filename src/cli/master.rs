@@ -44,6 +44,12 @@ pub struct ServiceArgs {
     /// Serve Prometheus metrics over HTTP on this address (e.g. 0.0.0.0:9090; scrape /metrics).
     #[arg(long, value_name = "ADDR")]
     pub metrics: Option<SocketAddr>,
+    /// Connections the master holds at once (fewer if `ulimit -n` is lower); more clients wait.
+    #[arg(long, default_value_t = 4096)]
+    pub max_connections: usize,
+    /// Seconds a new connection may stay silent before it is closed.
+    #[arg(long, default_value_t = 10)]
+    pub handshake_timeout_secs: u64,
 }
 
 impl ServiceArgs {
@@ -55,6 +61,17 @@ impl ServiceArgs {
             tracing::info!("metrics on http://{addr}/metrics");
         }
         Ok(())
+    }
+
+    /// The service settings these flags set, on top of `config`.
+    fn service_config(&self, config: kinevo_master::ServiceConfig) -> anyhow::Result<kinevo_master::ServiceConfig> {
+        anyhow::ensure!(self.max_connections > 0, "--max-connections must be at least 1");
+        anyhow::ensure!(self.handshake_timeout_secs > 0, "--handshake-timeout-secs must be at least 1");
+        Ok(kinevo_master::ServiceConfig {
+            max_connections: self.max_connections,
+            handshake_timeout: Duration::from_secs(self.handshake_timeout_secs),
+            ..config
+        })
     }
 
     fn options(&self) -> anyhow::Result<RunOptions> {
@@ -90,11 +107,11 @@ pub struct RunArgs {
 pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
     // Every file is read before the run directory is touched: a typo costs nothing.
-    let config = kinevo_master::ServiceConfig {
+    let config = args.service.service_config(kinevo_master::ServiceConfig {
         token: args.security.token()?,
         tls: args.security.tls()?,
         ..Default::default()
-    };
+    })?;
     let (run, resumed) = match (&args.experiment, args.resume) {
         (Some(file), false) => {
             let experiment = kinevo_sim::Experiment::load(file)?;

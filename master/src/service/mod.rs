@@ -3,6 +3,7 @@
 //! types and call the [`Run`] behind a [`MasterHandle`]; the lock is never held across `.await`.
 
 mod convert;
+mod incoming;
 mod monitor;
 mod status;
 mod work_queue;
@@ -16,7 +17,6 @@ use tokio::net::TcpListener;
 use tokio::sync::{broadcast, watch};
 use kinevo_proto::auth::{RequireToken, Token};
 use tonic::service::interceptor::InterceptedService;
-use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Identity, ServerTlsConfig};
 
 use crate::run::{GenerationSummary, Run};
@@ -46,6 +46,11 @@ pub struct ServiceConfig {
     pub token: Option<Token>,
     /// Serve TLS with this certificate chain and key (PEM) instead of plaintext.
     pub tls: Option<TlsIdentity>,
+    /// Connections held at once (fewer if the descriptor limit is lower); further clients wait
+    /// in the listen backlog.
+    pub max_connections: usize,
+    /// A new connection that sends nothing for this long is closed (it holds a descriptor).
+    pub handshake_timeout: Duration,
 }
 
 /// A server certificate chain and its private key, PEM-encoded.
@@ -70,6 +75,8 @@ impl Default for ServiceConfig {
             shutdown_grace: Duration::from_secs(5),
             token: None,
             tls: None,
+            max_connections: 4096,
+            handshake_timeout: Duration::from_secs(10),
         }
     }
 }
@@ -191,9 +198,9 @@ pub async fn serve(
         .add_service(reflection_v1alpha)
         .add_service(work_queue)
         .add_service(monitor)
-        // Small request/response pairs over a custom listener: without TCP_NODELAY on each
-        // accepted socket (Server::tcp_nodelay covers only sockets tonic binds itself), every
-        // lease waits ~40 ms for a delayed ACK.
-        .serve_with_incoming_shutdown(TcpIncoming::from(listener).with_nodelay(Some(true)), shutdown)
+        .serve_with_incoming_shutdown(
+            incoming::incoming(listener, incoming::connection_limit(config.max_connections), config.handshake_timeout),
+            shutdown,
+        )
         .await
 }
