@@ -207,3 +207,21 @@ async fn worker_identities_are_bounded_checked_and_forgotten() {
     drop(run);
     master.stop().await.unwrap();
 }
+
+/// A report is not tied to the lessee (README, "The master"): the components of a job do not
+/// depend on who simulated it, so the first report is taken from whoever sends it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_report_from_a_worker_other_than_the_lessee_is_accepted_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let master = start_master(dir.path()).await;
+    let mut c = client(&master).await;
+    let hash = hash(&mut c).await;
+    let job = the_job(
+        c.lease(pb::LeaseRequest { worker: identity("lessee"), experiment_hash: hash.clone() }).await.unwrap().into_inner(),
+    );
+    let reply = c.report(report_for("another", &hash, &job)).await.unwrap().into_inner();
+    assert_eq!(reply.outcome, pb::ReportOutcome::Accepted as i32);
+    let again = c.report(report_for("lessee", &hash, &job)).await.unwrap().into_inner();
+    assert_eq!(again.outcome, pb::ReportOutcome::Duplicate as i32);
+    master.stop().await.unwrap();
+}
