@@ -43,8 +43,8 @@ type Client = WorkQueueClient<InterceptedService<Channel, AttachToken>>;
 pub enum WorkerError {
     #[error("{0}")]
     Address(String),
-    #[error("the master at {master} has not answered for {waited:?}; giving up")]
-    Unreachable { master: String, waited: Duration },
+    #[error("the master at {master} has not answered for {:.0?} ({why}); giving up", waited)]
+    Unreachable { master: String, waited: Duration, why: String },
     #[error("the master sent an experiment this worker cannot read: {0}")]
     Experiment(String),
     #[error("the master refused this worker: {0}")]
@@ -76,6 +76,48 @@ fn identity(config: &WorkerConfig) -> Option<pb::WorkerIdentity> {
 }
 
 /// Whether a failed call means "the master is away" (reconnect) rather than a refusal.
+/// An error and its causes on one line ("transport error" alone names no cause), with the fix
+/// for the mistakes a TLS set-up invites.
+fn explain(error: &(dyn std::error::Error + 'static), master: &str) -> String {
+    explain_chain(error.to_string(), error.source(), master)
+}
+
+/// [`explain`] for a call's status: its message, then its transport error's causes.
+fn explain_status(status: &Status, master: &str) -> String {
+    explain_chain(status.message().to_owned(), std::error::Error::source(status), master)
+}
+
+fn explain_chain(head: String, mut source: Option<&(dyn std::error::Error + 'static)>, master: &str) -> String {
+    let mut chain = head;
+    while let Some(cause) = source {
+        let text = cause.to_string();
+        if !chain.contains(&text) {
+            chain = format!("{chain}: {text}");
+        }
+        source = cause.source();
+    }
+    let plaintext = master.starts_with("http://");
+    let hint = if chain.contains("NotValidForName") || chain.contains("not valid for name") {
+        Some("the master's certificate is not issued for this name: pass --tls-domain with a name it is issued for")
+    } else if chain.contains("UnknownIssuer") || chain.contains("unknown issuer") {
+        Some("the master's certificate is not signed by the --tls-ca given: pass the CA that signed it")
+    } else if !plaintext && (chain.contains("InvalidContentType") || chain.contains("corrupt message")) {
+        Some("the master does not serve TLS: use an http:// address without --tls-ca")
+    } else if plaintext
+        && ["connection reset", "broken pipe", "connection closed", "h2 protocol error", "frame with invalid size", "end of file"]
+            .iter()
+            .any(|s| chain.to_ascii_lowercase().contains(s))
+    {
+        Some("if the master serves TLS, use an https:// address and --tls-ca")
+    } else {
+        None
+    };
+    match hint {
+        Some(hint) => format!("{chain}; {hint}"),
+        None => chain,
+    }
+}
+
 fn is_transient(status: &Status) -> bool {
     matches!(status.code(), Code::Unavailable | Code::Unknown | Code::Cancelled | Code::DeadlineExceeded | Code::Internal)
 }
@@ -216,7 +258,7 @@ impl Worker {
                 Ok(())
             }
             Err(e) => {
-                self.away(&e.to_string()).await?;
+                self.away(&explain(&e, &self.config.master)).await?;
                 Ok(())
             }
         }
@@ -233,6 +275,7 @@ impl Worker {
             return Err(WorkerError::Unreachable {
                 master: self.config.master.clone(),
                 waited,
+                why: why.to_owned(),
             });
         }
         if self.last_complaint.is_none_or(|t| now - t > Duration::from_secs(60)) {
@@ -256,7 +299,7 @@ impl Worker {
             // A lease lost to expiry, a stale job: nothing to do but carry on.
             Code::FailedPrecondition | Code::NotFound => Ok(None),
             _ if is_transient(&status) => {
-                self.away(status.message()).await?;
+                self.away(&explain_status(&status, &self.config.master)).await?;
                 self.current = None;
                 Ok(None)
             }
