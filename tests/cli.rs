@@ -318,3 +318,66 @@ fn idle_connections_beyond_the_descriptor_limit_neither_spin_nor_block_the_maste
     Command::new("kill").args(["-TERM", &master.id().to_string()]).status().unwrap();
     assert!(master.wait().unwrap().success());
 }
+
+/// A CA, and a server certificate it signed for localhost and 127.0.0.1: (CA, cert, key) PEM.
+fn certificates() -> (String, String, String) {
+    use rcgen::{BasicConstraints, CertificateParams, IsCa, Issuer, KeyPair};
+    let ca_key = KeyPair::generate().unwrap();
+    let mut ca_params = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    let ca = ca_params.self_signed(&ca_key).unwrap();
+    let issuer = Issuer::new(ca_params, &ca_key);
+    let key = KeyPair::generate().unwrap();
+    let params = CertificateParams::new(vec!["localhost".to_owned(), "127.0.0.1".to_owned()]).unwrap();
+    let cert = params.signed_by(&key, &issuer).unwrap();
+    (ca.pem(), cert.pem(), key.serialize_pem())
+}
+
+/// A worker set up wrongly for a TLS master gives up with one line that says what to change,
+/// where it used to say "reached the master" and then only "transport error".
+#[test]
+fn tls_mistakes_of_a_worker_are_one_line_naming_the_fix() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ca, cert, key) = certificates();
+    let (other_ca, _, _) = certificates();
+    for (name, pem) in [("ca.pem", &ca), ("cert.pem", &cert), ("key.pem", &key), ("other-ca.pem", &other_ca)] {
+        std::fs::write(dir.path().join(name), pem).unwrap();
+    }
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let run_dir = dir.path().join("run");
+    let mut master = kinevo()
+        .args(["master", "--listen", "127.0.0.1:0", "--experiment"])
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .arg("--tls-cert")
+        .arg(dir.path().join("cert.pem"))
+        .arg("--tls-key")
+        .arg(dir.path().join("key.pem"))
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let addr = wait_for_file(&run_dir.join("master.addr"));
+    let ca_file = dir.path().join("ca.pem").display().to_string();
+    let other_ca_file = dir.path().join("other-ca.pem").display().to_string();
+    let cases: [(Vec<String>, &str); 3] = [
+        (vec!["--master".into(), format!("http://{addr}")], "use an https:// address and --tls-ca"),
+        (
+            vec!["--master".into(), format!("https://{addr}"), "--tls-ca".into(), ca_file, "--tls-domain".into(), "wrong.example".into()],
+            "pass --tls-domain with a name it is issued for",
+        ),
+        (vec!["--master".into(), format!("https://{addr}"), "--tls-ca".into(), other_ca_file], "not signed by the --tls-ca given"),
+    ];
+    for (args, fix) in cases {
+        let out = kinevo()
+            .env("RUST_LOG", "error")
+            .args(["worker", "--threads", "1", "--give-up-after", "2"])
+            .args(&args)
+            .output()
+            .unwrap();
+        assert_one_clear_line(&out, fix);
+    }
+    Command::new("kill").args(["-TERM", &master.id().to_string()]).status().unwrap();
+    assert!(master.wait().unwrap().success());
+}

@@ -99,7 +99,7 @@ fn explain_chain(head: String, mut source: Option<&(dyn std::error::Error + 'sta
     let plaintext = master.starts_with("http://");
     let hint = if chain.contains("NotValidForName") || chain.contains("not valid for name") {
         Some("the master's certificate is not issued for this name: pass --tls-domain with a name it is issued for")
-    } else if chain.contains("UnknownIssuer") || chain.contains("unknown issuer") {
+    } else if ["UnknownIssuer", "unknown issuer", "BadSignature"].iter().any(|s| chain.contains(s)) {
         Some("the master's certificate is not signed by the --tls-ca given: pass the CA that signed it")
     } else if !plaintext && (chain.contains("InvalidContentType") || chain.contains("corrupt message")) {
         Some("the master does not serve TLS: use an http:// address without --tls-ca")
