@@ -99,6 +99,16 @@ pub(crate) fn to_iso(pose: &Pose) -> Isometry3<f64> {
     )
 }
 
+/// A freed arm joint: only viscous damping (a velocity motor towards 0); rapier locks a joint
+/// whose motor has zero gains, so without damping the motor axis is removed.
+fn free_joint(data: &mut GenericJoint, damping: f64) {
+    if damping > 0.0 {
+        data.set_motor_velocity(JointAxis::AngX, 0.0, damping as f32);
+    } else {
+        data.motor_axes.remove(JointAxesMask::ANG_X);
+    }
+}
+
 fn vec3(v: Vector) -> Vector3<f64> {
     Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z))
 }
@@ -408,12 +418,10 @@ impl Scene {
         let (k, d) = (self.config.arm_stiffness as f32, self.config.arm_damping as f32);
         for (i, &h) in self.arm.iter().enumerate() {
             let data = &mut self.world.impulse_joints.get_mut(h, true).expect("arm joint").data;
-            if !free {
-                data.set_motor_position(JointAxis::AngX, current[i] as f32, k, d);
-            } else if self.free_damping > 0.0 {
-                data.set_motor_velocity(JointAxis::AngX, 0.0, self.free_damping as f32);
+            if free {
+                free_joint(data, self.free_damping);
             } else {
-                data.motor_axes.remove(JointAxesMask::ANG_X);
+                data.set_motor_position(JointAxis::AngX, current[i] as f32, k, d);
             }
         }
         self.set_points = current;
@@ -431,12 +439,7 @@ impl Scene {
         self.free_damping = joint_damping;
         if self.arm_free {
             for &h in &self.arm {
-                let data = &mut self.world.impulse_joints.get_mut(h, true).expect("arm joint").data;
-                if joint_damping > 0.0 {
-                    data.set_motor_velocity(JointAxis::AngX, 0.0, joint_damping as f32);
-                } else {
-                    data.motor_axes.remove(JointAxesMask::ANG_X);
-                }
+                free_joint(&mut self.world.impulse_joints.get_mut(h, true).expect("arm joint").data, joint_damping);
             }
         }
     }
