@@ -160,6 +160,7 @@ const EXPERIMENT_FILE: &str = "experiment.toml";
 const TEACHING_FILE: &str = "teaching.json";
 const HISTORY_FILE: &str = "history.jsonl";
 const TIMING_FILE: &str = "timing.jsonl";
+const CHECKPOINT_DIR: &str = "checkpoints";
 const LOCK_FILE: &str = "lock";
 /// The longest worker id the master accepts (a host name and a pid fit many times over).
 pub const MAX_WORKER_ID_BYTES: usize = 256;
@@ -295,7 +296,7 @@ impl Run {
         options: RunOptions,
     ) -> Result<Run, RunError> {
         let formula = check_experiment(&experiment)?;
-        let store = CheckpointStore::new(dir.join("checkpoints"), options.keep_checkpoints);
+        let store = CheckpointStore::new(dir.join(CHECKPOINT_DIR), options.keep_checkpoints);
         if !store.list()?.is_empty() {
             return Err(RunError::AlreadyStarted { dir: dir.to_owned() });
         }
@@ -337,7 +338,7 @@ impl Run {
         options: RunOptions,
     ) -> Result<(Run, ResumeReport), RunError> {
         let formula = check_experiment(&experiment)?;
-        let store = CheckpointStore::new(dir.join("checkpoints"), options.keep_checkpoints);
+        let store = CheckpointStore::new(dir.join(CHECKPOINT_DIR), options.keep_checkpoints);
         if store.list()?.is_empty() {
             return Err(RunError::NothingToResume { dir: dir.to_owned() });
         }
@@ -898,6 +899,23 @@ fn read_timings(path: &Path, generations: usize) -> Vec<f64> {
         }
     }
     timings
+}
+
+/// The history of the run in `dir`.
+pub fn history_path(dir: &Path) -> PathBuf {
+    dir.join(HISTORY_FILE)
+}
+
+/// Whether the run in `dir` has started: it has written a checkpoint (its first is written as it
+/// is created), so it can be resumed.
+pub fn has_started(dir: &Path) -> bool {
+    CheckpointStore::new(dir.join(CHECKPOINT_DIR), 1).list().is_ok_and(|list| !list.is_empty())
+}
+
+/// Each finished generation's wall time in seconds, as `timing.jsonl` in `dir` holds them (0 for
+/// a generation it lacks).
+pub fn stored_timings(dir: &Path, generations: usize) -> Vec<f64> {
+    read_timings(&dir.join(TIMING_FILE), generations)
 }
 
 /// Reads the resolved experiment stored in a run directory.

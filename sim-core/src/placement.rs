@@ -11,6 +11,14 @@ pub fn placement_seed(seed: u64, generation: u32, trial: u32) -> u64 {
     splitmix64(x ^ (u64::from(trial) << 32))
 }
 
+/// The seed of held-out placement `trial` of an experiment seeded with `seed`: a stream of its
+/// own (another domain constant than [`placement_seed`]'s), so the placements an evaluation
+/// scores on are not those evolution selected on.
+pub fn held_out_placement_seed(seed: u64, trial: u32) -> u64 {
+    let x = splitmix64(seed ^ 0x6b69_6e65_766f_0002);
+    splitmix64(x ^ (u64::from(trial) << 32))
+}
+
 /// SplitMix64's finaliser: a fixed, portable bit mixer (Steele, Lea & Flood 2014).
 fn splitmix64(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
@@ -32,5 +40,15 @@ mod tests {
         assert_ne!(a, placement_seed(2, 0, 0));
         // A fixed value: a change here breaks the reproducibility of every earlier run.
         assert_eq!(placement_seed(7, 3, 2), 1_792_553_615_278_572_843);
+    }
+
+    #[test]
+    fn held_out_seeds_are_none_of_the_seeds_evolution_uses() {
+        let evolution: std::collections::HashSet<u64> =
+            (0..2000).flat_map(|g| (0..16).map(move |t| placement_seed(7, g, t))).collect();
+        let held_out: std::collections::HashSet<u64> = (0..1000).map(|t| held_out_placement_seed(7, t)).collect();
+        assert_eq!(held_out.len(), 1000, "every held-out placement has its own seed");
+        assert!(evolution.is_disjoint(&held_out));
+        assert_ne!(held_out_placement_seed(7, 0), held_out_placement_seed(8, 0));
     }
 }

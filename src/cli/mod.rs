@@ -1,13 +1,17 @@
 //! The commands of `kinevo`.
 
 mod bench;
+mod evaluate;
 mod master;
 mod plot;
 mod presets;
 mod replay;
+mod report;
 mod rescore;
+mod run;
 mod security;
 mod stats;
+mod sweep;
 mod teach;
 mod worker;
 
@@ -35,7 +39,9 @@ pub enum Command {
     /// A stateless worker: leases jobs from a master and simulates them.
     Worker(worker::WorkerArgs),
     /// The main job on this machine: a master and workers in one process, over loopback gRPC.
-    Run(master::RunArgs),
+    Run(run::RunArgs),
+    /// One experiment over several seeds, one run after another in DIR/seed-K; repeat it to resume.
+    Sweep(sweep::SweepArgs),
     /// Kinesthetic teaching alone: demonstrations and Levenberg–Marquardt, to a teaching file.
     Teach(teach::TeachArgs),
     /// A running master's status, or its generations as they finish.
@@ -44,6 +50,10 @@ pub enum Command {
     Plot(plot::PlotArgs),
     /// Re-run one individual of one generation and write its trajectory.
     Replay(replay::ReplayArgs),
+    /// One individual scored on held-out placements: mean ± sd of every component, balls held.
+    Evaluate(evaluate::EvaluateArgs),
+    /// Sweeps side by side: fitness bands over seeds, threshold generations, held-out success.
+    Report(report::ReportArgs),
     /// A run's history under another fitness formula, from the stored components.
     Rescore(rescore::RescoreArgs),
     /// Throughput benchmarks.
@@ -55,11 +65,14 @@ pub async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
     match command {
         Command::Master(args) => master::master(args).await,
         Command::Worker(args) => worker::worker(args).await,
-        Command::Run(args) => master::run(args).await,
+        Command::Run(args) => run::run(args).await,
+        Command::Sweep(args) => sweep::run(args).await,
         Command::Teach(args) => teach::run(args).await,
         Command::Stats(args) => stats::run(args).await,
         Command::Plot(args) => plot::run(args),
         Command::Replay(args) => tokio::task::spawn_blocking(move || replay::run(args)).await?,
+        Command::Evaluate(args) => tokio::task::spawn_blocking(move || evaluate::run(args)).await?,
+        Command::Report(args) => tokio::task::spawn_blocking(move || report::run(args)).await?,
         Command::Rescore(args) => rescore::run(args),
         Command::Bench(args) => bench::bench(args).await,
     }

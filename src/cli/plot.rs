@@ -21,7 +21,7 @@ pub struct PlotArgs {
     pub out: Option<PathBuf>,
 }
 
-const COLOURS: [RGBColor; 8] = [
+pub const COLOURS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),

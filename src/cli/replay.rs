@@ -12,6 +12,7 @@ use kinevo_sim::network::Network;
 use kinevo_sim::trial::run_trial_observed;
 use kinevo_sim::{Component, NetworkShape};
 
+use crate::cli::evaluate::hex_decode;
 use crate::cli::plot::{TrialPaths, draw_paths};
 use crate::output::say;
 
@@ -122,7 +123,3 @@ elbow_x,elbow_y,elbow_z,wrist_x,wrist_y,wrist_z,\
 index_x,index_y,index_z,middle_x,middle_y,middle_z,ring_x,ring_y,ring_z,little_x,little_y,little_z,thumb_x,thumb_y,thumb_z,\
 torso_pitch,torso_yaw,shoulder_pitch,shoulder_roll,shoulder_yaw,elbow,wrist_prosup,wrist_pitch,wrist_yaw,finger_closure,\
 touch_palm_1,touch_palm_2,touch_palm_3,touch_palm_4,touch_index,touch_middle,touch_ring,touch_little,touch_thumb\n";
-
-fn hex_decode(s: &str) -> Option<Vec<u8>> {
-    (0..s.len()).step_by(2).map(|i| s.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect()
-}

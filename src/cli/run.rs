@@ -1,0 +1,266 @@
+//! `kinevo run`: a master and its workers in one process, over loopback gRPC — the main job on
+//! one machine, and each seed of `kinevo sweep`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use kinevo_master::history::GenerationRecord;
+use kinevo_master::{Run, RunOptions, RunningMaster, open_run};
+use kinevo_sim::Experiment;
+
+use super::master::{ServiceArgs, log_resume, save_on_stop, terminate};
+use crate::output::say;
+
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Experiment: a preset name (see experiments/) or a TOML file.
+    #[arg(long, short = 'e', default_value = "grasp-combined-small")]
+    pub experiment: String,
+    #[command(flatten)]
+    pub overrides: Overrides,
+    /// Worker threads simulating trials (default: every core).
+    #[arg(long, short = 'w')]
+    pub workers: Option<usize>,
+    /// Run directory (default runs/NAME-UNIXTIME).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Continue the run in --run-dir from its newest valid checkpoint.
+    #[arg(long, requires = "run_dir", conflicts_with_all = ["generations", "seed"])]
+    pub resume: bool,
+    #[command(flatten)]
+    pub service: ServiceArgs,
+}
+
+/// What the command line changes in an experiment before it starts.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct Overrides {
+    /// Generations to run (default: the experiment's).
+    #[arg(long, short = 'g')]
+    pub generations: Option<u32>,
+    /// Seed of the run (default: the experiment's): evolution, placements and teaching.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+impl Overrides {
+    pub fn apply(&self, experiment: &mut Experiment) {
+        if let Some(g) = self.generations {
+            experiment.evolution.generations = g;
+        }
+        if let Some(s) = self.seed {
+            experiment.seed = s;
+        }
+    }
+}
+
+/// The experiment a preset name or file and the overrides make, and the folder its relative
+/// paths are resolved against.
+pub fn requested_experiment(name_or_file: &str, overrides: &Overrides) -> anyhow::Result<(Experiment, PathBuf)> {
+    let (mut experiment, dir) = super::presets::resolve(name_or_file)?;
+    overrides.apply(&mut experiment);
+    // The formula first: the likeliest mistake, found before teaching spends any time.
+    kinevo_master::run::check_experiment(&experiment)?;
+    Ok((experiment, dir))
+}
+
+/// A new run in `run_dir`, taught first when the experiment asks for teaching and names no file.
+pub async fn create_run(experiment: Experiment, experiment_dir: &Path, run_dir: &Path, options: RunOptions) -> anyhow::Result<Run> {
+    let teaching = super::teach::teaching_for(&experiment, experiment_dir).await?;
+    Ok(Run::create(experiment, teaching, run_dir, options)?)
+}
+
+pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let options = args.service.options()?;
+    let run = if args.resume {
+        let dir = args.run_dir.clone().expect("clap requires --run-dir with --resume");
+        let (run, report) = open_run(None, &dir, true, options)?;
+        if let Some(report) = &report {
+            log_resume(report);
+        }
+        run
+    } else {
+        let (experiment, experiment_dir) = requested_experiment(&args.experiment, &args.overrides)?;
+        let run_dir = args.run_dir.clone().unwrap_or_else(|| default_run_dir(&experiment.name));
+        create_run(experiment, &experiment_dir, &run_dir, options).await?
+    };
+    let workers = args.workers.unwrap_or_else(super::worker::default_threads).max(1);
+    let dir = run.run_dir().to_owned();
+    let name = run.experiment().name.clone();
+    match run_locally(run, workers, &args.service).await? {
+        Ended::Stopped { signal, generations, code } => {
+            say!("{signal}: stopped after {generations} generations; continue with:");
+            say!("  kinevo run --resume --run-dir {}", dir.display());
+            Ok(code)
+        }
+        Ended::Finished { history } => {
+            let _stop = stop_on_signal();
+            summarise(&name, &dir, &history);
+            say!("run directory: {}", dir.display());
+            say!("  history.jsonl   one JSON line per generation (every component of every trial)");
+            say!("  checkpoints/    continue with: kinevo run --resume --run-dir {}", dir.display());
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// How a local run ended.
+pub enum Ended {
+    /// Every generation ran; the whole history.
+    Finished { history: Vec<GenerationRecord> },
+    /// A signal stopped it; a checkpoint was written (`code` says whether that worked).
+    Stopped { signal: &'static str, generations: usize, code: ExitCode },
+}
+
+/// Runs `run` to its end with `workers` worker threads on loopback, or until SIGINT/SIGTERM.
+pub async fn run_locally(run: Run, workers: usize, service: &ServiceArgs) -> anyhow::Result<Ended> {
+    let dir = run.run_dir().to_owned();
+    let name = run.experiment().name.clone();
+    let generations = run.experiment().evolution.generations;
+    let master = RunningMaster::start(run, "127.0.0.1:0".parse().expect("a valid address"))
+        .await
+        .context("cannot open a loopback port for the local master")?;
+    service.serve_metrics(&master.handle)?;
+    tracing::info!("{name}: {generations} generations, {workers} workers, run directory {}", dir.display());
+
+    let (stop_tx, _) = tokio::sync::broadcast::channel::<()>(1);
+    let mut handles = Vec::new();
+    for i in 0..workers {
+        let config = kinevo_worker::WorkerConfig {
+            master: master.url(),
+            threads: 1,
+            worker_id: format!("local-{i}"),
+            give_up_after: Some(Duration::from_secs(30)),
+            security: Default::default(),
+        };
+        let mut stop = stop_tx.subscribe();
+        handles.push(tokio::spawn(kinevo_worker::run_worker(config, async move {
+            let _ = stop.recv().await;
+        })));
+    }
+    let progress = tokio::spawn(report_progress(master.handle.clone(), generations));
+    let handle = master.handle.clone();
+    let interrupted = tokio::select! {
+        () = handle.finished() => None,
+        signal = terminate() => Some(signal),
+    };
+    let _ = stop_tx.send(());
+    for h in handles {
+        match h.await {
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) => tracing::warn!("a worker stopped: {e}"),
+            Err(e) => tracing::warn!("a worker task failed: {e}"),
+        }
+    }
+    progress.abort();
+    let _ = progress.await;
+    let saved = interrupted.map(|signal| (signal, save_on_stop(&master.handle)));
+    let history = master.handle.lock().history().to_vec();
+    master.stop().await.context("gRPC server failed")?;
+    Ok(match saved {
+        Some((signal, code)) => Ended::Stopped {
+            signal,
+            generations: history.len(),
+            code,
+        },
+        None => Ended::Finished { history },
+    })
+}
+
+/// After the run: a signal ends the process at once (nothing is left to save), instead of
+/// being swallowed by the handler the run installed. Dropping the guard ends the watch.
+pub fn stop_on_signal() -> AbortOnDrop {
+    AbortOnDrop(tokio::spawn(async {
+        let signal = terminate().await;
+        eprintln!("{signal}: stopping (the run had finished; its files are complete)");
+        std::process::exit(if signal == "SIGINT" { 130 } else { 143 });
+    }))
+}
+
+pub struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
+/// The last generation, its best individual and the fitness plot of a finished run.
+pub fn summarise(name: &str, dir: &Path, history: &[GenerationRecord]) {
+    let Some(last) = history.last() else { return };
+    say!("{name}: {} generations, best fitness {:.4} (mean {:.4})", history.len(), last.best_fitness, last.mean_fitness);
+    if let Some((candidate, best)) = last.best_candidate() {
+        let means: Vec<String> = last
+            .component_names
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let mean = best.trials.iter().map(|t| t.components[k]).sum::<f64>() / best.trials.len().max(1) as f64;
+                format!("{c} {mean:.3}")
+            })
+            .collect();
+        say!("best individual: generation {}, candidate {candidate} (id {})", last.generation, best.id);
+        say!("  mean components: {}", means.join(", "));
+        say!("  replay it with:  kinevo replay --run-dir {} --individual best", dir.display());
+    }
+    let plot = dir.join("fitness.svg");
+    match super::plot::draw_history(history, &plot) {
+        Ok(()) => say!("fitness plot: {}", plot.display()),
+        Err(e) => tracing::warn!("{e:#}"),
+    }
+}
+
+/// Progress: a bar on a terminal, and one log line per finished generation (for SLURM and
+/// Kubernetes logs, where indicatif draws nothing).
+async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) {
+    use std::io::IsTerminal;
+    let mut finished = handle.subscribe();
+    let started = std::time::Instant::now();
+    let mut first: Option<u32> = None;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(u64::from(generations));
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} gen {pos}/{len} {msg} ETA {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    });
+    while let Ok(s) = finished.recv().await {
+        if let Some(bar) = &bar {
+            let r = &s.record;
+            bar.set_position(u64::from(r.generation + 1));
+            bar.set_message(format!(
+                "best {:.3} mean {:.3} | {} trials | {:.1} eval/s",
+                r.best_fitness,
+                r.mean_fitness,
+                r.trials_per_individual,
+                r.individuals.len() as f64 / s.wall_time_s.max(1e-9)
+            ));
+            continue;
+        }
+        let r = &s.record;
+        let first = *first.get_or_insert(r.generation);
+        let done = r.generation + 1 - first;
+        let per_generation = started.elapsed().as_secs_f64() / f64::from(done);
+        let left = f64::from(generations.saturating_sub(r.generation + 1)) * per_generation;
+        let evaluations = (r.individuals.len() as f64) / s.wall_time_s.max(1e-9);
+        tracing::info!(
+            "generation {}/{generations}: best {:.4} mean {:.4} worst {:.4} | {} trials | {:.1} evaluations/s | ETA {:.0} s",
+            r.generation + 1,
+            r.best_fitness,
+            r.mean_fitness,
+            r.worst_fitness,
+            r.trials_per_individual,
+            evaluations,
+            left
+        );
+    }
+}
+
+fn default_run_dir(name: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    Path::new("runs").join(format!("{name}-{secs}"))
+}
