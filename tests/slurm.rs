@@ -68,18 +68,24 @@ impl Slurm {
     /// Submits the batch script; returns the job id.
     fn submit(&self, work: &Path, experiment: &Path, run_dir: &Path, wait: bool) -> String {
         let mut c = self.command("sbatch");
-        c.arg("--parsable").arg(format!("--chdir={}", work.display()));
         if wait {
             c.arg("--wait");
         }
+        // Each test cluster numbers its jobs from 1: the default port (from the job id) would
+        // collide between tests running at once.
+        c.env("KINEVO_PORT", free_port().to_string());
+        self.submit_with(c, work, "deploy/slurm/kinevo.sbatch", experiment, run_dir)
+    }
+
+    /// Submits `script` of the repository with sbatch command `c`; returns the job id.
+    fn submit_with(&self, mut c: Command, work: &Path, script: &str, experiment: &Path, run_dir: &Path) -> String {
         let out = c
-            .arg(repo().join("deploy/slurm/kinevo.sbatch"))
+            .arg("--parsable")
+            .arg(format!("--chdir={}", work.display()))
+            .arg(repo().join(script))
             .arg(experiment)
             .arg(run_dir)
             .env("KINEVO", env!("CARGO_BIN_EXE_kinevo"))
-            // Each test cluster numbers its jobs from 1: the default port (from the job id)
-            // would collide between tests running at once.
-            .env("KINEVO_PORT", free_port().to_string())
             .env("RUST_LOG", "info")
             .output()
             .unwrap();
@@ -206,4 +212,48 @@ fn a_job_sent_sigterm_checkpoints_requeues_itself_and_resumes_from_the_checkpoin
         history == reference_history(work.path(), &experiment),
         "the requeued run's history differs from an uninterrupted kinevo run"
     );
+}
+
+#[test]
+fn the_sweep_script_runs_one_seed_per_array_task_as_kinevo_sweep_does() {
+    let Some(slurm) = Slurm::start() else { return };
+    let work = tempfile::tempdir().unwrap();
+    let experiment = write_experiment(work.path(), 3);
+    let sweep_dir = work.path().join("shared/sweep");
+    // The array tasks run one after another on the single node (--exclusive); each takes the
+    // default port of its own job id, so none is set here. Submitted from the repository root,
+    // where the task finds kinevo.sbatch.
+    let mut c = slurm.command("sbatch");
+    c.args(["--wait", "--array=1-2"]).current_dir(repo());
+    let id = slurm.submit_with(c, work.path(), "deploy/slurm/sweep.sbatch", &experiment, &sweep_dir);
+    let logs: String = (1..=2)
+        .map(|k| std::fs::read_to_string(work.path().join(format!("kinevo-sweep-{id}_{k}.log"))).unwrap_or_default())
+        .collect();
+    for seed in 1..=2 {
+        assert_eq!(history_lines(&sweep_dir.join(format!("seed-{seed}"))), 3, "{logs}");
+        let started = format!("starting {}/seed-{seed} from {} with seed {seed}", sweep_dir.display(), experiment.display());
+        assert!(logs.contains(&started), "{logs}");
+    }
+    // `kinevo sweep` over the same seeds finds both runs finished (the same experiments)...
+    let sweep = |dir: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_kinevo"))
+            .args(["sweep", "--seeds", "1..2", "--workers", "1", "--experiment"])
+            .arg(&experiment)
+            .arg("--run-dir")
+            .arg(dir)
+            .env("RUST_LOG", "warn")
+            .output()
+            .unwrap()
+    };
+    let out = sweep(&sweep_dir);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.matches("finished earlier").count() == 2, "{text}{}", String::from_utf8_lossy(&out.stderr));
+    // ...and makes the same histories.
+    let reference = work.path().join("reference");
+    assert!(sweep(&reference).status.success());
+    for seed in ["seed-1", "seed-2"] {
+        let a = std::fs::read(sweep_dir.join(seed).join("history.jsonl")).unwrap();
+        let b = std::fs::read(reference.join(seed).join("history.jsonl")).unwrap();
+        assert!(a == b, "{seed}: the array task's history differs from kinevo sweep's");
+    }
 }

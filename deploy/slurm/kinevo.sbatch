@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # kinevo on a SLURM allocation: the master on the first node, one worker on every node.
 #
-#   sbatch --nodes=4 deploy/slurm/kinevo.sbatch EXPERIMENT.toml /shared/runs/NAME
+#   sbatch --nodes=4 deploy/slurm/kinevo.sbatch EXPERIMENT.toml|PRESET /shared/runs/NAME
 #
+# (A sweep over seeds is a job array of these: deploy/slurm/sweep.sbatch.)
 # The run directory must be on storage every node sees. Before the time limit SLURM sends
 # SIGTERM (--signal below); the master then writes a checkpoint, and the job requeues itself
 # and resumes from that checkpoint when it runs again. Environment:
@@ -10,6 +11,7 @@
 #   KINEVO_PORT        the master's port (default: 20000 + job id mod 20000)
 #   KINEVO_TOKEN_FILE  a file holding the shared worker token (optional)
 #   KINEVO_TLS_DIR     a folder with cert.pem, key.pem and ca.pem to serve TLS (optional)
+#   KINEVO_SEED        the run's seed, instead of the experiment's (optional; sweep.sbatch sets it)
 #
 #SBATCH --job-name=kinevo
 #SBATCH --nodes=1
@@ -21,8 +23,8 @@
 #SBATCH --output=kinevo-%j.log
 set -uo pipefail
 
-experiment=${1:?usage: sbatch kinevo.sbatch EXPERIMENT.toml RUN_DIR}
-run_dir=${2:?usage: sbatch kinevo.sbatch EXPERIMENT.toml RUN_DIR}
+experiment=${1:?usage: sbatch kinevo.sbatch EXPERIMENT.toml|PRESET RUN_DIR}
+run_dir=${2:?usage: sbatch kinevo.sbatch EXPERIMENT.toml|PRESET RUN_DIR}
 kinevo=${KINEVO:-kinevo}
 port=${KINEVO_PORT:-$((20000 + SLURM_JOB_ID % 20000))}
 head=$(hostname -s)
@@ -47,7 +49,8 @@ if compgen -G "$run_dir/checkpoints/checkpoint-*.kvck" >/dev/null; then
   echo "kinevo.sbatch: job $SLURM_JOB_ID (restart ${SLURM_RESTART_COUNT:-0}): resuming $run_dir"
 else
   start=(--experiment "$experiment")
-  echo "kinevo.sbatch: job $SLURM_JOB_ID: starting $run_dir from $experiment"
+  if [ -n "${KINEVO_SEED:-}" ]; then start+=(--seed "$KINEVO_SEED"); fi
+  echo "kinevo.sbatch: job $SLURM_JOB_ID: starting $run_dir from $experiment${KINEVO_SEED:+ with seed $KINEVO_SEED}"
 fi
 
 # The batch script runs on the first node: the master is its own child there, so SIGTERM
