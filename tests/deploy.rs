@@ -67,5 +67,6 @@ fn bash_parses(script: &Path) {
 fn the_batch_script_and_the_test_slurm_script_parse() {
     bash_parses(&repo().join("deploy/slurm/kinevo.sbatch"));
     bash_parses(&repo().join("deploy/slurm/sweep.sbatch"));
+    bash_parses(&repo().join("experiments/reproduce.sh"));
     bash_parses(&repo().join("tests/slurm/local-slurm.sh"));
 }

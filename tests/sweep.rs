@@ -154,7 +154,12 @@ fn the_report_gives_the_generations_at_which_hand_made_histories_pass_each_thres
         let history: String = best.iter().enumerate().map(|(g, &b)| generation_line(g as u32, b, if g < 3 { 2 } else { 3 })).collect();
         std::fs::write(dir.join("history.jsonl"), history).unwrap();
     }
-    let out = ok(kinevo().args(["report", "--json", "--placements", "0"]).arg(&sweep_dir).output().unwrap());
+    let csv = work.path().join("summary.csv");
+    let out = ok(kinevo().args(["report", "--json", "--placements", "0", "--csv"]).arg(&csv).arg(&sweep_dir).output().unwrap());
+    let csv = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 3 * 6, "{csv}");
+    assert!(csv.starts_with("sweep,experiment,seed,generation,trials,best,mean,worst,dist\n"), "{csv}");
+    assert!(csv.contains("\nhand-made,sweep,2,5,3,0.66,0.33,0,0.5\n"), "{csv}");
     let report: serde_json::Value = serde_json::from_str(&out).unwrap();
     let s = &report["sweeps"][0];
     assert_eq!(s["label"], "hand-made");

@@ -27,6 +27,10 @@ pub struct ReportArgs {
     /// One JSON object on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Also write the per-generation summary the figure is drawn from (one CSV row per sweep,
+    /// seed and generation: trial count, best, mean and worst fitness, each component's mean).
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
     /// Fitness thresholds whose first passing the table gives.
     #[arg(long, value_delimiter = ',', default_value = "0.5,0.6,0.7")]
     pub thresholds: Vec<f64>,
@@ -47,6 +51,10 @@ pub struct SeedRun {
     /// Per finished generation.
     pub best: Vec<f64>,
     pub mean: Vec<f64>,
+    pub worst: Vec<f64>,
+    pub trials: Vec<u32>,
+    pub component_names: Vec<String>,
+    pub component_means: Vec<Vec<f64>>,
     /// Generations (0-based) whose trial count was higher than the one before.
     pub rises: Vec<u32>,
     pub wall_time_s: f64,
@@ -142,6 +150,9 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
     if let Some(out) = &args.out {
         draw_report(&sweeps, out)?;
     }
+    if let Some(path) = &args.csv {
+        std::fs::write(path, summary_csv(&sweeps)).with_context(|| format!("cannot write {}", path.display()))?;
+    }
     if args.json {
         say!("{}", serde_json::to_string(&to_json(&sweeps, &args.thresholds)).expect("reports serialise"));
     } else {
@@ -187,6 +198,10 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
             planned: experiment.evolution.generations,
             best: history.iter().map(|r| r.best_fitness).collect(),
             mean: history.iter().map(|r| r.mean_fitness).collect(),
+            worst: history.iter().map(|r| r.worst_fitness).collect(),
+            trials: history.iter().map(|r| r.trials_per_individual).collect(),
+            component_names: history.first().map(|r| r.component_names.clone()).unwrap_or_default(),
+            component_means: history.iter().map(|r| r.component_means.clone()).collect(),
             rises,
             wall_time_s: stored_timings(&run_dir, history.len()).iter().sum(),
             held_out,
@@ -226,6 +241,25 @@ fn print_table(sweeps: &[Sweep], thresholds: &[f64]) {
             );
         }
     }
+}
+
+/// The per-generation summary of every seed of every sweep, as CSV.
+fn summary_csv(sweeps: &[Sweep]) -> String {
+    use std::fmt::Write as _;
+    let names = sweeps.iter().flat_map(|s| &s.runs).map(|r| &r.component_names).find(|n| !n.is_empty()).cloned().unwrap_or_default();
+    let mut csv = format!("sweep,experiment,seed,generation,trials,best,mean,worst,{}\n", names.join(","));
+    for s in sweeps {
+        for r in &s.runs {
+            for g in 0..r.best.len() {
+                let _ = write!(csv, "{},{},{},{g},{},{},{},{}", s.label, s.experiment, r.seed, r.trials[g], r.best[g], r.mean[g], r.worst[g]);
+                for k in 0..names.len() {
+                    let _ = write!(csv, ",{}", r.component_means[g].get(k).copied().unwrap_or(f64::NAN));
+                }
+                csv.push('\n');
+            }
+        }
+    }
+    csv
 }
 
 fn to_json(sweeps: &[Sweep], thresholds: &[f64]) -> serde_json::Value {

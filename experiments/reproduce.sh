@@ -1,0 +1,70 @@
+#!/usr/bin/env bash
+# Re-runs every experiment of EXPERIMENTS.md and redraws experiments/results/ from the runs.
+#
+#   experiments/reproduce.sh                  the lengths EXPERIMENTS.md reports (about 4 h of
+#                                             one core per seed set, see its table)
+#   KINEVO_FULL=1 experiments/reproduce.sh    every preset at its own, the thesis', length
+#
+# Environment:
+#   KINEVO    the kinevo binary (default: target/release/kinevo, built here)
+#   SWEEPS    where the sweeps' run directories go (default: runs/sweeps)
+#   SEEDS     the seeds of every sweep (default: 1..3)
+#   WORKERS   worker threads per run (default: every core)
+#   RESULTS   where the figures and summaries go (default: experiments/results)
+#
+# Every step can be repeated: a sweep skips its finished seeds and resumes an unfinished one,
+# so a stopped reproduction is continued by running this again. On a cluster, run each sweep
+# as a job array instead (deploy/slurm/sweep.sbatch) and then only the report part below
+# (KINEVO_REPORT_ONLY=1).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if [ -z "${KINEVO:-}" ]; then
+  cargo build --release --locked
+  KINEVO=target/release/kinevo
+fi
+sweeps=${SWEEPS:-runs/sweeps}
+seeds=${SEEDS:-1..3}
+results=${RESULTS:-experiments/results}
+workers=()
+if [ -n "${WORKERS:-}" ]; then workers=(--workers "$WORKERS"); fi
+mkdir -p "$sweeps" "$results"
+
+# The generations this machine ran (EXPERIMENTS.md says why each is shorter than the thesis').
+declare -A generations=(
+  [grasp-pure]=600
+  [grasp-combined]=100
+  [grasp-combined-small]=120
+  [grasp-combined-force]=120
+  [move-combined]=200
+  [move-combined-mixed]=200
+)
+presets=(reach-taught grasp-pure grasp-combined grasp-combined-small grasp-combined-force move-combined move-combined-mixed)
+
+if [ -z "${KINEVO_REPORT_ONLY:-}" ]; then
+  for p in "${presets[@]}"; do
+    length=()
+    if [ -z "${KINEVO_FULL:-}" ] && [ -n "${generations[$p]:-}" ]; then length=(--generations "${generations[$p]}"); fi
+    "$KINEVO" sweep --experiment "$p" --seeds "$seeds" "${length[@]}" "${workers[@]}" --run-dir "$sweeps/$p"
+  done
+fi
+
+# Reaching: the taught network against the untaught (zero-weight) one, on 100 held-out placements.
+for dir in "$sweeps"/reach-taught/seed-*; do
+  seed=${dir##*/seed-}
+  for network in taught zero; do
+    "$KINEVO" evaluate --run-dir "$dir" --individual "$network" --placements 100 --json > "$results/reach-taught-$network-seed$seed.json"
+  done
+done
+
+# The figures, the tables (text and JSON) and the per-generation summaries they are drawn from.
+report() {
+  local name=$1
+  shift
+  "$KINEVO" report "$@" --out "$results/$name.png" --csv "$results/$name.csv" > "$results/$name.txt"
+  "$KINEVO" report "$@" --json > "$results/$name.json"
+  cat "$results/$name.txt"
+}
+report grasp "$sweeps/grasp-pure" "$sweeps/grasp-combined" "$sweeps/grasp-combined-small" "$sweeps/grasp-combined-force"
+report move "$sweeps/move-combined" "$sweeps/move-combined-mixed"
+report reach "$sweeps/reach-taught"
