@@ -193,18 +193,19 @@ async fn worker_identities_are_bounded_checked_and_forgotten() {
     assert_eq!(err.code(), Code::FailedPrecondition, "{err}");
 
     // 300 distinct ids now, then new ones after a lease period: the old ones are forgotten.
-    let t0 = std::time::Instant::now();
-    let mut run = master.handle.lock();
-    for i in 0..300 {
-        run.lease(&format!("w{i}"), &hash, t0).unwrap();
+    {
+        let t0 = std::time::Instant::now();
+        let mut run = master.handle.lock();
+        for i in 0..300 {
+            run.lease(&format!("w{i}"), &hash, t0).unwrap();
+        }
+        assert_eq!(run.remembered_workers(), 300);
+        let later = t0 + 2 * LEASE;
+        for i in 0..300 {
+            run.lease(&format!("late{i}"), &hash, later).unwrap();
+        }
+        assert!(run.remembered_workers() < 400, "{} remembered", run.remembered_workers());
     }
-    assert_eq!(run.remembered_workers(), 300);
-    let later = t0 + 2 * LEASE;
-    for i in 0..300 {
-        run.lease(&format!("late{i}"), &hash, later).unwrap();
-    }
-    assert!(run.remembered_workers() < 400, "{} remembered", run.remembered_workers());
-    drop(run);
     master.stop().await.unwrap();
 }
 

@@ -74,7 +74,7 @@ impl Component {
     pub fn admits(self, value: f64) -> bool {
         // Means of values in [0, 1] can round a hair past 1.
         const SLACK: f64 = 1e-9;
-        value.is_finite() && value >= 0.0 && value <= Self::MAX + SLACK
+        value.is_finite() && (0.0..=Self::MAX + SLACK).contains(&value)
     }
 
     /// All names, in order.
