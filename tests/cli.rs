@@ -85,6 +85,63 @@ fn a_missing_experiment_file_is_named() {
     assert_one_clear_line(&out, "/nonexistent/e.toml");
 }
 
+/// The lease is one figure: the library's default is the one both commands show and use.
+#[test]
+fn the_default_lease_is_the_same_for_the_library_kinevo_master_and_kinevo_run() {
+    let lease = kinevo_master::run::DEFAULT_LEASE.as_secs();
+    assert_eq!(lease, 120);
+    assert_eq!(kinevo_master::RunOptions::default().lease.as_secs(), lease);
+    for command in ["master", "run"] {
+        let out = kinevo().args([command, "--help"]).output().unwrap();
+        let help = String::from_utf8_lossy(&out.stdout);
+        let line = help.lines().skip_while(|l| !l.contains("--lease-secs")).take(3).collect::<String>();
+        assert!(line.contains(&format!("[default: {lease}]")), "kinevo {command} --help: {help}");
+    }
+}
+
+/// `/metrics` asks for no token even when the master does (README, "Metrics"): a scraper gets
+/// the counters, and nothing else is served there.
+#[test]
+fn metrics_are_served_without_the_token_a_master_asks_workers_for() {
+    use std::io::{Read, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let token = dir.path().join("token");
+    std::fs::write(&token, "a-long-shared-secret-of-the-cluster\n").unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut master = kinevo()
+        .args(["master", "--listen", "127.0.0.1:0", "--metrics", &format!("127.0.0.1:{port}"), "--token-file"])
+        .arg(&token)
+        .arg("--experiment")
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(dir.path().join("run"))
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_file(&dir.path().join("run/master.addr"));
+    let get = |path: &str| {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            if let Ok(mut s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+                write!(s, "GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n").unwrap();
+                let mut reply = String::new();
+                let _ = s.read_to_string(&mut reply);
+                return reply;
+            }
+            assert!(Instant::now() < deadline, "no metrics endpoint on port {port}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    };
+    let reply = get("/metrics");
+    let _ = master.kill();
+    let _ = master.wait();
+    assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
+    assert!(reply.contains("kinevo_generation"), "{reply}");
+    assert!(!reply.contains("a-long-shared-secret"), "{reply}");
+}
+
 fn wait_for_file(path: &Path) -> String {
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {

@@ -20,7 +20,8 @@ pub const PRESETS: &[(&str, &str)] = &[
 /// (the teaching file) are resolved against.
 pub fn resolve(name_or_file: &str) -> anyhow::Result<(Experiment, PathBuf)> {
     let path = Path::new(name_or_file);
-    if path.exists() {
+    // A name that looks like a path is one: its read error says more than the list of presets.
+    if path.exists() || name_or_file.contains(std::path::MAIN_SEPARATOR) || name_or_file.ends_with(".toml") {
         let experiment = Experiment::load(path)?;
         let dir = path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
         return Ok((experiment, dir));
