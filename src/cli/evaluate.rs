@@ -14,7 +14,7 @@ use kinevo_master::run::{history_path, stored_experiment, stored_teaching};
 use kinevo_sim::experiment::Mode;
 use kinevo_sim::network::Network;
 use kinevo_sim::placement::held_out_placement_seed;
-use kinevo_sim::trial::{TrialOutcome, run_trial};
+use kinevo_sim::trial::{TrialOutcome, placement, run_trial};
 use kinevo_sim::{Component, Experiment, NetworkShape};
 
 use crate::output::say;
@@ -40,6 +40,9 @@ pub struct EvaluateArgs {
     /// One JSON object on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Also every trial: its placement (x, y on the table, metres) and components.
+    #[arg(long)]
+    pub per_trial: bool,
 }
 
 /// Which network to evaluate.
@@ -100,6 +103,8 @@ pub struct Evaluation {
     pub held: usize,
     /// Trials the simulation abandoned (they score 0).
     pub failed: usize,
+    /// Every trial: where the ball started and what it measured.
+    pub trials: Vec<([f64; 2], TrialOutcome)>,
 }
 
 pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
@@ -108,7 +113,11 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
     let threads = args.threads.unwrap_or_else(super::worker::default_threads).max(1);
     let e = evaluate_run(&args.run_dir, args.generation, pick, args.placements, threads)?;
     if args.json {
-        say!("{}", serde_json::to_string(&e.to_json(&args.run_dir)).expect("evaluations serialise"));
+        let mut json = e.to_json(&args.run_dir);
+        if args.per_trial {
+            json["trials"] = e.trials_json();
+        }
+        say!("{}", serde_json::to_string(&json).expect("evaluations serialise"));
         return Ok(ExitCode::SUCCESS);
     }
     say!("{}: {}", args.run_dir.display(), e.individual);
@@ -121,6 +130,14 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
     say!("held         {}/{} trials ended with the ball held (grasp_succ)", e.held, e.placements);
     if e.failed > 0 {
         say!("failed       {} trials were abandoned by the simulation (scored 0)", e.failed);
+    }
+    if args.per_trial {
+        let names: Vec<&str> = Component::ALL.iter().map(|c| c.name()).collect();
+        say!("{:>5} {:>7} {:>7} {}", "trial", "x", "y", names.iter().map(|n| format!("{n:>10}")).collect::<String>());
+        for (k, (at, o)) in e.trials.iter().enumerate() {
+            let values: String = o.components.as_slice().iter().map(|v| format!("{v:>10.4}")).collect();
+            say!("{k:>5} {:>7.3} {:>7.3} {values}{}", at[0], at[1], o.failure.as_deref().map_or(String::new(), |f| format!("  failed: {f}")));
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -140,6 +157,17 @@ impl Evaluation {
         })
     }
 
+    fn trials_json(&self) -> serde_json::Value {
+        self.trials
+            .iter()
+            .map(|(at, o)| {
+                let components: serde_json::Map<String, serde_json::Value> =
+                    Component::ALL.iter().map(|c| (c.name().to_owned(), o.components.get(*c).into())).collect();
+                serde_json::json!({ "placement": at, "components": components, "failure": o.failure })
+            })
+            .collect()
+    }
+
     /// The fraction of trials that ended with the ball held.
     pub fn held_fraction(&self) -> f64 {
         self.held as f64 / f64::from(self.placements.max(1))
@@ -155,7 +183,9 @@ pub fn evaluate_run(run_dir: &Path, generation: Option<u32>, pick: Pick, placeme
     let (network, individual) = chosen_network(run_dir, &experiment, generation, pick)?;
     let seeds: Vec<u64> = (0..placements).map(|k| held_out_placement_seed(experiment.seed, k)).collect();
     let outcomes = simulate(&experiment, &network, &seeds, threads);
-    Ok(summarise(&formula, individual, placements, &outcomes))
+    let mut e = summarise(&formula, individual, placements, &outcomes);
+    e.trials = seeds.iter().map(|&s| placement(&experiment.scene, s)).zip(outcomes).collect();
+    Ok(e)
 }
 
 fn summarise(formula: &FitnessFormula, individual: String, placements: u32, outcomes: &[TrialOutcome]) -> Evaluation {
@@ -174,6 +204,7 @@ fn summarise(formula: &FitnessFormula, individual: String, placements: u32, outc
         fitness: Spread::of(&fitness),
         held: outcomes.iter().filter(|o| o.failure.is_none() && o.components.get(Component::GraspSucc) >= 0.5).count(),
         failed: outcomes.iter().filter(|o| o.failure.is_some()).count(),
+        trials: Vec::new(),
     }
 }
 
