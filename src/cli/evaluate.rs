@@ -133,10 +133,10 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
     }
     if args.per_trial {
         let names: Vec<&str> = Component::ALL.iter().map(|c| c.name()).collect();
-        say!("{:>5} {:>7} {:>7} {}", "trial", "x", "y", names.iter().map(|n| format!("{n:>10}")).collect::<String>());
+        say!("{:>5} {:>7} {:>7}{}", "trial", "x", "y", names.iter().map(|n| format!(" {n:>10}")).collect::<String>());
         for (k, (at, o)) in e.trials.iter().enumerate() {
-            let values: String = o.components.as_slice().iter().map(|v| format!("{v:>10.4}")).collect();
-            say!("{k:>5} {:>7.3} {:>7.3} {values}{}", at[0], at[1], o.failure.as_deref().map_or(String::new(), |f| format!("  failed: {f}")));
+            let values: String = o.components.as_slice().iter().map(|v| format!(" {v:>10.4}")).collect();
+            say!("{k:>5} {:>7.3} {:>7.3}{values}{}", at[0], at[1], o.failure.as_deref().map_or(String::new(), |f| format!("  failed: {f}")));
         }
     }
     Ok(ExitCode::SUCCESS)
