@@ -34,8 +34,14 @@ fn assert_one_clear_line(out: &Output, mentions: &str) {
     let lines: Vec<&str> = stderr.lines().collect();
     assert_eq!(lines.len(), 1, "one line, got: {stderr}");
     assert!(lines[0].starts_with("error: "), "{stderr}");
-    assert!(lines[0].contains(mentions), "should mention {mentions:?}: {stderr}");
-    assert!(!stderr.contains("panicked") && !stderr.contains("backtrace"), "{stderr}");
+    assert!(
+        lines[0].contains(mentions),
+        "should mention {mentions:?}: {stderr}"
+    );
+    assert!(
+        !stderr.contains("panicked") && !stderr.contains("backtrace"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -43,7 +49,10 @@ fn a_bad_experiment_file_stops_the_master_with_one_clear_line() {
     let unknown_field = GOOD.replace("parents = 2", "parents = 2\npopulation = 40");
     let (out, dir) = master_with(&unknown_field);
     assert_one_clear_line(&out, "population");
-    assert!(!dir.path().join("run/checkpoints").exists(), "nothing written for a bad file");
+    assert!(
+        !dir.path().join("run/checkpoints").exists(),
+        "nothing written for a bad file"
+    );
 
     let bad_formula = GOOD.replace("0.5*grasp", "0.5*grsap");
     assert_one_clear_line(&master_with(&bad_formula).0, "grsap");
@@ -59,10 +68,17 @@ fn a_bad_experiment_file_stops_the_master_with_one_clear_line() {
 /// fitness in the history, which JSON cannot hold: refused before anything is written.
 #[test]
 fn a_formula_that_is_not_a_finite_number_is_refused_at_start() {
-    for (formula, at) in [("dist/(touch-touch)", "dist = 0, touch = 0"), ("1/0", "any components"), ("1e308*1e308*dist", "dist = 0")] {
+    for (formula, at) in [
+        ("dist/(touch-touch)", "dist = 0, touch = 0"),
+        ("1/0", "any components"),
+        ("1e308*1e308*dist", "dist = 0"),
+    ] {
         let (out, dir) = master_with(&GOOD.replace("0.5*dist + 0.5*grasp", formula));
         assert_one_clear_line(&out, at);
-        assert!(!dir.path().join("run/history.jsonl").exists(), "{formula}: nothing written");
+        assert!(
+            !dir.path().join("run/history.jsonl").exists(),
+            "{formula}: nothing written"
+        );
     }
 }
 
@@ -79,7 +95,13 @@ fn a_task_too_short_for_its_table_window_is_refused_at_start() {
 #[test]
 fn a_missing_experiment_file_is_named() {
     let out = kinevo()
-        .args(["master", "--experiment", "/nonexistent/e.toml", "--run-dir", "/tmp/kinevo-none"])
+        .args([
+            "master",
+            "--experiment",
+            "/nonexistent/e.toml",
+            "--run-dir",
+            "/tmp/kinevo-none",
+        ])
         .output()
         .unwrap();
     assert_one_clear_line(&out, "/nonexistent/e.toml");
@@ -94,8 +116,15 @@ fn the_default_lease_is_the_same_for_the_library_kinevo_master_and_kinevo_run() 
     for command in ["master", "run"] {
         let out = kinevo().args([command, "--help"]).output().unwrap();
         let help = String::from_utf8_lossy(&out.stdout);
-        let line = help.lines().skip_while(|l| !l.contains("--lease-secs")).take(3).collect::<String>();
-        assert!(line.contains(&format!("[default: {lease}]")), "kinevo {command} --help: {help}");
+        let line = help
+            .lines()
+            .skip_while(|l| !l.contains("--lease-secs"))
+            .take(3)
+            .collect::<String>();
+        assert!(
+            line.contains(&format!("[default: {lease}]")),
+            "kinevo {command} --help: {help}"
+        );
     }
 }
 
@@ -109,9 +138,20 @@ fn metrics_are_served_without_the_token_a_master_asks_workers_for() {
     std::fs::write(&file, GOOD).unwrap();
     let token = dir.path().join("token");
     std::fs::write(&token, "a-long-shared-secret-of-the-cluster\n").unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let mut master = kinevo()
-        .args(["master", "--listen", "127.0.0.1:0", "--metrics", &format!("127.0.0.1:{port}"), "--token-file"])
+        .args([
+            "master",
+            "--listen",
+            "127.0.0.1:0",
+            "--metrics",
+            &format!("127.0.0.1:{port}"),
+            "--token-file",
+        ])
         .arg(&token)
         .arg("--experiment")
         .arg(&file)
@@ -125,12 +165,19 @@ fn metrics_are_served_without_the_token_a_master_asks_workers_for() {
         let deadline = Instant::now() + Duration::from_secs(20);
         loop {
             if let Ok(mut s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
-                write!(s, "GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n").unwrap();
+                write!(
+                    s,
+                    "GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n"
+                )
+                .unwrap();
                 let mut reply = String::new();
                 let _ = s.read_to_string(&mut reply);
                 return reply;
             }
-            assert!(Instant::now() < deadline, "no metrics endpoint on port {port}");
+            assert!(
+                Instant::now() < deadline,
+                "no metrics endpoint on port {port}"
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     };
@@ -150,7 +197,11 @@ fn wait_for_file(path: &Path) -> String {
         {
             return text.trim().to_owned();
         }
-        assert!(Instant::now() < deadline, "{} never appeared", path.display());
+        assert!(
+            Instant::now() < deadline,
+            "{} never appeared",
+            path.display()
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
 }
@@ -174,10 +225,17 @@ fn master_serves_until_sigterm_then_refuses_a_fresh_start_and_resumes() {
     assert!(run_dir.join("experiment.toml").exists());
     assert!(run_dir.join("checkpoints/checkpoint-000000.kvck").exists());
 
-    let kill = Command::new("kill").args(["-TERM", &master.id().to_string()]).status().unwrap();
+    let kill = Command::new("kill")
+        .args(["-TERM", &master.id().to_string()])
+        .status()
+        .unwrap();
     assert!(kill.success());
     let out = master.wait_with_output().unwrap();
-    assert!(out.status.success(), "SIGTERM is a clean stop: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "SIGTERM is a clean stop: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 
     // Starting again over the same run would lose it: refused, with the way out named.
     let again = kinevo()
@@ -198,7 +256,10 @@ fn master_serves_until_sigterm_then_refuses_a_fresh_start_and_resumes() {
         .spawn()
         .unwrap();
     wait_for_file(&run_dir.join("master.addr"));
-    Command::new("kill").args(["-TERM", &resumed.id().to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-TERM", &resumed.id().to_string()])
+        .status()
+        .unwrap();
     let status = resumed.wait().unwrap();
     let mut log = String::new();
     std::io::Read::read_to_string(resumed.stderr.as_mut().unwrap(), &mut log).unwrap();
@@ -209,7 +270,10 @@ fn master_serves_until_sigterm_then_refuses_a_fresh_start_and_resumes() {
 #[test]
 fn teach_prints_the_thesis_jacobian_shapes_and_writes_a_teaching_file() {
     let dir = tempfile::tempdir().unwrap();
-    for (preset, shape) in [("reach-taught", "10800 × 265"), ("grasp-combined-small", "32000 × 274")] {
+    for (preset, shape) in [
+        ("reach-taught", "10800 × 265"),
+        ("grasp-combined-small", "32000 × 274"),
+    ] {
         let out_file = dir.path().join(format!("{preset}.json"));
         let out = kinevo()
             .args(["teach", "--evaluate", "0", "--experiment", preset, "--out"])
@@ -217,13 +281,29 @@ fn teach_prints_the_thesis_jacobian_shapes_and_writes_a_teaching_file() {
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{preset}: {}", String::from_utf8_lossy(&out.stderr));
-        assert!(stdout.contains(&format!("Jacobian {shape}")), "{preset}: {stdout}");
-        let file: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out_file).unwrap()).unwrap();
+        assert!(
+            out.status.success(),
+            "{preset}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            stdout.contains(&format!("Jacobian {shape}")),
+            "{preset}: {stdout}"
+        );
+        let file: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out_file).unwrap()).unwrap();
         let weights = file["kinesthetic_weights"].as_array().unwrap().len();
         assert_eq!(format!("{} × {weights}", file["jacobian_shape"][0]), shape);
-        let mse: Vec<f64> = file["mse_per_iteration"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-        assert!(mse.last().unwrap() < &(mse[0] / 10.0), "{preset}: LM lowered the error tenfold: {mse:?}");
+        let mse: Vec<f64> = file["mse_per_iteration"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert!(
+            mse.last().unwrap() < &(mse[0] / 10.0),
+            "{preset}: LM lowered the error tenfold: {mse:?}"
+        );
     }
 }
 
@@ -233,17 +313,43 @@ fn teach_prints_the_thesis_jacobian_shapes_and_writes_a_teaching_file() {
 fn teach_reports_the_demonstrations_and_the_taught_network_on_fresh_placements() {
     let dir = tempfile::tempdir().unwrap();
     let out = kinevo()
-        .args(["teach", "--evaluate", "3", "--experiment", "grasp-combined-small", "--out"])
+        .args([
+            "teach",
+            "--evaluate",
+            "3",
+            "--experiment",
+            "grasp-combined-small",
+            "--out",
+        ])
         .arg(dir.path().join("grasp.json"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let line = |start: &str| stdout.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no {start:?} line: {stdout}"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line = |start: &str| {
+        stdout
+            .lines()
+            .find(|l| l.starts_with(start))
+            .unwrap_or_else(|| panic!("no {start:?} line: {stdout}"))
+    };
     let demonstrations = line("demonstrations (10 fitted; ");
-    assert!(demonstrations.ends_with("held 10/10"), "only demonstrations that held the ball are fitted: {demonstrations}");
-    for l in [demonstrations, line("taught network, 3 fresh placements: "), line("zero-weight network, 3 fresh placements: ")] {
-        for name in kinevo_sim::Component::names().into_iter().chain(["touched", "held"]) {
+    assert!(
+        demonstrations.ends_with("held 10/10"),
+        "only demonstrations that held the ball are fitted: {demonstrations}"
+    );
+    for l in [
+        demonstrations,
+        line("taught network, 3 fresh placements: "),
+        line("zero-weight network, 3 fresh placements: "),
+    ] {
+        for name in kinevo_sim::Component::names()
+            .into_iter()
+            .chain(["touched", "held"])
+        {
             assert!(l.contains(&format!("{name} ")), "{name} in {l}");
         }
     }
@@ -253,7 +359,14 @@ fn teach_reports_the_demonstrations_and_the_taught_network_on_fresh_placements()
 fn output_into_a_closed_pipe_stops_quietly() {
     // `kinevo … | head -1`: the reader goes away after one line.
     let mut child = kinevo()
-        .args(["bench", "sim", "--trials", "1", "--tasks", "reach,reach,reach"])
+        .args([
+            "bench",
+            "sim",
+            "--trials",
+            "1",
+            "--tasks",
+            "reach,reach,reach",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -282,12 +395,26 @@ fn a_missing_token_file_or_tls_key_is_one_clear_line_and_leaves_no_run_directory
     };
     let out = master(&["--token-file", "/nonexistent/token"]);
     assert_one_clear_line(&out, "cannot read the token file /nonexistent/token");
-    let out = master(&["--tls-cert", "/nonexistent/cert.pem", "--tls-key", "/nonexistent/key.pem"]);
-    assert_one_clear_line(&out, "cannot read the TLS certificate /nonexistent/cert.pem");
+    let out = master(&[
+        "--tls-cert",
+        "/nonexistent/cert.pem",
+        "--tls-key",
+        "/nonexistent/key.pem",
+    ]);
+    assert_one_clear_line(
+        &out,
+        "cannot read the TLS certificate /nonexistent/cert.pem",
+    );
     assert!(!run_dir.exists(), "nothing was started");
 
     let worker = kinevo()
-        .args(["worker", "--master", "https://127.0.0.1:1", "--give-up-after", "1"])
+        .args([
+            "worker",
+            "--master",
+            "https://127.0.0.1:1",
+            "--give-up-after",
+            "1",
+        ])
         .output()
         .unwrap();
     assert_one_clear_line(&worker, "--tls-ca");
@@ -303,7 +430,8 @@ fn a_second_master_on_a_run_directory_in_use_is_refused_naming_the_holder() {
     let run_dir = dir.path().join("run");
     let master = |resume: bool| {
         let mut c = kinevo();
-        c.args(["master", "--listen", "127.0.0.1:0", "--run-dir"]).arg(&run_dir);
+        c.args(["master", "--listen", "127.0.0.1:0", "--run-dir"])
+            .arg(&run_dir);
         if resume {
             c.arg("--resume");
         } else {
@@ -313,14 +441,23 @@ fn a_second_master_on_a_run_directory_in_use_is_refused_naming_the_holder() {
     };
     let first = master(false).stderr(Stdio::null()).spawn().unwrap();
     wait_for_file(&run_dir.join("master.addr"));
-    Command::new("kill").args(["-TERM", &first.id().to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-TERM", &first.id().to_string()])
+        .status()
+        .unwrap();
     assert!(first.wait_with_output().unwrap().status.success());
     std::fs::remove_file(run_dir.join("master.addr")).unwrap();
 
     let mut holder = master(true).stderr(Stdio::null()).spawn().unwrap();
     wait_for_file(&run_dir.join("master.addr"));
-    let checkpoints = std::fs::read_dir(run_dir.join("checkpoints")).unwrap().count();
-    let mut second = master(true).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let checkpoints = std::fs::read_dir(run_dir.join("checkpoints"))
+        .unwrap()
+        .count();
+    let mut second = master(true)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(20);
     while second.try_wait().unwrap().is_none() {
         if Instant::now() > deadline {
@@ -330,17 +467,37 @@ fn a_second_master_on_a_run_directory_in_use_is_refused_naming_the_holder() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let second = second.wait_with_output().unwrap();
-    assert_one_clear_line(&second, &format!("in use by another master (pid {} on ", holder.id()));
-    assert_eq!(std::fs::read_dir(run_dir.join("checkpoints")).unwrap().count(), checkpoints, "the second wrote nothing");
-    assert!(holder.try_wait().unwrap().is_none(), "the holder keeps running");
-    Command::new("kill").args(["-TERM", &holder.id().to_string()]).status().unwrap();
+    assert_one_clear_line(
+        &second,
+        &format!("in use by another master (pid {} on ", holder.id()),
+    );
+    assert_eq!(
+        std::fs::read_dir(run_dir.join("checkpoints"))
+            .unwrap()
+            .count(),
+        checkpoints,
+        "the second wrote nothing"
+    );
+    assert!(
+        holder.try_wait().unwrap().is_none(),
+        "the holder keeps running"
+    );
+    Command::new("kill")
+        .args(["-TERM", &holder.id().to_string()])
+        .status()
+        .unwrap();
     assert!(holder.wait().unwrap().success());
 }
 
 /// CPU seconds a process has used (Linux: /proc/PID/stat, in clock ticks of 1/100 s).
 fn cpu_seconds(pid: u32) -> f64 {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
-    let fields: Vec<&str> = stat.rsplit_once(") ").unwrap().1.split_whitespace().collect();
+    let fields: Vec<&str> = stat
+        .rsplit_once(") ")
+        .unwrap()
+        .1
+        .split_whitespace()
+        .collect();
     (fields[11].parse::<f64>().unwrap() + fields[12].parse::<f64>().unwrap()) / 100.0
 }
 
@@ -359,20 +516,44 @@ fn idle_connections_beyond_the_descriptor_limit_neither_spin_nor_block_the_maste
         file.display(),
         run_dir.display()
     );
-    let mut master = Command::new("sh").args(["-c", &command]).stdin(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut master = Command::new("sh")
+        .args(["-c", &command])
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     let addr = wait_for_file(&run_dir.join("master.addr"));
-    let idle: Vec<std::net::TcpStream> = (0..100).filter_map(|_| std::net::TcpStream::connect(&addr).ok()).collect();
-    assert!(idle.len() >= 64, "the backlog takes the connections: {}", idle.len());
+    let idle: Vec<std::net::TcpStream> = (0..100)
+        .filter_map(|_| std::net::TcpStream::connect(&addr).ok())
+        .collect();
+    assert!(
+        idle.len() >= 64,
+        "the backlog takes the connections: {}",
+        idle.len()
+    );
 
     let before = cpu_seconds(master.id());
     std::thread::sleep(Duration::from_secs(2));
     let used = cpu_seconds(master.id()) - before;
-    assert!(used < 0.5, "the master used {used:.2} s of CPU in 2 s with idle connections");
+    assert!(
+        used < 0.5,
+        "the master used {used:.2} s of CPU in 2 s with idle connections"
+    );
 
-    let stats = kinevo().args(["stats", "--master", &format!("http://{addr}")]).output().unwrap();
-    assert!(stats.status.success(), "{}", String::from_utf8_lossy(&stats.stderr));
+    let stats = kinevo()
+        .args(["stats", "--master", &format!("http://{addr}")])
+        .output()
+        .unwrap();
+    assert!(
+        stats.status.success(),
+        "{}",
+        String::from_utf8_lossy(&stats.stderr)
+    );
     drop(idle);
-    Command::new("kill").args(["-TERM", &master.id().to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-TERM", &master.id().to_string()])
+        .status()
+        .unwrap();
     assert!(master.wait().unwrap().success());
 }
 
@@ -385,7 +566,8 @@ fn certificates() -> (String, String, String) {
     let ca = ca_params.self_signed(&ca_key).unwrap();
     let issuer = Issuer::new(ca_params, &ca_key);
     let key = KeyPair::generate().unwrap();
-    let params = CertificateParams::new(vec!["localhost".to_owned(), "127.0.0.1".to_owned()]).unwrap();
+    let params =
+        CertificateParams::new(vec!["localhost".to_owned(), "127.0.0.1".to_owned()]).unwrap();
     let cert = params.signed_by(&key, &issuer).unwrap();
     (ca.pem(), cert.pem(), key.serialize_pem())
 }
@@ -397,7 +579,12 @@ fn tls_mistakes_of_a_worker_are_one_line_naming_the_fix() {
     let dir = tempfile::tempdir().unwrap();
     let (ca, cert, key) = certificates();
     let (other_ca, _, _) = certificates();
-    for (name, pem) in [("ca.pem", &ca), ("cert.pem", &cert), ("key.pem", &key), ("other-ca.pem", &other_ca)] {
+    for (name, pem) in [
+        ("ca.pem", &ca),
+        ("cert.pem", &cert),
+        ("key.pem", &key),
+        ("other-ca.pem", &other_ca),
+    ] {
         std::fs::write(dir.path().join(name), pem).unwrap();
     }
     let file = dir.path().join("e.toml");
@@ -419,12 +606,30 @@ fn tls_mistakes_of_a_worker_are_one_line_naming_the_fix() {
     let ca_file = dir.path().join("ca.pem").display().to_string();
     let other_ca_file = dir.path().join("other-ca.pem").display().to_string();
     let cases: [(Vec<String>, &str); 3] = [
-        (vec!["--master".into(), format!("http://{addr}")], "use an https:// address and --tls-ca"),
         (
-            vec!["--master".into(), format!("https://{addr}"), "--tls-ca".into(), ca_file, "--tls-domain".into(), "wrong.example".into()],
+            vec!["--master".into(), format!("http://{addr}")],
+            "use an https:// address and --tls-ca",
+        ),
+        (
+            vec![
+                "--master".into(),
+                format!("https://{addr}"),
+                "--tls-ca".into(),
+                ca_file,
+                "--tls-domain".into(),
+                "wrong.example".into(),
+            ],
             "pass --tls-domain with a name it is issued for",
         ),
-        (vec!["--master".into(), format!("https://{addr}"), "--tls-ca".into(), other_ca_file], "not signed by the --tls-ca given"),
+        (
+            vec![
+                "--master".into(),
+                format!("https://{addr}"),
+                "--tls-ca".into(),
+                other_ca_file,
+            ],
+            "not signed by the --tls-ca given",
+        ),
     ];
     for (args, fix) in cases {
         let out = kinevo()
@@ -435,6 +640,9 @@ fn tls_mistakes_of_a_worker_are_one_line_naming_the_fix() {
             .unwrap();
         assert_one_clear_line(&out, fix);
     }
-    Command::new("kill").args(["-TERM", &master.id().to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-TERM", &master.id().to_string()])
+        .status()
+        .unwrap();
     assert!(master.wait().unwrap().success());
 }

@@ -26,21 +26,54 @@ fn manifests() -> Vec<PathBuf> {
 #[test]
 fn the_kubernetes_manifests_pass_a_strict_offline_schema_check() {
     let files = manifests();
-    let names: Vec<String> = files.iter().map(|f| f.file_name().unwrap().to_string_lossy().into_owned()).collect();
-    assert_eq!(names, ["configmap.yaml", "master.yaml", "secret.yaml", "workers.yaml"]);
-    let out = match Command::new("kubernetes-validate").arg("--strict").args(&files).output() {
+    let names: Vec<String> = files
+        .iter()
+        .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "configmap.yaml",
+            "master.yaml",
+            "secret.yaml",
+            "workers.yaml"
+        ]
+    );
+    let out = match Command::new("kubernetes-validate")
+        .arg("--strict")
+        .args(&files)
+        .output()
+    {
         Ok(out) => out,
         Err(e) => {
-            assert!(!required(), "kubernetes-validate is not installed: {e} (pip install kubernetes-validate)");
-            eprintln!("skipped: kubernetes-validate is not installed (pip install kubernetes-validate)");
+            assert!(
+                !required(),
+                "kubernetes-validate is not installed: {e} (pip install kubernetes-validate)"
+            );
+            eprintln!(
+                "skipped: kubernetes-validate is not installed (pip install kubernetes-validate)"
+            );
             return;
         }
     };
-    let report = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let report = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(out.status.success(), "{report}");
     // Every resource was checked, not skipped for an unknown kind.
-    for resource in ["configmap/kinevo-experiment", "service/kinevo-master", "statefulset/kinevo-master", "secret/kinevo-token", "deployment/kinevo-worker"] {
-        assert!(report.contains(&format!("passed for resource {resource}")), "{resource} not validated:\n{report}");
+    for resource in [
+        "configmap/kinevo-experiment",
+        "service/kinevo-master",
+        "statefulset/kinevo-master",
+        "secret/kinevo-token",
+        "deployment/kinevo-worker",
+    ] {
+        assert!(
+            report.contains(&format!("passed for resource {resource}")),
+            "{resource} not validated:\n{report}"
+        );
     }
 }
 
@@ -55,12 +88,21 @@ fn the_configmap_carries_the_grasp_pure_preset() {
         .map(|l| format!("{}\n", l.strip_prefix("    ").unwrap_or(l)))
         .collect();
     let preset = std::fs::read_to_string(repo().join("experiments/grasp-pure.toml")).unwrap();
-    assert_eq!(body.trim_end(), preset.trim_end(), "deploy/k8s/configmap.yaml and experiments/grasp-pure.toml differ");
+    assert_eq!(
+        body.trim_end(),
+        preset.trim_end(),
+        "deploy/k8s/configmap.yaml and experiments/grasp-pure.toml differ"
+    );
 }
 
 fn bash_parses(script: &Path) {
     let out = Command::new("bash").arg("-n").arg(script).output().unwrap();
-    assert!(out.status.success(), "{}: {}", script.display(), String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}: {}",
+        script.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]

@@ -35,7 +35,17 @@ fn write_experiment(dir: &Path) -> PathBuf {
 
 fn start_master(experiment: Option<&Path>, run_dir: &Path, listen: &str, resume: bool) -> Child {
     let mut c = kinevo();
-    c.args(["master", "--listen", listen, "--lease-secs", "1", "--linger-secs", "2", "--run-dir"]).arg(run_dir);
+    c.args([
+        "master",
+        "--listen",
+        listen,
+        "--lease-secs",
+        "1",
+        "--linger-secs",
+        "2",
+        "--run-dir",
+    ])
+    .arg(run_dir);
     if let Some(e) = experiment {
         c.arg("--experiment").arg(e);
     }
@@ -47,7 +57,15 @@ fn start_master(experiment: Option<&Path>, run_dir: &Path, listen: &str, resume:
 
 fn start_worker(addr: &str) -> Child {
     kinevo()
-        .args(["worker", "--threads", "1", "--give-up-after", "60", "--master", &format!("http://{addr}")])
+        .args([
+            "worker",
+            "--threads",
+            "1",
+            "--give-up-after",
+            "60",
+            "--master",
+            &format!("http://{addr}"),
+        ])
         .stderr(Stdio::null())
         .spawn()
         .unwrap()
@@ -56,7 +74,9 @@ fn start_worker(addr: &str) -> Child {
 /// Waits for `run_dir/master.addr` (removing a stale one first is the caller's business).
 fn master_addr(run_dir: &Path) -> String {
     wait_until(Duration::from_secs(30), || {
-        std::fs::read_to_string(run_dir.join("master.addr")).ok().filter(|t| t.ends_with('\n'))
+        std::fs::read_to_string(run_dir.join("master.addr"))
+            .ok()
+            .filter(|t| t.ends_with('\n'))
     })
     .trim()
     .to_owned()
@@ -127,11 +147,16 @@ fn a_worker_killed_mid_generation_changes_nothing() {
     let addr = master_addr(&run_dir);
     let mut victim = start_worker(&addr);
     let _survivor = Processes(vec![start_worker(&addr)]);
-    wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 1).then_some(()));
+    wait_until(Duration::from_secs(60), || {
+        (generations_done(&run_dir) >= 1).then_some(())
+    });
     victim.kill().unwrap(); // SIGKILL: its job in hand comes back when the lease expires
     victim.wait().unwrap();
     assert!(wait_exit(&mut master, Duration::from_secs(120)).success());
-    assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after kill -9 of a worker");
+    assert_same_history(
+        &std::fs::read(run_dir.join("history.jsonl")).unwrap(),
+        "after kill -9 of a worker",
+    );
 }
 
 #[test]
@@ -142,17 +167,29 @@ fn a_master_killed_mid_run_resumes_and_its_workers_come_back_by_themselves() {
     let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
     let addr = master_addr(&run_dir);
     let _workers = Processes(vec![start_worker(&addr), start_worker(&addr)]);
-    wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 2).then_some(()));
+    wait_until(Duration::from_secs(60), || {
+        (generations_done(&run_dir) >= 2).then_some(())
+    });
     master.kill().unwrap();
     master.wait().unwrap();
     let done_at_kill = generations_done(&run_dir);
-    assert!(done_at_kill < 6, "the master was killed before the end ({done_at_kill} generations)");
+    assert!(
+        done_at_kill < 6,
+        "the master was killed before the end ({done_at_kill} generations)"
+    );
 
     std::fs::remove_file(run_dir.join("master.addr")).unwrap();
     let mut resumed = start_master(None, &run_dir, &addr, true);
-    assert_eq!(master_addr(&run_dir), addr, "same address, so the workers find it");
+    assert_eq!(
+        master_addr(&run_dir),
+        addr,
+        "same address, so the workers find it"
+    );
     assert!(wait_exit(&mut resumed, Duration::from_secs(120)).success());
-    assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after kill -9 of the master");
+    assert_same_history(
+        &std::fs::read(run_dir.join("history.jsonl")).unwrap(),
+        "after kill -9 of the master",
+    );
 }
 
 /// What a finished child with piped stderr wrote there.
@@ -163,7 +200,10 @@ fn stderr_of(child: &mut Child) -> String {
 }
 
 fn sigterm(child: &Child) {
-    let sent = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    let sent = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
     assert!(sent.success());
 }
 
@@ -174,7 +214,16 @@ fn sigterm_to_the_master_checkpoints_exits_0_and_the_resumed_run_is_identical() 
     let run_dir = dir.path().join("run");
     let mut master = kinevo()
         .env("RUST_LOG", "info")
-        .args(["master", "--listen", "127.0.0.1:0", "--lease-secs", "1", "--linger-secs", "2", "--experiment"])
+        .args([
+            "master",
+            "--listen",
+            "127.0.0.1:0",
+            "--lease-secs",
+            "1",
+            "--linger-secs",
+            "2",
+            "--experiment",
+        ])
         .arg(&file)
         .arg("--run-dir")
         .arg(&run_dir)
@@ -183,18 +232,26 @@ fn sigterm_to_the_master_checkpoints_exits_0_and_the_resumed_run_is_identical() 
         .unwrap();
     let addr = master_addr(&run_dir);
     let _workers = Processes(vec![start_worker(&addr)]);
-    wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 2).then_some(()));
+    wait_until(Duration::from_secs(60), || {
+        (generations_done(&run_dir) >= 2).then_some(())
+    });
     sigterm(&master);
     let status = wait_exit(&mut master, Duration::from_secs(20));
     let log = stderr_of(&mut master);
     assert!(status.success(), "exit status {status:?}\n{log}");
-    assert!(log.contains("SIGTERM") && log.contains("checkpoint at generation"), "{log}");
+    assert!(
+        log.contains("SIGTERM") && log.contains("checkpoint at generation"),
+        "{log}"
+    );
     assert!(generations_done(&run_dir) < 6, "stopped before the end");
 
     std::fs::remove_file(run_dir.join("master.addr")).unwrap();
     let mut resumed = start_master(None, &run_dir, &addr, true);
     assert!(wait_exit(&mut resumed, Duration::from_secs(120)).success());
-    assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after SIGTERM to the master");
+    assert_same_history(
+        &std::fs::read(run_dir.join("history.jsonl")).unwrap(),
+        "after SIGTERM to the master",
+    );
 }
 
 #[test]
@@ -206,19 +263,30 @@ fn sigterm_to_a_worker_stops_it_with_exit_0_and_the_run_goes_on() {
     let addr = master_addr(&run_dir);
     let mut leaving = kinevo()
         .env("RUST_LOG", "info")
-        .args(["worker", "--threads", "1", "--master", &format!("http://{addr}")])
+        .args([
+            "worker",
+            "--threads",
+            "1",
+            "--master",
+            &format!("http://{addr}"),
+        ])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let _staying = Processes(vec![start_worker(&addr)]);
-    wait_until(Duration::from_secs(60), || (generations_done(&run_dir) >= 1).then_some(()));
+    wait_until(Duration::from_secs(60), || {
+        (generations_done(&run_dir) >= 1).then_some(())
+    });
     sigterm(&leaving);
     let status = wait_exit(&mut leaving, Duration::from_secs(10));
     let log = stderr_of(&mut leaving);
     assert!(status.success(), "exit status {status:?}\n{log}");
     assert!(log.contains("SIGTERM: stopping"), "{log}");
     assert!(wait_exit(&mut master, Duration::from_secs(120)).success());
-    assert_same_history(&std::fs::read(run_dir.join("history.jsonl")).unwrap(), "after SIGTERM to a worker");
+    assert_same_history(
+        &std::fs::read(run_dir.join("history.jsonl")).unwrap(),
+        "after SIGTERM to a worker",
+    );
 }
 
 #[test]
@@ -227,22 +295,47 @@ fn kinevo_run_leaves_checkpoints_history_and_the_resolved_experiment() {
     let file = write_experiment(dir.path());
     let run_dir = dir.path().join("run");
     let out = kinevo()
-        .args(["run", "--generations", "2", "--workers", "2", "--experiment"])
+        .args([
+            "run",
+            "--generations",
+            "2",
+            "--workers",
+            "2",
+            "--experiment",
+        ])
         .arg(&file)
         .arg("--run-dir")
         .arg(&run_dir)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("2 generations, best fitness"), "{stdout}");
-    assert!(stdout.contains(&run_dir.display().to_string()), "says where the run is: {stdout}");
+    assert!(
+        stdout.contains(&run_dir.display().to_string()),
+        "says where the run is: {stdout}"
+    );
     assert_eq!(generations_done(&run_dir), 2);
     assert!(run_dir.join("checkpoints/checkpoint-000002.kvck").exists());
-    assert!(stdout.contains("best individual: generation 1, candidate"), "{stdout}");
-    assert!(std::fs::read_to_string(run_dir.join("fitness.svg")).unwrap().starts_with("<svg"), "the fitness plot");
+    assert!(
+        stdout.contains("best individual: generation 1, candidate"),
+        "{stdout}"
+    );
+    assert!(
+        std::fs::read_to_string(run_dir.join("fitness.svg"))
+            .unwrap()
+            .starts_with("<svg"),
+        "the fitness plot"
+    );
     let resolved = std::fs::read_to_string(run_dir.join("experiment.toml")).unwrap();
-    assert!(resolved.contains("generations = 2") && resolved.contains("solver_iterations"), "{resolved}");
+    assert!(
+        resolved.contains("generations = 2") && resolved.contains("solver_iterations"),
+        "{resolved}"
+    );
 }
 
 /// Every component of every trial lies in [0, 1] (thesis §4.6.1), the force too, in the preset
@@ -252,15 +345,36 @@ fn every_component_of_a_grasp_combined_force_run_is_in_the_unit_interval() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = dir.path().join("run");
     let out = kinevo()
-        .args(["run", "--experiment", "grasp-combined-force", "--generations", "2", "--workers", "2", "--run-dir"])
+        .args([
+            "run",
+            "--experiment",
+            "grasp-combined-force",
+            "--generations",
+            "2",
+            "--workers",
+            "2",
+            "--run-dir",
+        ])
         .arg(&run_dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let history = std::fs::read_to_string(run_dir.join("history.jsonl")).unwrap();
-    let records: Vec<serde_json::Value> = history.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let records: Vec<serde_json::Value> = history
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(records.len(), 2);
-    let force = records[0]["component_names"].as_array().unwrap().iter().position(|n| n == "force").unwrap();
+    let force = records[0]["component_names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .position(|n| n == "force")
+        .unwrap();
     let (mut values, mut pressed) = (0, 0);
     for record in &records {
         for individual in record["individuals"].as_array().unwrap() {
@@ -276,16 +390,31 @@ fn every_component_of_a_grasp_combined_force_run_is_in_the_unit_interval() {
     }
     let candidates = records[0]["individuals"].as_array().unwrap().len();
     assert_eq!(candidates, 40, "20 parents and their offspring");
-    assert_eq!(values, 2 * candidates * 4 * kinevo_sim::Component::COUNT, "2 generations × 4 trials × every component");
-    assert!(pressed > 0, "some trials touched something: the force was measured");
+    assert_eq!(
+        values,
+        2 * candidates * 4 * kinevo_sim::Component::COUNT,
+        "2 generations × 4 trials × every component"
+    );
+    assert!(
+        pressed > 0,
+        "some trials touched something: the force was measured"
+    );
 }
 
 #[test]
 fn an_unknown_preset_lists_the_known_ones() {
-    let out = kinevo().args(["run", "--experiment", "grasp-impure"]).output().unwrap();
+    let out = kinevo()
+        .args(["run", "--experiment", "grasp-impure"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("grasp-impure") && stderr.contains("grasp-combined-small") && stderr.contains("move-combined-mixed"), "{stderr}");
+    assert!(
+        stderr.contains("grasp-impure")
+            && stderr.contains("grasp-combined-small")
+            && stderr.contains("move-combined-mixed"),
+        "{stderr}"
+    );
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
 }
 
@@ -294,17 +423,31 @@ fn a_worker_pointed_at_nothing_says_so_once_and_keeps_trying() {
     let started = Instant::now();
     let out = kinevo()
         .env("RUST_LOG", "info")
-        .args(["worker", "--master", "http://127.0.0.1:9", "--give-up-after", "3"])
+        .args([
+            "worker",
+            "--master",
+            "http://127.0.0.1:9",
+            "--give-up-after",
+            "3",
+        ])
         .output()
         .unwrap();
-    assert!(started.elapsed() >= Duration::from_secs(3), "it kept trying for the whole 3 s");
+    assert!(
+        started.elapsed() >= Duration::from_secs(3),
+        "it kept trying for the whole 3 s"
+    );
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(stderr.matches("not reachable").count(), 1, "bounded log noise: {stderr}");
+    assert_eq!(
+        stderr.matches("not reachable").count(),
+        1,
+        "bounded log noise: {stderr}"
+    );
     assert!(stderr.contains("giving up"), "{stderr}");
 }
 
-const SMALL_FORMULA: &str = "0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ";
+const SMALL_FORMULA: &str =
+    "0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ";
 
 fn json_lines(stdout: &[u8]) -> Vec<serde_json::Value> {
     String::from_utf8_lossy(stdout)
@@ -319,38 +462,88 @@ fn rescore_reproduces_the_recorded_fitness_and_applies_another_formula() {
     let run_dir = dir.path().join("run");
     let records: Vec<serde_json::Value> = json_lines(&history);
 
-    let own = kinevo().args(["rescore", "--json", "--formula", SMALL_FORMULA, "--run-dir"]).arg(&run_dir).output().unwrap();
-    assert!(own.status.success(), "{}", String::from_utf8_lossy(&own.stderr));
+    let own = kinevo()
+        .args(["rescore", "--json", "--formula", SMALL_FORMULA, "--run-dir"])
+        .arg(&run_dir)
+        .output()
+        .unwrap();
+    assert!(
+        own.status.success(),
+        "{}",
+        String::from_utf8_lossy(&own.stderr)
+    );
     let rescored = json_lines(&own.stdout);
     assert_eq!(rescored.len(), records.len());
     for (r, g) in rescored.iter().zip(&records) {
         assert_eq!(r["best"], g["best_fitness"], "best reproduced exactly");
-        let recorded: Vec<&serde_json::Value> = g["individuals"].as_array().unwrap().iter().map(|i| &i["fitness"]).collect();
+        let recorded: Vec<&serde_json::Value> = g["individuals"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| &i["fitness"])
+            .collect();
         let again: Vec<&serde_json::Value> = r["fitness"].as_array().unwrap().iter().collect();
-        assert_eq!(again, recorded, "every candidate's fitness reproduced exactly");
+        assert_eq!(
+            again, recorded,
+            "every candidate's fitness reproduced exactly"
+        );
     }
 
     // Another formula, by hand for generation 0: the mean over trials of 2·touch − grasp.
-    let other = kinevo().args(["rescore", "--json", "--formula", "2*touch - grasp", "--run-dir"]).arg(&run_dir).output().unwrap();
+    let other = kinevo()
+        .args([
+            "rescore",
+            "--json",
+            "--formula",
+            "2*touch - grasp",
+            "--run-dir",
+        ])
+        .arg(&run_dir)
+        .output()
+        .unwrap();
     assert!(other.status.success());
     let first = &json_lines(&other.stdout)[0];
-    let names: Vec<&str> = records[0]["component_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
-    let (touch, grasp) = (names.iter().position(|&n| n == "touch").unwrap(), names.iter().position(|&n| n == "grasp").unwrap());
-    for (k, ind) in records[0]["individuals"].as_array().unwrap().iter().enumerate() {
+    let names: Vec<&str> = records[0]["component_names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
+    let (touch, grasp) = (
+        names.iter().position(|&n| n == "touch").unwrap(),
+        names.iter().position(|&n| n == "grasp").unwrap(),
+    );
+    for (k, ind) in records[0]["individuals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
         let trials = ind["trials"].as_array().unwrap();
         let by_hand: f64 = trials
             .iter()
             .map(|t| {
                 let c = t["components"].as_array().unwrap();
-                if t.get("failure").is_some() { 0.0 } else { 2.0 * c[touch].as_f64().unwrap() - c[grasp].as_f64().unwrap() }
+                if t.get("failure").is_some() {
+                    0.0
+                } else {
+                    2.0 * c[touch].as_f64().unwrap() - c[grasp].as_f64().unwrap()
+                }
             })
             .sum::<f64>()
             / trials.len() as f64;
         let got = first["fitness"][k].as_f64().unwrap();
-        assert!((got - by_hand).abs() < 1e-12, "candidate {k}: {got} vs {by_hand}");
+        assert!(
+            (got - by_hand).abs() < 1e-12,
+            "candidate {k}: {got} vs {by_hand}"
+        );
     }
 
-    let bad = kinevo().args(["rescore", "--formula", "2*tuch", "--run-dir"]).arg(&run_dir).output().unwrap();
+    let bad = kinevo()
+        .args(["rescore", "--formula", "2*tuch", "--run-dir"])
+        .arg(&run_dir)
+        .output()
+        .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("tuch"));
 }
@@ -362,14 +555,27 @@ fn stats_json_follows_a_running_master_with_the_generation_advancing() {
     let run_dir = dir.path().join("run");
     let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
     let addr = master_addr(&run_dir);
-    let once = kinevo().args(["stats", "--json", "--master", &format!("http://{addr}")]).output().unwrap();
-    assert!(once.status.success(), "{}", String::from_utf8_lossy(&once.stderr));
+    let once = kinevo()
+        .args(["stats", "--json", "--master", &format!("http://{addr}")])
+        .output()
+        .unwrap();
+    assert!(
+        once.status.success(),
+        "{}",
+        String::from_utf8_lossy(&once.stderr)
+    );
     let status = &json_lines(&once.stdout)[0];
     assert_eq!(status["run"], "e2e");
     assert_eq!(status["state"], "running");
 
     let watcher = kinevo()
-        .args(["stats", "--json", "--watch", "--master", &format!("http://{addr}")])
+        .args([
+            "stats",
+            "--json",
+            "--watch",
+            "--master",
+            &format!("http://{addr}"),
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -377,7 +583,10 @@ fn stats_json_follows_a_running_master_with_the_generation_advancing() {
     let _workers = Processes(vec![start_worker(&addr)]);
     let out = watcher.wait_with_output().unwrap();
     assert!(out.status.success(), "the watch ends with the run");
-    let generations: Vec<u64> = json_lines(&out.stdout).iter().map(|l| l["generation"].as_u64().unwrap()).collect();
+    let generations: Vec<u64> = json_lines(&out.stdout)
+        .iter()
+        .map(|l| l["generation"].as_u64().unwrap())
+        .collect();
     assert_eq!(generations, (0..6).collect::<Vec<_>>());
     assert!(wait_exit(&mut master, Duration::from_secs(60)).success());
 }
@@ -386,20 +595,44 @@ fn stats_json_follows_a_running_master_with_the_generation_advancing() {
 fn replay_of_the_best_individual_reproduces_its_recorded_components_bit_for_bit() {
     let (dir, _) = full_run(1);
     let run_dir = dir.path().join("run");
-    let out = kinevo().args(["replay", "--generation", "2", "--individual", "best", "--run-dir"]).arg(&run_dir).output().unwrap();
+    let out = kinevo()
+        .args([
+            "replay",
+            "--generation",
+            "2",
+            "--individual",
+            "best",
+            "--run-dir",
+        ])
+        .arg(&run_dir)
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let trials = stdout.lines().filter(|l| l.starts_with("trial ")).count();
     assert!(trials >= 2, "{stdout}");
     assert_eq!(stdout.matches("bit for bit").count(), trials, "{stdout}");
     let replay = run_dir.join("replay");
-    let best = stdout.split("candidate ").nth(1).unwrap().split(' ').next().unwrap();
+    let best = stdout
+        .split("candidate ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap();
     let csv = std::fs::read_to_string(replay.join(format!("g2-c{best}-t0.csv"))).unwrap();
     assert_eq!(csv.lines().count(), 1 + 60, "a header and one row per step");
     assert!(csv.starts_with("step,palm_x,palm_y,palm_z,ball_x,ball_y,ball_z,elbow_x,elbow_y,elbow_z,wrist_x,wrist_y,wrist_z,"), "the arm is in the trajectory");
     // The 3-D plot: the palm's and the ball's paths, one point per step.
     let svg = std::fs::read_to_string(replay.join(format!("g2-c{best}-t0-palm.svg"))).unwrap();
-    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "an SVG document");
+    assert!(
+        svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+        "an SVG document"
+    );
     let paths = svg
         .split("<polyline")
         .skip(1)
@@ -419,21 +652,42 @@ fn two_processes_simulating_the_same_job_agree_bit_for_bit() {
     let replay = |out: &str| {
         let out_dir = dir.path().join(out);
         let o = kinevo()
-            .args(["replay", "--generation", "1", "--individual", "0", "--trial", "1", "--run-dir"])
+            .args([
+                "replay",
+                "--generation",
+                "1",
+                "--individual",
+                "0",
+                "--trial",
+                "1",
+                "--run-dir",
+            ])
             .arg(&run_dir)
             .arg("--out-dir")
             .arg(&out_dir)
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
-        assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         let csv = std::fs::read(out_dir.join("g1-c0-t1.csv")).unwrap();
         (stdout, csv)
     };
     let (first, first_csv) = replay("first");
     let (second, second_csv) = replay("second");
-    assert!(first.contains("bit for bit"), "the replay equals the worker's report: {first}");
-    let components = |s: &str| s.lines().filter(|l| l.starts_with("trial ")).map(str::to_owned).collect::<Vec<_>>();
+    assert!(
+        first.contains("bit for bit"),
+        "the replay equals the worker's report: {first}"
+    );
+    let components = |s: &str| {
+        s.lines()
+            .filter(|l| l.starts_with("trial "))
+            .map(str::to_owned)
+            .collect::<Vec<_>>()
+    };
     assert_eq!(components(&first), components(&second));
     assert!(first_csv == second_csv, "the two trajectories differ");
 }
@@ -442,10 +696,21 @@ fn two_processes_simulating_the_same_job_agree_bit_for_bit() {
 fn the_plot_of_a_finished_run_has_one_point_per_generation_in_every_series() {
     let (dir, _) = full_run(1);
     let run_dir = dir.path().join("run");
-    let out = kinevo().args(["plot", "--run-dir"]).arg(&run_dir).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = kinevo()
+        .args(["plot", "--run-dir"])
+        .arg(&run_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let svg = std::fs::read_to_string(run_dir.join("fitness.svg")).unwrap();
-    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "an SVG document");
+    assert!(
+        svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+        "an SVG document"
+    );
     // Every data series is a polyline; 3 fitness series + 8 component means, 6 points each.
     let series: Vec<usize> = svg
         .split("<polyline")
@@ -454,11 +719,25 @@ fn the_plot_of_a_finished_run_has_one_point_per_generation_in_every_series() {
         .map(|points| points.split_whitespace().count())
         .filter(|&n| n == 6)
         .collect();
-    assert!(series.len() >= 11, "{} series with one point per generation", series.len());
+    assert!(
+        series.len() >= 11,
+        "{} series with one point per generation",
+        series.len()
+    );
 
     let png = run_dir.join("fitness.png");
-    let out = kinevo().args(["plot", "--out"]).arg(&png).arg("--run-dir").arg(&run_dir).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = kinevo()
+        .args(["plot", "--out"])
+        .arg(&png)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
     let mut reader = decoder.read_info().unwrap();
     let mut pixels = vec![0; reader.output_buffer_size()];
@@ -468,20 +747,36 @@ fn the_plot_of_a_finished_run_has_one_point_per_generation_in_every_series() {
     // The best, mean and worst lines (green, blue, red) each run across the fitness panel.
     // Lines are anti-aliased: a line pixel is the colour blended over the white background.
     fn blend_of(p: &[u8], rgb: [u8; 3]) -> bool {
-        let alpha: Vec<f64> = (0..3).map(|c| (255.0 - f64::from(p[c])) / (255.0 - f64::from(rgb[c]))).collect();
-        alpha.iter().all(|&a| a > 0.3 && (a - alpha[0]).abs() < 0.15)
+        let alpha: Vec<f64> = (0..3)
+            .map(|c| (255.0 - f64::from(p[c])) / (255.0 - f64::from(rgb[c])))
+            .collect();
+        alpha
+            .iter()
+            .all(|&a| a > 0.3 && (a - alpha[0]).abs() < 0.15)
     }
-    for (name, rgb) in [("best", [44, 160, 44]), ("mean", [31, 119, 180]), ("worst", [214, 39, 40])] {
+    for (name, rgb) in [
+        ("best", [44, 160, 44]),
+        ("mean", [31, 119, 180]),
+        ("worst", [214, 39, 40]),
+    ] {
         let columns: std::collections::BTreeSet<usize> = pixels[..frame.buffer_size()]
             .chunks(3)
             .enumerate()
             .filter(|(i, p)| i / 900 < 420 && blend_of(p, rgb))
             .map(|(i, _)| i % 900)
             .collect();
-        assert!(columns.len() > 600, "the {name} line spans {} columns of the PNG", columns.len());
+        assert!(
+            columns.len() > 600,
+            "the {name} line spans {} columns of the PNG",
+            columns.len()
+        );
     }
 
-    let bad = kinevo().args(["plot", "--out", "x.jpg", "--run-dir"]).arg(&run_dir).output().unwrap();
+    let bad = kinevo()
+        .args(["plot", "--out", "x.jpg", "--run-dir"])
+        .arg(&run_dir)
+        .output()
+        .unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("SVG or PNG"));
 }
 
@@ -490,7 +785,11 @@ fn scrape(addr: &str) -> Option<String> {
     use std::io::{Read, Write};
     let mut s = std::net::TcpStream::connect(addr).ok()?;
     s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-    write!(s, "GET /metrics HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").ok()?;
+    write!(
+        s,
+        "GET /metrics HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
     let mut response = String::new();
     s.read_to_string(&mut response).ok()?;
     let (head, body) = response.split_once("\r\n\r\n")?;
@@ -501,7 +800,11 @@ fn scrape(addr: &str) -> Option<String> {
 fn sample(text: &str, series: &str) -> Option<f64> {
     text.lines()
         .filter(|l| !l.starts_with('#'))
-        .find(|l| l.split(' ').next().is_some_and(|name| name == series || name.starts_with(&format!("{series}{{"))))?
+        .find(|l| {
+            l.split(' ')
+                .next()
+                .is_some_and(|name| name == series || name.starts_with(&format!("{series}{{")))
+        })?
         .rsplit(' ')
         .next()?
         .parse()
@@ -518,7 +821,16 @@ fn the_metrics_endpoint_scraped_during_a_run_carries_every_series_with_plausible
         probe.local_addr().unwrap().to_string()
     };
     let mut master = kinevo()
-        .args(["master", "--listen", "127.0.0.1:0", "--linger-secs", "5", "--metrics", &metrics, "--experiment"])
+        .args([
+            "master",
+            "--listen",
+            "127.0.0.1:0",
+            "--linger-secs",
+            "5",
+            "--metrics",
+            &metrics,
+            "--experiment",
+        ])
         .arg(&file)
         .arg("--run-dir")
         .arg(&run_dir)
@@ -554,9 +866,18 @@ fn the_metrics_endpoint_scraped_during_a_run_carries_every_series_with_plausible
     assert_eq!(value("kinevo_generations"), 6.0);
     assert_eq!(value("kinevo_connected_workers"), 1.0);
     let (best, mean) = (value("kinevo_best_fitness"), value("kinevo_mean_fitness"));
-    assert!((0.0..=1.0).contains(&mean) && mean <= best && best <= 1.0, "best {best}, mean {mean}");
+    assert!(
+        (0.0..=1.0).contains(&mean) && mean <= best && best <= 1.0,
+        "best {best}, mean {mean}"
+    );
     assert!(value("kinevo_evaluation_seconds_count") >= 12.0);
-    assert!(text.contains("kinevo_reports_total{outcome=\"accepted\"}"), "{text}");
-    assert!(text.contains("# TYPE kinevo_evaluation_seconds histogram"), "{text}");
+    assert!(
+        text.contains("kinevo_reports_total{outcome=\"accepted\"}"),
+        "{text}"
+    );
+    assert!(
+        text.contains("# TYPE kinevo_evaluation_seconds histogram"),
+        "{text}"
+    );
     assert!(wait_exit(&mut master, Duration::from_secs(120)).success());
 }

@@ -27,7 +27,11 @@ impl Slurm {
             return None;
         }
         let dir = tempfile::tempdir().unwrap();
-        let out = Command::new(script()).arg("start").arg(dir.path()).output().unwrap();
+        let out = Command::new(script())
+            .arg("start")
+            .arg(dir.path())
+            .output()
+            .unwrap();
         if !out.status.success() {
             let why = String::from_utf8_lossy(&out.stderr).into_owned();
             assert!(!required, "cannot start a local SLURM: {why}");
@@ -47,13 +51,18 @@ impl Slurm {
 
     fn command(&self, program: &str) -> Command {
         let mut c = Command::new(program);
-        c.envs(self.env.iter().map(|(k, v)| (k, v))).stdin(Stdio::null());
+        c.envs(self.env.iter().map(|(k, v)| (k, v)))
+            .stdin(Stdio::null());
         c
     }
 
     /// `scontrol show job ID` as key=value pairs.
     fn job(&self, id: &str) -> Vec<(String, String)> {
-        let out = self.command("scontrol").args(["show", "job", id]).output().unwrap();
+        let out = self
+            .command("scontrol")
+            .args(["show", "job", id])
+            .output()
+            .unwrap();
         String::from_utf8_lossy(&out.stdout)
             .split_whitespace()
             .filter_map(|kv| kv.split_once('='))
@@ -62,7 +71,11 @@ impl Slurm {
     }
 
     fn job_field(&self, id: &str, field: &str) -> String {
-        self.job(id).into_iter().find(|(k, _)| k == field).map(|(_, v)| v).unwrap_or_default()
+        self.job(id)
+            .into_iter()
+            .find(|(k, _)| k == field)
+            .map(|(_, v)| v)
+            .unwrap_or_default()
     }
 
     /// Submits the batch script; returns the job id.
@@ -78,7 +91,14 @@ impl Slurm {
     }
 
     /// Submits `script` of the repository with sbatch command `c`; returns the job id.
-    fn submit_with(&self, mut c: Command, work: &Path, script: &str, experiment: &Path, run_dir: &Path) -> String {
+    fn submit_with(
+        &self,
+        mut c: Command,
+        work: &Path,
+        script: &str,
+        experiment: &Path,
+        run_dir: &Path,
+    ) -> String {
         let out = c
             .arg("--parsable")
             .arg(format!("--chdir={}", work.display()))
@@ -89,19 +109,35 @@ impl Slurm {
             .env("RUST_LOG", "info")
             .output()
             .unwrap();
-        assert!(out.status.success(), "sbatch failed: {}", String::from_utf8_lossy(&out.stderr));
-        String::from_utf8_lossy(&out.stdout).trim().split(';').next().unwrap().to_owned()
+        assert!(
+            out.status.success(),
+            "sbatch failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout)
+            .trim()
+            .split(';')
+            .next()
+            .unwrap()
+            .to_owned()
     }
 }
 
 impl Drop for Slurm {
     fn drop(&mut self) {
-        let _ = Command::new(script()).arg("stop").arg(self.dir.path()).status();
+        let _ = Command::new(script())
+            .arg("stop")
+            .arg(self.dir.path())
+            .status();
     }
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 fn repo() -> PathBuf {
@@ -114,7 +150,11 @@ fn script() -> PathBuf {
 
 fn write_experiment(dir: &Path, generations: u32) -> PathBuf {
     let file = dir.join("slurm.toml");
-    std::fs::write(&file, EXPERIMENT.replace("GENERATIONS", &generations.to_string())).unwrap();
+    std::fs::write(
+        &file,
+        EXPERIMENT.replace("GENERATIONS", &generations.to_string()),
+    )
+    .unwrap();
     file
 }
 
@@ -129,7 +169,11 @@ fn reference_history(dir: &Path, experiment: &Path) -> Vec<u8> {
         .env("RUST_LOG", "warn")
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     std::fs::read(run_dir.join("history.jsonl")).unwrap()
 }
 
@@ -142,15 +186,30 @@ fn job_log(work: &Path, id: &str) -> String {
 }
 
 /// Polls `f` until it gives a value; on time-out, fails with `what` and the job's state and log.
-fn wait_until<T>(limit: Duration, what: &str, slurm: &Slurm, work: &Path, id: &str, mut f: impl FnMut() -> Option<T>) -> T {
+fn wait_until<T>(
+    limit: Duration,
+    what: &str,
+    slurm: &Slurm,
+    work: &Path,
+    id: &str,
+    mut f: impl FnMut() -> Option<T>,
+) -> T {
     let deadline = Instant::now() + limit;
     loop {
         if let Some(v) = f() {
             return v;
         }
         if Instant::now() > deadline {
-            let state: Vec<String> = slurm.job(id).into_iter().map(|(k, v)| format!("{k}={v}")).collect();
-            panic!("timed out waiting for {what}\njob: {}\nlog:\n{}", state.join(" "), job_log(work, id));
+            let state: Vec<String> = slurm
+                .job(id)
+                .into_iter()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect();
+            panic!(
+                "timed out waiting for {what}\njob: {}\nlog:\n{}",
+                state.join(" "),
+                job_log(work, id)
+            );
         }
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -168,7 +227,10 @@ fn the_batch_script_runs_an_experiment_to_the_end_on_slurm() {
     assert_eq!(history_lines(&run_dir), 6, "{log}");
     assert!(log.contains("run finished: 6 generations"), "{log}");
     let history = std::fs::read(run_dir.join("history.jsonl")).unwrap();
-    assert!(history == reference_history(work.path(), &experiment), "the SLURM run's history differs from kinevo run's");
+    assert!(
+        history == reference_history(work.path(), &experiment),
+        "the SLURM run's history differs from kinevo run's"
+    );
 }
 
 #[test]
@@ -179,31 +241,55 @@ fn a_job_sent_sigterm_checkpoints_requeues_itself_and_resumes_from_the_checkpoin
     let experiment = write_experiment(work.path(), generations);
     let run_dir = work.path().join("shared/run");
     let id = slurm.submit(work.path(), &experiment, &run_dir, false);
-    wait_until(Duration::from_secs(120), "5 generations", &slurm, work.path(), &id, || {
-        (history_lines(&run_dir) >= 5).then_some(())
-    });
+    wait_until(
+        Duration::from_secs(120),
+        "5 generations",
+        &slurm,
+        work.path(),
+        &id,
+        || (history_lines(&run_dir) >= 5).then_some(()),
+    );
 
     // What SLURM does before the time limit (--signal=B:TERM@…): SIGTERM to the batch shell.
-    let sent = slurm.command("scancel").args(["--signal=TERM", "--batch", &id]).status().unwrap();
+    let sent = slurm
+        .command("scancel")
+        .args(["--signal=TERM", "--batch", &id])
+        .status()
+        .unwrap();
     assert!(sent.success());
     let mut released = false;
-    wait_until(Duration::from_secs(240), "the requeued job to complete", &slurm, work.path(), &id, || {
-        let job = slurm.job(&id);
-        let field = |f: &str| job.iter().find(|(k, _)| k == f).map(|(_, v)| v.as_str()).unwrap_or("");
-        // SLURM holds a requeued job back for about two minutes; release it now.
-        if field("JobState") == "PENDING" && field("Restarts") == "1" && !released {
-            released = slurm
-                .command("scontrol")
-                .args(["update", &format!("JobId={id}"), "StartTime=now"])
-                .status()
-                .unwrap()
-                .success();
-        }
-        (field("JobState") == "COMPLETED").then_some(())
-    });
+    wait_until(
+        Duration::from_secs(240),
+        "the requeued job to complete",
+        &slurm,
+        work.path(),
+        &id,
+        || {
+            let job = slurm.job(&id);
+            let field = |f: &str| {
+                job.iter()
+                    .find(|(k, _)| k == f)
+                    .map(|(_, v)| v.as_str())
+                    .unwrap_or("")
+            };
+            // SLURM holds a requeued job back for about two minutes; release it now.
+            if field("JobState") == "PENDING" && field("Restarts") == "1" && !released {
+                released = slurm
+                    .command("scontrol")
+                    .args(["update", &format!("JobId={id}"), "StartTime=now"])
+                    .status()
+                    .unwrap()
+                    .success();
+            }
+            (field("JobState") == "COMPLETED").then_some(())
+        },
+    );
     let log = job_log(work.path(), &id);
     assert_eq!(slurm.job_field(&id, "Restarts"), "1", "{log}");
-    assert!(log.contains("SIGTERM: stopping") && log.contains("checkpoint at generation"), "{log}");
+    assert!(
+        log.contains("SIGTERM: stopping") && log.contains("checkpoint at generation"),
+        "{log}"
+    );
     assert!(log.contains("(restart 1): resuming"), "{log}");
     assert!(log.contains("resuming at generation"), "{log}");
     assert_eq!(history_lines(&run_dir), generations as usize, "{log}");
@@ -225,13 +311,30 @@ fn the_sweep_script_runs_one_seed_per_array_task_as_kinevo_sweep_does() {
     // where the task finds kinevo.sbatch.
     let mut c = slurm.command("sbatch");
     c.args(["--wait", "--array=1-2"]).current_dir(repo());
-    let id = slurm.submit_with(c, work.path(), "deploy/slurm/sweep.sbatch", &experiment, &sweep_dir);
+    let id = slurm.submit_with(
+        c,
+        work.path(),
+        "deploy/slurm/sweep.sbatch",
+        &experiment,
+        &sweep_dir,
+    );
     let logs: String = (1..=2)
-        .map(|k| std::fs::read_to_string(work.path().join(format!("kinevo-sweep-{id}_{k}.log"))).unwrap_or_default())
+        .map(|k| {
+            std::fs::read_to_string(work.path().join(format!("kinevo-sweep-{id}_{k}.log")))
+                .unwrap_or_default()
+        })
         .collect();
     for seed in 1..=2 {
-        assert_eq!(history_lines(&sweep_dir.join(format!("seed-{seed}"))), 3, "{logs}");
-        let started = format!("starting {}/seed-{seed} from {} with seed {seed}", sweep_dir.display(), experiment.display());
+        assert_eq!(
+            history_lines(&sweep_dir.join(format!("seed-{seed}"))),
+            3,
+            "{logs}"
+        );
+        let started = format!(
+            "starting {}/seed-{seed} from {} with seed {seed}",
+            sweep_dir.display(),
+            experiment.display()
+        );
         assert!(logs.contains(&started), "{logs}");
     }
     // `kinevo sweep` over the same seeds finds both runs finished (the same experiments)...
@@ -247,13 +350,20 @@ fn the_sweep_script_runs_one_seed_per_array_task_as_kinevo_sweep_does() {
     };
     let out = sweep(&sweep_dir);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success() && text.matches("finished earlier").count() == 2, "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success() && text.matches("finished earlier").count() == 2,
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // ...and makes the same histories.
     let reference = work.path().join("reference");
     assert!(sweep(&reference).status.success());
     for seed in ["seed-1", "seed-2"] {
         let a = std::fs::read(sweep_dir.join(seed).join("history.jsonl")).unwrap();
         let b = std::fs::read(reference.join(seed).join("history.jsonl")).unwrap();
-        assert!(a == b, "{seed}: the array task's history differs from kinevo sweep's");
+        assert!(
+            a == b,
+            "{seed}: the array task's history differs from kinevo sweep's"
+        );
     }
 }

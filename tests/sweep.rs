@@ -24,13 +24,20 @@ fn write_experiment(dir: &Path) -> PathBuf {
 
 fn sweep(experiment: &Path, run_dir: &Path) -> Command {
     let mut c = kinevo();
-    c.args(["sweep", "--seeds", "1..2", "--workers", "1", "--experiment"]).arg(experiment).arg("--run-dir").arg(run_dir);
+    c.args(["sweep", "--seeds", "1..2", "--workers", "1", "--experiment"])
+        .arg(experiment)
+        .arg("--run-dir")
+        .arg(run_dir);
     c
 }
 
 fn ok(out: Output) -> String {
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     stdout
 }
 
@@ -49,32 +56,61 @@ fn a_sweep_killed_mid_seed_is_finished_by_the_same_command_with_the_histories_of
 
     let unbroken = work.path().join("unbroken");
     let out = ok(sweep(&experiment, &unbroken).output().unwrap());
-    assert!(out.contains("seed 1 (1/2): starting") && out.contains("sweep finished: 2 seeds"), "{out}");
+    assert!(
+        out.contains("seed 1 (1/2): starting") && out.contains("sweep finished: 2 seeds"),
+        "{out}"
+    );
 
     // Killed without warning once the first seed has finished a generation.
     let broken = work.path().join("broken");
-    let mut child = sweep(&experiment, &broken).stdout(Stdio::null()).spawn().unwrap();
+    let mut child = sweep(&experiment, &broken)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);
     while lines(&broken.join("seed-1")) < 1 {
-        assert!(Instant::now() < deadline, "the first generation never finished");
-        assert!(child.try_wait().unwrap().is_none(), "the sweep ended before it could be killed");
+        assert!(
+            Instant::now() < deadline,
+            "the first generation never finished"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the sweep ended before it could be killed"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
     child.kill().unwrap();
     child.wait().unwrap();
-    assert!(lines(&broken.join("seed-2")) < 3, "the kill came after the whole sweep");
+    assert!(
+        lines(&broken.join("seed-2")) < 3,
+        "the kill came after the whole sweep"
+    );
 
     let out = ok(sweep(&experiment, &broken).output().unwrap());
-    assert!(out.contains("resuming") || out.contains("finished earlier"), "{out}");
+    assert!(
+        out.contains("resuming") || out.contains("finished earlier"),
+        "{out}"
+    );
     for seed in ["seed-1", "seed-2"] {
         assert_eq!(lines(&unbroken.join(seed)), 3);
-        assert!(history(&broken.join(seed)) == history(&unbroken.join(seed)), "{seed}: the resumed sweep's history differs");
+        assert!(
+            history(&broken.join(seed)) == history(&unbroken.join(seed)),
+            "{seed}: the resumed sweep's history differs"
+        );
     }
-    assert_ne!(history(&unbroken.join("seed-1")), history(&unbroken.join("seed-2")), "the seeds ran the same run");
+    assert_ne!(
+        history(&unbroken.join("seed-1")),
+        history(&unbroken.join("seed-2")),
+        "the seeds ran the same run"
+    );
 
     // Once finished, the same command does nothing but say so.
     let out = ok(sweep(&experiment, &broken).output().unwrap());
-    assert!(out.contains("seed 1 (1/2): finished earlier") && out.contains("seed 2 (2/2): finished earlier"), "{out}");
+    assert!(
+        out.contains("seed 1 (1/2): finished earlier")
+            && out.contains("seed 2 (2/2): finished earlier"),
+        "{out}"
+    );
 
     // The sweep's seed is the run's seed: `kinevo run --seed 2` makes seed-2's history.
     let single = work.path().join("single");
@@ -88,15 +124,29 @@ fn a_sweep_killed_mid_seed_is_finished_by_the_same_command_with_the_histories_of
     assert!(history(&single) == history(&unbroken.join("seed-2")));
 
     // Another experiment in the same folder is refused, naming what differs.
-    let out = sweep(&experiment, &broken).args(["--generations", "4"]).output().unwrap();
+    let out = sweep(&experiment, &broken)
+        .args(["--generations", "4"])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("generations = 3") && err.contains("own --run-dir"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("generations = 3") && err.contains("own --run-dir"),
+        "{err}"
+    );
 
     // The held-out evaluation is the same on one thread or two, and on other placements than
     // evolution's (its recorded fitness is not reproduced).
     let evaluate = |threads: &str| {
         ok(kinevo()
-            .args(["evaluate", "--placements", "6", "--json", "--threads", threads, "--run-dir"])
+            .args([
+                "evaluate",
+                "--placements",
+                "6",
+                "--json",
+                "--threads",
+                threads,
+                "--run-dir",
+            ])
             .arg(unbroken.join("seed-1"))
             .output()
             .unwrap())
@@ -105,15 +155,35 @@ fn a_sweep_killed_mid_seed_is_finished_by_the_same_command_with_the_histories_of
     assert_eq!(one, evaluate("2"));
     let e: serde_json::Value = serde_json::from_str(&one).unwrap();
     assert_eq!(e["placements"], 6);
-    assert!(e["components"]["dist"]["mean"].as_f64().unwrap() > 0.0, "{e}");
+    assert!(
+        e["components"]["dist"]["mean"].as_f64().unwrap() > 0.0,
+        "{e}"
+    );
     assert!(e["held"].as_u64().unwrap() <= 6);
-    let text = ok(kinevo().args(["evaluate", "--placements", "6", "--run-dir"]).arg(unbroken.join("seed-1")).output().unwrap());
-    assert!(text.contains("6 held-out placements") && text.contains("fitness") && text.contains("trials ended with the ball held"), "{text}");
+    let text = ok(kinevo()
+        .args(["evaluate", "--placements", "6", "--run-dir"])
+        .arg(unbroken.join("seed-1"))
+        .output()
+        .unwrap());
+    assert!(
+        text.contains("6 held-out placements")
+            && text.contains("fitness")
+            && text.contains("trials ended with the ball held"),
+        "{text}"
+    );
 
     // And the report reads the sweep, drawing its figure.
     let figure = work.path().join("report.png");
-    let report = ok(kinevo().args(["report", "--placements", "2", "--out"]).arg(&figure).arg(&unbroken).output().unwrap());
-    assert!(report.contains("unbroken (sweep): 2 seeds, 3 of 3 generations"), "{report}");
+    let report = ok(kinevo()
+        .args(["report", "--placements", "2", "--out"])
+        .arg(&figure)
+        .arg(&unbroken)
+        .output()
+        .unwrap());
+    assert!(
+        report.contains("unbroken (sweep): 2 seeds, 3 of 3 generations"),
+        "{report}"
+    );
     assert!(std::fs::metadata(&figure).unwrap().len() > 10_000);
 }
 
@@ -149,17 +219,34 @@ fn the_report_gives_the_generations_at_which_hand_made_histories_pass_each_thres
     for (k, best) in bests.iter().enumerate() {
         let dir = sweep_dir.join(format!("seed-{}", k + 1));
         std::fs::create_dir_all(&dir).unwrap();
-        let text = std::fs::read_to_string(&experiment).unwrap().replace("generations = 3", "generations = 6");
+        let text = std::fs::read_to_string(&experiment)
+            .unwrap()
+            .replace("generations = 3", "generations = 6");
         std::fs::write(dir.join("experiment.toml"), text).unwrap();
-        let history: String = best.iter().enumerate().map(|(g, &b)| generation_line(g as u32, b, if g < 3 { 2 } else { 3 })).collect();
+        let history: String = best
+            .iter()
+            .enumerate()
+            .map(|(g, &b)| generation_line(g as u32, b, if g < 3 { 2 } else { 3 }))
+            .collect();
         std::fs::write(dir.join("history.jsonl"), history).unwrap();
     }
     let csv = work.path().join("summary.csv");
-    let out = ok(kinevo().args(["report", "--json", "--placements", "0", "--csv"]).arg(&csv).arg(&sweep_dir).output().unwrap());
+    let out = ok(kinevo()
+        .args(["report", "--json", "--placements", "0", "--csv"])
+        .arg(&csv)
+        .arg(&sweep_dir)
+        .output()
+        .unwrap());
     let csv = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(csv.lines().count(), 1 + 3 * 6, "{csv}");
-    assert!(csv.starts_with("sweep,experiment,seed,generation,trials,best,mean,worst,dist\n"), "{csv}");
-    assert!(csv.contains("\nhand-made,sweep,2,5,3,0.66,0.33,0,0.5\n"), "{csv}");
+    assert!(
+        csv.starts_with("sweep,experiment,seed,generation,trials,best,mean,worst,dist\n"),
+        "{csv}"
+    );
+    assert!(
+        csv.contains("\nhand-made,sweep,2,5,3,0.66,0.33,0,0.5\n"),
+        "{csv}"
+    );
     let report: serde_json::Value = serde_json::from_str(&out).unwrap();
     let s = &report["sweeps"][0];
     assert_eq!(s["label"], "hand-made");
@@ -175,7 +262,11 @@ fn the_report_gives_the_generations_at_which_hand_made_histories_pass_each_thres
     assert!((final_best - (0.72 + 0.66 + 0.3) / 3.0).abs() < 1e-12);
     assert_eq!(s["seeds"][0]["trial_rises"], serde_json::json!([3]));
 
-    let table = ok(kinevo().args(["report", "--placements", "0"]).arg(&sweep_dir).output().unwrap());
+    let table = ok(kinevo()
+        .args(["report", "--placements", "0"])
+        .arg(&sweep_dir)
+        .output()
+        .unwrap());
     assert!(table.contains("best ≥ 0.5: 3 (2–4)"), "{table}");
     assert!(table.contains("best ≥ 0.6: 4 (3–6)"), "{table}");
     assert!(table.contains("best ≥ 0.7: not reached"), "{table}");

@@ -144,7 +144,10 @@ impl Checkpoint {
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
         if version != FORMAT_VERSION && version != 1 {
-            return Err(CheckpointError::Version { path, found: version });
+            return Err(CheckpointError::Version {
+                path,
+                found: version,
+            });
         }
         let payload_len = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes"));
         let expected = usize::try_from(payload_len)
@@ -197,7 +200,10 @@ pub struct Restored {
 impl CheckpointStore {
     /// Keeps the newest `keep` checkpoints (at least 1).
     pub fn new(dir: PathBuf, keep: usize) -> Self {
-        CheckpointStore { dir, keep: keep.max(1) }
+        CheckpointStore {
+            dir,
+            keep: keep.max(1),
+        }
     }
 
     pub fn dir(&self) -> &Path {
@@ -214,8 +220,13 @@ impl CheckpointStore {
     /// Writes the checkpoint of the state after `history_len` generations, then prunes old ones.
     pub fn write(&self, checkpoint: &Checkpoint) -> Result<PathBuf, CheckpointError> {
         fs::create_dir_all(&self.dir).map_err(Self::io(&self.dir))?;
-        let path = self.dir.join(format!("checkpoint-{:06}.kvck", checkpoint.history_len));
-        let tmp = self.dir.join(format!(".checkpoint-{:06}.kvck.tmp", checkpoint.history_len));
+        let path = self
+            .dir
+            .join(format!("checkpoint-{:06}.kvck", checkpoint.history_len));
+        let tmp = self.dir.join(format!(
+            ".checkpoint-{:06}.kvck.tmp",
+            checkpoint.history_len
+        ));
         write_atomically(&tmp, &path, &checkpoint.encode()).map_err(Self::io(&path))?;
         for old in self.list()?.into_iter().rev().skip(self.keep) {
             // Pruning is housekeeping: a file that cannot be removed costs only disk.
@@ -237,7 +248,11 @@ impl CheckpointStore {
             .filter_map(Result::ok)
             .filter_map(|e| {
                 let name = e.file_name().into_string().ok()?;
-                let n = name.strip_prefix("checkpoint-")?.strip_suffix(".kvck")?.parse().ok()?;
+                let n = name
+                    .strip_prefix("checkpoint-")?
+                    .strip_suffix(".kvck")?
+                    .parse()
+                    .ok()?;
                 Some((n, e.path()))
             })
             .collect();
@@ -354,7 +369,10 @@ mod tests {
         let bytes = checkpoint(1).encode();
         let p = Path::new("x");
         for cut in [0, 7, 20, bytes.len() - 1] {
-            assert!(Checkpoint::decode(&bytes[..cut], p).is_err(), "cut at {cut}");
+            assert!(
+                Checkpoint::decode(&bytes[..cut], p).is_err(),
+                "cut at {cut}"
+            );
         }
         for at in [0, 9, 15, 30, bytes.len() / 2, bytes.len() - 1] {
             let mut bad = bytes.clone();

@@ -69,7 +69,11 @@ pub enum RunError {
     #[error("no job {0} in this run")]
     UnknownJob(JobId),
     #[error("job {job}: expected results for trials 0..{expected}, got {got}")]
-    WrongTrials { job: JobId, expected: u32, got: String },
+    WrongTrials {
+        job: JobId,
+        expected: u32,
+        got: String,
+    },
     #[error("job {job}, trial {trial}: expected {expected} fitness components, got {got}")]
     WrongComponentCount {
         job: JobId,
@@ -84,7 +88,9 @@ pub enum RunError {
         component: &'static str,
         value: f64,
     },
-    #[error("job {job}, trial {trial}: component {component} is {value}, outside its range [0, {max}]")]
+    #[error(
+        "job {job}, trial {trial}: component {component} is {value}, outside its range [0, {max}]"
+    )]
     OutOfRange {
         job: JobId,
         trial: u32,

@@ -187,8 +187,15 @@ impl Evolution {
         formula: &FitnessFormula,
         outcomes: &[Vec<TrialOutcome>],
     ) -> GenerationRecord {
-        assert_eq!(outcomes.len(), self.candidates.len(), "one outcome list per candidate");
-        let fitness: Vec<f64> = outcomes.iter().map(|trials| individual_fitness(formula, trials)).collect();
+        assert_eq!(
+            outcomes.len(),
+            self.candidates.len(),
+            "one outcome list per candidate"
+        );
+        let fitness: Vec<f64> = outcomes
+            .iter()
+            .map(|trials| individual_fitness(formula, trials))
+            .collect();
         let survivors = select_survivors(&fitness, self.parents);
         let record = self.record(&fitness, &survivors, outcomes);
 
@@ -208,7 +215,9 @@ impl Evolution {
     fn with_offspring(&mut self, parents: Vec<Candidate>) -> Vec<Candidate> {
         let mut all = parents.clone();
         for parent in &parents {
-            let (genotype, origin) = self.mutation.offspring(&parent.genotype, self.generation, &mut self.rng);
+            let (genotype, origin) =
+                self.mutation
+                    .offspring(&parent.genotype, self.generation, &mut self.rng);
             all.push(Candidate {
                 id: self.next_id,
                 parent: Some(parent.id),
@@ -220,7 +229,12 @@ impl Evolution {
         all
     }
 
-    fn record(&self, fitness: &[f64], survivors: &[usize], outcomes: &[Vec<TrialOutcome>]) -> GenerationRecord {
+    fn record(
+        &self,
+        fitness: &[f64],
+        survivors: &[usize],
+        outcomes: &[Vec<TrialOutcome>],
+    ) -> GenerationRecord {
         let mut sums = [0.0f64; Component::COUNT];
         let mut trials = 0usize;
         let mut failed_trials = 0u32;
@@ -273,7 +287,11 @@ pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> 
         return 0.0;
     }
     let score = |t: &TrialOutcome| {
-        let v = if t.failure.is_some() { 0.0 } else { formula.evaluate(&t.components) };
+        let v = if t.failure.is_some() {
+            0.0
+        } else {
+            formula.evaluate(&t.components)
+        };
         if v.is_finite() { v } else { 0.0 }
     };
     let n = trials.len() as f64;
@@ -305,7 +323,13 @@ mod tests {
             .map(|c| {
                 let mut comps = FitnessComponents::default();
                 comps.set(Component::Dist, score(c));
-                vec![TrialOutcome { components: comps, failure: None }; e.trials_per_individual() as usize]
+                vec![
+                    TrialOutcome {
+                        components: comps,
+                        failure: None
+                    };
+                    e.trials_per_individual() as usize
+                ]
             })
             .collect()
     }
@@ -326,7 +350,10 @@ mod tests {
         let trial = |dist: f64| {
             let mut components = FitnessComponents::default();
             components.set(kinevo_sim::Component::Dist, dist);
-            TrialOutcome { components, failure: None }
+            TrialOutcome {
+                components,
+                failure: None,
+            }
         };
         // Finite at every corner, infinite at dist = 0.5.
         let formula = FitnessFormula::parse("1/(dist-0.5)").unwrap();
@@ -348,7 +375,11 @@ mod tests {
         assert_eq!(record.individuals.iter().filter(|i| i.selected).count(), 4);
         let kept: Vec<u64> = e.candidates()[..4].iter().map(|c| c.id).collect();
         assert_eq!(kept, best[..4].iter().map(|b| b.1).collect::<Vec<_>>());
-        assert!(e.candidates()[..4].iter().all(|c| c.origin == Origin::Survivor));
+        assert!(
+            e.candidates()[..4]
+                .iter()
+                .all(|c| c.origin == Origin::Survivor)
+        );
         assert_eq!(e.generation(), 1);
     }
 
@@ -376,7 +407,11 @@ mod tests {
             )
             .unwrap(),
         );
-        assert!(e.candidates()[..2].iter().all(|c| c.genotype == Genotype::zero(c.genotype.len())));
+        assert!(
+            e.candidates()[..2]
+                .iter()
+                .all(|c| c.genotype == Genotype::zero(c.genotype.len()))
+        );
         assert_eq!(e.candidates()[0].genotype.len(), 23 * 8 + 8 * 10);
     }
 }

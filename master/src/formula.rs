@@ -17,9 +17,7 @@ use kinevo_sim::{Component, FitnessComponents};
 /// Why a formula was refused; `position` is a 1-based character column.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FormulaError {
-    #[error(
-        "unknown fitness component `{name}` at column {position}; known components: {known}"
-    )]
+    #[error("unknown fitness component `{name}` at column {position}; known components: {known}")]
     UnknownComponent {
         name: String,
         position: usize,
@@ -111,7 +109,10 @@ impl FitnessFormula {
                 let at = if used.is_empty() {
                     "any components".to_owned()
                 } else {
-                    used.iter().map(|&u| format!("{} = {}", u.name(), c.get(u))).collect::<Vec<_>>().join(", ")
+                    used.iter()
+                        .map(|&u| format!("{} = {}", u.name(), c.get(u)))
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 };
                 return Err(FormulaError::NonFinite { at, value });
             }
@@ -405,7 +406,10 @@ mod tests {
             ("grasp/touch", "grasp = 0, touch = 0"),
         ] {
             let err = FitnessFormula::parse(formula).unwrap_err();
-            assert!(matches!(err, FormulaError::NonFinite { .. }), "{formula}: {err}");
+            assert!(
+                matches!(err, FormulaError::NonFinite { .. }),
+                "{formula}: {err}"
+            );
             assert!(err.to_string().contains(at), "{formula}: {err}");
         }
         // Division is fine where the divisor cannot reach 0.
@@ -440,7 +444,11 @@ mod tests {
         ];
         for (source, expected) in by_hand {
             let f = FitnessFormula::parse(source).unwrap();
-            assert!(close(f.evaluate(&c), expected), "{source}: {}", f.evaluate(&c));
+            assert!(
+                close(f.evaluate(&c), expected),
+                "{source}: {}",
+                f.evaluate(&c)
+            );
         }
     }
 
@@ -461,13 +469,22 @@ mod tests {
         let err = FitnessFormula::parse("0.1*dist + 0.2*tuoch").unwrap_err();
         let msg = err.to_string();
         assert!(matches!(err, FormulaError::UnknownComponent { .. }));
-        assert!(msg.contains("`tuoch`") && msg.contains("column 16"), "{msg}");
+        assert!(
+            msg.contains("`tuoch`") && msg.contains("column 16"),
+            "{msg}"
+        );
         assert!(msg.contains("grasp_succ"), "lists the known names: {msg}");
     }
 
     #[test]
     fn syntax_errors_say_where() {
-        for (bad, col) in [("0.1*", 5), ("(dist", 1), ("dist dist", 6), ("dist $", 6), ("1..2", 1)] {
+        for (bad, col) in [
+            ("0.1*", 5),
+            ("(dist", 1),
+            ("dist dist", 6),
+            ("dist $", 6),
+            ("1..2", 1),
+        ] {
             match FitnessFormula::parse(bad) {
                 Err(FormulaError::Syntax { position, .. }) => assert_eq!(position, col, "{bad}"),
                 other => panic!("{bad}: {other:?}"),
@@ -475,7 +492,10 @@ mod tests {
         }
         assert_eq!(FitnessFormula::parse("  "), Err(FormulaError::Empty));
         let deep = format!("{}dist{}", "(".repeat(1000), ")".repeat(1000));
-        assert!(matches!(FitnessFormula::parse(&deep), Err(FormulaError::Syntax { .. })));
+        assert!(matches!(
+            FitnessFormula::parse(&deep),
+            Err(FormulaError::Syntax { .. })
+        ));
     }
 
     #[test]
@@ -483,7 +503,12 @@ mod tests {
         let f = FitnessFormula::parse(EQ_4_12).unwrap();
         assert_eq!(
             f.components(),
-            vec![Component::Dist, Component::Grasp, Component::GraspSucc, Component::Move]
+            vec![
+                Component::Dist,
+                Component::Grasp,
+                Component::GraspSucc,
+                Component::Move
+            ]
         );
     }
 }

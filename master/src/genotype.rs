@@ -8,7 +8,6 @@ pub use kinevo_sim::network::gene_weight;
 /// The gene whose weight is closest to 0. Genes 127 and 128 tie (∓0.0196); the lower is taken.
 pub const ZERO_GENE: u8 = 127;
 
-
 /// The evolved genes of one individual.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct Genotype(pub Vec<u8>);

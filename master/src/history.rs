@@ -79,7 +79,8 @@ impl GenerationRecord {
         self.individuals
             .iter()
             .map(|ind| {
-                let trials: Vec<TrialOutcome> = ind.trials.iter().map(TrialRecord::outcome).collect();
+                let trials: Vec<TrialOutcome> =
+                    ind.trials.iter().map(TrialRecord::outcome).collect();
                 individual_fitness(formula, &trials)
             })
             .collect()
@@ -114,9 +115,13 @@ impl TrialRecord {
 
 /// Reads a run's `history.jsonl`.
 pub fn read_history_file(path: &Path) -> Result<Vec<GenerationRecord>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     text.lines()
         .enumerate()
-        .map(|(i, line)| serde_json::from_str(line).map_err(|e| format!("{} line {}: {e}", path.display(), i + 1)))
+        .map(|(i, line)| {
+            serde_json::from_str(line)
+                .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))
+        })
         .collect()
 }

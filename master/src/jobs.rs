@@ -33,7 +33,13 @@ impl JobId {
 
 impl std::fmt::Display for JobId {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} (generation {}, candidate {})", self.0, self.generation(), self.candidate())
+        write!(
+            f,
+            "{} (generation {}, candidate {})",
+            self.0,
+            self.generation(),
+            self.candidate()
+        )
     }
 }
 
@@ -41,7 +47,11 @@ impl std::fmt::Display for JobId {
 enum Slot {
     Waiting,
     /// `since`: when the job was first leased to this worker (renewals keep it).
-    Leased { worker: String, lease: u64, since: Instant },
+    Leased {
+        worker: String,
+        lease: u64,
+        since: Instant,
+    },
     Done(Vec<TrialOutcome>),
 }
 
@@ -125,7 +135,11 @@ impl JobBoard {
 
     /// (done, leased, waiting).
     pub fn counts(&self) -> (usize, usize, usize) {
-        let leased = self.slots.iter().filter(|s| matches!(s, Slot::Leased { .. })).count();
+        let leased = self
+            .slots
+            .iter()
+            .filter(|s| matches!(s, Slot::Leased { .. }))
+            .count();
         (self.done, leased, self.slots.len() - self.done - leased)
     }
 
@@ -168,7 +182,10 @@ impl JobBoard {
                     lease,
                     since: now,
                 };
-                telemetry::job_leased(std::mem::replace(&mut self.leased_before[candidate as usize], true));
+                telemetry::job_leased(std::mem::replace(
+                    &mut self.leased_before[candidate as usize],
+                    true,
+                ));
                 self.deadlines.push(Reverse((deadline, lease, candidate)));
                 return Leased::Job {
                     candidate,
@@ -215,7 +232,12 @@ impl JobBoard {
 
     /// Extends `worker`'s lease on `candidate`; a lease that expired but was not yet handed to
     /// anyone else is taken back.
-    pub fn renew(&mut self, candidate: u32, worker: &str, now: Instant) -> Result<Duration, RenewRefused> {
+    pub fn renew(
+        &mut self,
+        candidate: u32,
+        worker: &str,
+        now: Instant,
+    ) -> Result<Duration, RenewRefused> {
         self.reclaim_expired(now);
         let slot = &mut self.slots[candidate as usize];
         match slot {
@@ -318,9 +340,15 @@ mod tests {
     fn an_expired_lease_is_requeued_and_a_late_report_changes_nothing() {
         let t0 = Instant::now();
         let mut b = JobBoard::new(0, 1, LEASE);
-        assert!(matches!(b.lease("slow", t0), Leased::Job { candidate: 0, .. }));
+        assert!(matches!(
+            b.lease("slow", t0),
+            Leased::Job { candidate: 0, .. }
+        ));
         assert!(matches!(b.lease("fast", t0 + LEASE / 2), Leased::Wait(_)));
-        assert!(matches!(b.lease("fast", t0 + LEASE), Leased::Job { candidate: 0, .. }));
+        assert!(matches!(
+            b.lease("fast", t0 + LEASE),
+            Leased::Job { candidate: 0, .. }
+        ));
         assert_eq!(b.expired_leases(), 1);
         assert_eq!(b.report(0, outcome()), Reported::Accepted);
         assert_eq!(b.report(0, outcome()), Reported::Duplicate);
@@ -334,7 +362,10 @@ mod tests {
         b.lease("slow", t0);
         b.reclaim_expired(t0 + LEASE);
         assert_eq!(b.report(0, outcome()), Reported::Accepted);
-        assert!(matches!(b.lease("x", t0 + LEASE), Leased::Job { candidate: 1, .. }));
+        assert!(matches!(
+            b.lease("x", t0 + LEASE),
+            Leased::Job { candidate: 1, .. }
+        ));
         assert!(matches!(b.lease("x", t0 + LEASE), Leased::Wait(_)));
     }
 
@@ -344,8 +375,14 @@ mod tests {
         let mut b = JobBoard::new(0, 1, LEASE);
         b.lease("a", t0);
         assert_eq!(b.renew(0, "a", t0 + LEASE / 2), Ok(LEASE));
-        assert!(matches!(b.lease("b", t0 + LEASE), Leased::Wait(_)), "renewed lease holds");
-        assert_eq!(b.renew(0, "b", t0 + LEASE), Err(RenewRefused::HeldByOther("a".into())));
+        assert!(
+            matches!(b.lease("b", t0 + LEASE), Leased::Wait(_)),
+            "renewed lease holds"
+        );
+        assert_eq!(
+            b.renew(0, "b", t0 + LEASE),
+            Err(RenewRefused::HeldByOther("a".into()))
+        );
         b.report(0, outcome());
         assert_eq!(b.renew(0, "a", t0 + LEASE), Err(RenewRefused::Done));
     }

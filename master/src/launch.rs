@@ -11,7 +11,10 @@ use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
 use crate::error::RunError;
-use crate::run::{ResumeReport, Run, RunOptions, check_experiment, load_teaching, stored_experiment, stored_teaching};
+use crate::run::{
+    ResumeReport, Run, RunOptions, check_experiment, load_teaching, stored_experiment,
+    stored_teaching,
+};
 use crate::service::{MasterHandle, ServiceConfig, serve};
 
 /// Opens the run in `run_dir`: a new one from `experiment_file`, or with `resume` the newest
@@ -77,7 +80,11 @@ impl RunningMaster {
     }
 
     /// [`RunningMaster::start`] with the service configured.
-    pub async fn start_with(run: Run, listen: SocketAddr, config: ServiceConfig) -> std::io::Result<RunningMaster> {
+    pub async fn start_with(
+        run: Run,
+        listen: SocketAddr,
+        config: ServiceConfig,
+    ) -> std::io::Result<RunningMaster> {
         if let Some(tls) = &config.tls {
             // Parse the certificate and key now, so a bad file is an error at start-up rather
             // than a server that silently never comes up.
@@ -85,8 +92,12 @@ impl RunningMaster {
             tonic::transport::Server::builder()
                 .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))
                 .map_err(|e| {
-                    let why = std::error::Error::source(&e).map_or(e.to_string(), |s| s.to_string());
-                    std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("TLS certificate or key: {why}"))
+                    let why =
+                        std::error::Error::source(&e).map_or(e.to_string(), |s| s.to_string());
+                    std::io::Error::new(
+                        std::io::ErrorKind::InvalidInput,
+                        format!("TLS certificate or key: {why}"),
+                    )
                 })?;
         }
         let addr_file: PathBuf = run.run_dir().join("master.addr");

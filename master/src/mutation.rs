@@ -140,7 +140,12 @@ mod tests {
             let rounds = 40;
             for _ in 0..rounds {
                 let child = bitflip(&parent, p, &mut rng);
-                flipped += parent.0.iter().zip(&child.0).map(|(a, b)| (a ^ b).count_ones()).sum::<u32>();
+                flipped += parent
+                    .0
+                    .iter()
+                    .zip(&child.0)
+                    .map(|(a, b)| (a ^ b).count_ones())
+                    .sum::<u32>();
             }
             let bits = f64::from(rounds) * 8000.0;
             let rate = f64::from(flipped) / bits;
@@ -175,7 +180,10 @@ mod tests {
                 seen_extremes.1 |= d == 10;
             }
         }
-        assert!(seen_extremes.0 && seen_extremes.1, "the whole [-10, 10] is used");
+        assert!(
+            seen_extremes.0 && seen_extremes.1,
+            "the whole [-10, 10] is used"
+        );
     }
 
     #[test]

@@ -171,14 +171,25 @@ fn lock_run_directory(dir: &Path) -> Result<fs::File, RunError> {
     let path = dir.join(LOCK_FILE);
     // Created, then held through a read-only descriptor: a file open for writing would keep the
     // file system from being remounted read-only (and flock needs no write access).
-    OpenOptions::new().create(true).append(true).open(&path).map_err(RunDirectory::io(&path))?;
+    OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(RunDirectory::io(&path))?;
     let file = fs::File::open(&path).map_err(RunDirectory::io(&path))?;
     match file.try_lock() {
         Ok(()) => {}
         Err(fs::TryLockError::WouldBlock) => {
             let holder = fs::read_to_string(&path).unwrap_or_default();
-            let holder = if holder.trim().is_empty() { "a process that has not said who it is".to_owned() } else { holder.trim().to_owned() };
-            return Err(RunError::Locked { dir: dir.to_owned(), holder });
+            let holder = if holder.trim().is_empty() {
+                "a process that has not said who it is".to_owned()
+            } else {
+                holder.trim().to_owned()
+            };
+            return Err(RunError::Locked {
+                dir: dir.to_owned(),
+                holder,
+            });
         }
         Err(fs::TryLockError::Error(source)) => return Err(RunError::Io { path, source }),
     }
@@ -217,12 +228,22 @@ impl RunDirectory {
     /// the committed bytes: a file deleted, replaced or cut short under the run is a storage
     /// error, never a place to write (extending a fresh file to `committed` would fill it with
     /// NUL bytes).
-    fn append(path: &Path, committed: u64, line: &str, expected: Option<(u64, u64)>) -> Result<(), RunError> {
+    fn append(
+        path: &Path,
+        committed: u64,
+        line: &str,
+        expected: Option<(u64, u64)>,
+    ) -> Result<(), RunError> {
         use std::os::unix::fs::MetadataExt;
-        let changed = |what| RunError::ChangedUnderTheRun { path: path.to_owned(), what };
+        let changed = |what| RunError::ChangedUnderTheRun {
+            path: path.to_owned(),
+            what,
+        };
         let mut file = match OpenOptions::new().write(true).open(path) {
             Ok(file) => file,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(changed("was deleted")),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(changed("was deleted"));
+            }
             Err(e) => return Err(Self::io(path)(e)),
         };
         let meta = file.metadata().map_err(Self::io(path))?;
@@ -234,7 +255,8 @@ impl RunDirectory {
         }
         file.set_len(committed).map_err(Self::io(path))?;
         use std::io::Seek;
-        file.seek(std::io::SeekFrom::End(0)).map_err(Self::io(path))?;
+        file.seek(std::io::SeekFrom::End(0))
+            .map_err(Self::io(path))?;
         file.write_all(line.as_bytes()).map_err(Self::io(path))?;
         file.sync_all().map_err(Self::io(path))
     }
@@ -274,7 +296,10 @@ pub fn check_experiment(experiment: &Experiment) -> Result<FitnessFormula, RunEr
 
 /// The kinesthetic weights a combined experiment uses: its teaching file, resolved against the
 /// folder of the experiment file. Empty in pure mode.
-pub fn load_teaching(experiment: &Experiment, experiment_dir: &Path) -> Result<Option<TeachingFile>, RunError> {
+pub fn load_teaching(
+    experiment: &Experiment,
+    experiment_dir: &Path,
+) -> Result<Option<TeachingFile>, RunError> {
     if experiment.evolution.mode == Mode::Pure {
         return Ok(None);
     }
@@ -284,7 +309,10 @@ pub fn load_teaching(experiment: &Experiment, experiment_dir: &Path) -> Result<O
         });
     };
     let path = experiment_dir.join(file);
-    Ok(Some(TeachingFile::load(&path, &NetworkShape::of(experiment))?))
+    Ok(Some(TeachingFile::load(
+        &path,
+        &NetworkShape::of(experiment),
+    )?))
 }
 
 impl Run {
@@ -298,13 +326,17 @@ impl Run {
         let formula = check_experiment(&experiment)?;
         let store = CheckpointStore::new(dir.join(CHECKPOINT_DIR), options.keep_checkpoints);
         if !store.list()?.is_empty() {
-            return Err(RunError::AlreadyStarted { dir: dir.to_owned() });
+            return Err(RunError::AlreadyStarted {
+                dir: dir.to_owned(),
+            });
         }
         fs::create_dir_all(dir).map_err(RunDirectory::io(dir))?;
         let lock = lock_run_directory(dir)?;
         // A master that started in the meantime and already checkpointed owns the directory.
         if !store.list()?.is_empty() {
-            return Err(RunError::AlreadyStarted { dir: dir.to_owned() });
+            return Err(RunError::AlreadyStarted {
+                dir: dir.to_owned(),
+            });
         }
         let experiment_path = dir.join(EXPERIMENT_FILE);
         write_atomically(
@@ -324,7 +356,18 @@ impl Run {
             fs::write(&path, b"").map_err(RunDirectory::io(&path))?;
         }
         let evolution = Evolution::new(&experiment);
-        let run = Self::assemble(experiment, teaching, formula, evolution, store, lock, dir, options, Vec::new(), Vec::new());
+        let run = Self::assemble(
+            experiment,
+            teaching,
+            formula,
+            evolution,
+            store,
+            lock,
+            dir,
+            options,
+            Vec::new(),
+            Vec::new(),
+        );
         run.dir.checkpoints.write(&run.checkpoint())?;
         Ok(run)
     }
@@ -340,14 +383,21 @@ impl Run {
         let formula = check_experiment(&experiment)?;
         let store = CheckpointStore::new(dir.join(CHECKPOINT_DIR), options.keep_checkpoints);
         if store.list()?.is_empty() {
-            return Err(RunError::NothingToResume { dir: dir.to_owned() });
+            return Err(RunError::NothingToResume {
+                dir: dir.to_owned(),
+            });
         }
         // Before reading anything: the holder may be writing.
         let lock = lock_run_directory(dir)?;
         let Some(restored) = store.newest_valid()? else {
-            return Err(RunError::NothingToResume { dir: dir.to_owned() });
+            return Err(RunError::NothingToResume {
+                dir: dir.to_owned(),
+            });
         };
-        let weights = teaching.as_ref().map(|t| t.kinesthetic_weights.clone()).unwrap_or_default();
+        let weights = teaching
+            .as_ref()
+            .map(|t| t.kinesthetic_weights.clone())
+            .unwrap_or_default();
         let hash = experiment.content_hash(&weights);
         let ck = &restored.checkpoint;
         if ck.experiment_hash != hash {
@@ -367,9 +417,13 @@ impl Run {
             || state.candidates.iter().any(|c| c.genotype.len() != genes)
             || state.generation != ck.history_len
         {
-            return Err(damaged(format!("checkpoint {} does not fit the experiment", restored.path.display())));
+            return Err(damaged(format!(
+                "checkpoint {} does not fit the experiment",
+                restored.path.display()
+            )));
         }
-        let (history, history_bytes) = read_history(&dir.join(HISTORY_FILE), ck.history_len as usize).map_err(damaged)?;
+        let (history, history_bytes) =
+            read_history(&dir.join(HISTORY_FILE), ck.history_len as usize).map_err(damaged)?;
         let timings = read_timings(&dir.join(TIMING_FILE), ck.history_len as usize);
         let evolution = Evolution::restore(&experiment, state);
         let report = ResumeReport {
@@ -378,7 +432,9 @@ impl Run {
             jobs_done: ck.finished_jobs.len(),
             skipped: restored.skipped.iter().map(ToString::to_string).collect(),
         };
-        let mut run = Self::assemble(experiment, teaching, formula, evolution, store, lock, dir, options, history, timings);
+        let mut run = Self::assemble(
+            experiment, teaching, formula, evolution, store, lock, dir, options, history, timings,
+        );
         let trials = run.evolution.trials_per_individual() as usize;
         for job in &ck.finished_jobs {
             let outcomes = job.outcomes();
@@ -401,7 +457,8 @@ impl Run {
         run.dir.history_bytes = history_bytes;
         let timing: String = run.timing_lines();
         let path = dir.join(TIMING_FILE);
-        write_atomically(&dir.join(".timing.jsonl.tmp"), &path, timing.as_bytes()).map_err(RunDirectory::io(&path))?;
+        write_atomically(&dir.join(".timing.jsonl.tmp"), &path, timing.as_bytes())
+            .map_err(RunDirectory::io(&path))?;
         run.timing_bytes = timing.len() as u64;
         Ok((run, report))
     }
@@ -425,7 +482,11 @@ impl Run {
             toml: experiment.to_toml(),
             kinesthetic_weights,
         };
-        let board = JobBoard::new(evolution.generation(), evolution.candidates().len(), options.lease);
+        let board = JobBoard::new(
+            evolution.generation(),
+            evolution.candidates().len(),
+            options.lease,
+        );
         let genes = NetworkShape::of(&experiment).genetic_weights();
         Run {
             experiment,
@@ -553,7 +614,11 @@ impl Run {
     fn check_hash(&self, hash: &str) -> Result<(), RunError> {
         if hash != self.definition.hash {
             return Err(RunError::StaleExperiment {
-                worker: if hash.is_empty() { "(none)".into() } else { hash.to_owned() },
+                worker: if hash.is_empty() {
+                    "(none)".into()
+                } else {
+                    hash.to_owned()
+                },
                 master: self.definition.hash.clone(),
             });
         }
@@ -565,7 +630,10 @@ impl Run {
     /// distinct ids cannot grow the master's memory without bound.
     fn saw_worker(&mut self, worker: &str, now: Instant) -> Result<(), RunError> {
         if worker.len() > MAX_WORKER_ID_BYTES {
-            return Err(RunError::WorkerIdTooLong { len: worker.len(), max: MAX_WORKER_ID_BYTES });
+            return Err(RunError::WorkerIdTooLong {
+                len: worker.len(),
+                max: MAX_WORKER_ID_BYTES,
+            });
         }
         if let Some(seen) = self.workers.get_mut(worker) {
             *seen = now;
@@ -574,7 +642,8 @@ impl Run {
         self.workers.insert(worker.to_owned(), now);
         if self.workers.len() >= 2 * self.workers_after_pruning.max(32) {
             let lease = self.options.lease;
-            self.workers.retain(|_, seen| now.duration_since(*seen) <= lease);
+            self.workers
+                .retain(|_, seen| now.duration_since(*seen) <= lease);
             self.workers_after_pruning = self.workers.len();
         }
         Ok(())
@@ -586,7 +655,12 @@ impl Run {
     }
 
     /// Hands out the next job, or says to wait or stop.
-    pub fn lease(&mut self, worker: &str, experiment_hash: &str, now: Instant) -> Result<LeaseGrant, RunError> {
+    pub fn lease(
+        &mut self,
+        worker: &str,
+        experiment_hash: &str,
+        now: Instant,
+    ) -> Result<LeaseGrant, RunError> {
         self.check_hash(experiment_hash)?;
         self.saw_worker(worker, now)?;
         if self.board.is_complete() && !self.is_finished() {
@@ -607,7 +681,10 @@ impl Run {
                     job_id: JobId::new(generation, candidate),
                     generation,
                     candidate,
-                    genes: self.evolution.candidates()[candidate as usize].genotype.0.clone(),
+                    genes: self.evolution.candidates()[candidate as usize]
+                        .genotype
+                        .0
+                        .clone(),
                     trials: self.evolution.trials(),
                     lease,
                 }))
@@ -635,7 +712,10 @@ impl Run {
             telemetry::report("stale");
             return Ok((ReportOutcome::Stale, None));
         }
-        if job.generation() > current || job.candidate() as usize >= self.board.len() || self.is_finished() {
+        if job.generation() > current
+            || job.candidate() as usize >= self.board.len()
+            || self.is_finished()
+        {
             telemetry::report("refused");
             return Err(RunError::UnknownJob(job));
         }
@@ -643,7 +723,9 @@ impl Run {
             telemetry::report("refused");
             return Err(RunError::NeverLeased { job });
         }
-        let outcomes = self.validate(job, trials).inspect_err(|_| telemetry::report("refused"))?;
+        let outcomes = self
+            .validate(job, trials)
+            .inspect_err(|_| telemetry::report("refused"))?;
         let trials = outcomes.len();
         let held = self.board.lease_age(job.candidate(), now);
         match self.board.report(job.candidate(), outcomes) {
@@ -656,19 +738,36 @@ impl Run {
                 telemetry::evaluation(trials, held);
                 self.first_evaluation.get_or_insert(now);
                 self.evaluations.push_back(now);
-                while self.evaluations.front().is_some_and(|t| now.duration_since(*t) > RATE_WINDOW) {
+                while self
+                    .evaluations
+                    .front()
+                    .is_some_and(|t| now.duration_since(*t) > RATE_WINDOW)
+                {
                     self.evaluations.pop_front();
                 }
-                let finished = if self.board.is_complete() { self.commit(now) } else { None };
+                let finished = if self.board.is_complete() {
+                    self.commit(now)
+                } else {
+                    None
+                };
                 Ok((ReportOutcome::Accepted, finished))
             }
         }
     }
 
-    fn validate(&self, job: JobId, mut trials: Vec<ReportedTrial>) -> Result<Vec<TrialOutcome>, RunError> {
+    fn validate(
+        &self,
+        job: JobId,
+        mut trials: Vec<ReportedTrial>,
+    ) -> Result<Vec<TrialOutcome>, RunError> {
         let expected = self.evolution.trials_per_individual();
         trials.sort_by_key(|t| t.index);
-        if trials.len() != expected as usize || trials.iter().enumerate().any(|(i, t)| t.index as usize != i) {
+        if trials.len() != expected as usize
+            || trials
+                .iter()
+                .enumerate()
+                .any(|(i, t)| t.index as usize != i)
+        {
             return Err(RunError::WrongTrials {
                 job,
                 expected,
@@ -678,13 +777,18 @@ impl Run {
         trials
             .into_iter()
             .map(|t| {
-                let components = FitnessComponents::from_slice(&t.components).ok_or(RunError::WrongComponentCount {
-                    job,
-                    trial: t.index,
-                    expected: Component::COUNT,
-                    got: t.components.len(),
-                })?;
-                if let Some(c) = Component::ALL.into_iter().find(|&c| !components.get(c).is_finite()) {
+                let components = FitnessComponents::from_slice(&t.components).ok_or(
+                    RunError::WrongComponentCount {
+                        job,
+                        trial: t.index,
+                        expected: Component::COUNT,
+                        got: t.components.len(),
+                    },
+                )?;
+                if let Some(c) = Component::ALL
+                    .into_iter()
+                    .find(|&c| !components.get(c).is_finite())
+                {
                     return Err(RunError::NonFinite {
                         job,
                         trial: t.index,
@@ -692,7 +796,10 @@ impl Run {
                         value: components.get(c),
                     });
                 }
-                if let Some(c) = Component::ALL.into_iter().find(|&c| !c.admits(components.get(c))) {
+                if let Some(c) = Component::ALL
+                    .into_iter()
+                    .find(|&c| !c.admits(components.get(c)))
+                {
                     return Err(RunError::OutOfRange {
                         job,
                         trial: t.index,
@@ -710,17 +817,27 @@ impl Run {
     }
 
     /// Extends a lease.
-    pub fn renew(&mut self, worker: &str, experiment_hash: &str, job: JobId, now: Instant) -> Result<Duration, RunError> {
+    pub fn renew(
+        &mut self,
+        worker: &str,
+        experiment_hash: &str,
+        job: JobId,
+        now: Instant,
+    ) -> Result<Duration, RunError> {
         self.check_hash(experiment_hash)?;
         self.saw_worker(worker, now)?;
-        if job.generation() != self.evolution.generation() || job.candidate() as usize >= self.board.len() {
+        if job.generation() != self.evolution.generation()
+            || job.candidate() as usize >= self.board.len()
+        {
             return Err(RunError::UnknownJob(job));
         }
-        self.board.renew(job.candidate(), worker, now).map_err(|refused| match refused {
-            RenewRefused::Done => RunError::AlreadyReported { job },
-            RenewRefused::NeverLeased => RunError::NeverLeased { job },
-            RenewRefused::HeldByOther(holder) => RunError::LeaseLost { job, holder },
-        })
+        self.board
+            .renew(job.candidate(), worker, now)
+            .map_err(|refused| match refused {
+                RenewRefused::Done => RunError::AlreadyReported { job },
+                RenewRefused::NeverLeased => RunError::NeverLeased { job },
+                RenewRefused::HeldByOther(holder) => RunError::LeaseLost { job, holder },
+            })
     }
 
     /// Commits the complete board: history line, checkpoint, next generation. On a storage
@@ -736,8 +853,18 @@ impl Run {
             evolution: next.state(),
             finished_jobs: Vec::new(),
         };
-        let written = RunDirectory::append(&self.dir.history_path(), self.dir.history_bytes, &line, self.dir.history_file)
-            .and_then(|()| self.dir.checkpoints.write(&checkpoint).map_err(RunError::from));
+        let written = RunDirectory::append(
+            &self.dir.history_path(),
+            self.dir.history_bytes,
+            &line,
+            self.dir.history_file,
+        )
+        .and_then(|()| {
+            self.dir
+                .checkpoints
+                .write(&checkpoint)
+                .map_err(RunError::from)
+        });
         if let Err(e) = written {
             let message = format!(
                 "cannot save generation {}: {e:#}; the run waits at this generation and retries",
@@ -762,14 +889,26 @@ impl Run {
         .expect("timings serialise")
             + "\n";
         // Timings are informative only: losing one costs no result.
-        match RunDirectory::append(&self.dir.root.join(TIMING_FILE), self.timing_bytes, &timing, None) {
+        match RunDirectory::append(
+            &self.dir.root.join(TIMING_FILE),
+            self.timing_bytes,
+            &timing,
+            None,
+        ) {
             Ok(()) => self.timing_bytes += timing.len() as u64,
             Err(e) => tracing::warn!(error = %e, "cannot append to timing.jsonl"),
         }
         self.evolution = next;
-        self.board = JobBoard::new(self.evolution.generation(), self.evolution.candidates().len(), self.options.lease);
+        self.board = JobBoard::new(
+            self.evolution.generation(),
+            self.evolution.candidates().len(),
+            self.options.lease,
+        );
         self.history.push(record.clone());
-        Some(GenerationSummary { record, wall_time_s })
+        Some(GenerationSummary {
+            record,
+            wall_time_s,
+        })
     }
 
     /// The run at a glance.
@@ -780,18 +919,29 @@ impl Run {
             .values()
             .filter(|&&seen| now.duration_since(seen) <= self.options.lease)
             .count();
-        let window = self
-            .first_evaluation
-            .map_or(RATE_WINDOW, |first| now.duration_since(first).min(RATE_WINDOW));
-        let recent = self.evaluations.iter().filter(|t| now.duration_since(**t) <= RATE_WINDOW).count();
-        let rate = if window.is_zero() { 0.0 } else { recent as f64 / window.as_secs_f64() };
+        let window = self.first_evaluation.map_or(RATE_WINDOW, |first| {
+            now.duration_since(first).min(RATE_WINDOW)
+        });
+        let recent = self
+            .evaluations
+            .iter()
+            .filter(|t| now.duration_since(**t) <= RATE_WINDOW)
+            .count();
+        let rate = if window.is_zero() {
+            0.0
+        } else {
+            recent as f64 / window.as_secs_f64()
+        };
         RunStatus {
             run_name: self.experiment.name.clone(),
             experiment_hash: self.definition.hash.clone(),
             generation: self.evolution.generation(),
             generations: self.evolution.generations(),
             trials_per_individual: self.evolution.trials_per_individual(),
-            last: self.history.last().map(|r| (r.best_fitness, r.mean_fitness, r.worst_fitness)),
+            last: self
+                .history
+                .last()
+                .map(|r| (r.best_fitness, r.mean_fitness, r.worst_fitness)),
             evaluations_per_second: rate,
             connected_workers: connected,
             finished: self.is_finished(),
@@ -801,10 +951,17 @@ impl Run {
     }
 
     /// Finished generations `from..=to` (to the last one when `to` is `None`).
-    pub fn generations(&self, from: u32, to: Option<u32>) -> Result<Vec<GenerationSummary>, RunError> {
+    pub fn generations(
+        &self,
+        from: u32,
+        to: Option<u32>,
+    ) -> Result<Vec<GenerationSummary>, RunError> {
         let finished = self.history.len() as u32;
         if from >= finished {
-            return Err(RunError::UnknownGeneration { generation: from, finished });
+            return Err(RunError::UnknownGeneration {
+                generation: from,
+                finished,
+            });
         }
         let to = to.unwrap_or(finished - 1).min(finished - 1);
         Ok((from..=to)
@@ -816,23 +973,37 @@ impl Run {
     }
 
     /// A candidate of a finished generation; the best one when `candidate` is `None`.
-    pub fn individual(&self, generation: u32, candidate: Option<u32>) -> Result<IndividualView, RunError> {
-        let record = self.history.get(generation as usize).ok_or(RunError::UnknownGeneration {
-            generation,
-            finished: self.history.len() as u32,
-        })?;
+    pub fn individual(
+        &self,
+        generation: u32,
+        candidate: Option<u32>,
+    ) -> Result<IndividualView, RunError> {
+        let record = self
+            .history
+            .get(generation as usize)
+            .ok_or(RunError::UnknownGeneration {
+                generation,
+                finished: self.history.len() as u32,
+            })?;
         let index = match candidate {
             Some(c) => c as usize,
             None => crate::selection::select_survivors(
-                &record.individuals.iter().map(|i| i.fitness).collect::<Vec<_>>(),
+                &record
+                    .individuals
+                    .iter()
+                    .map(|i| i.fitness)
+                    .collect::<Vec<_>>(),
                 1,
             )[0],
         };
-        let ind = record.individuals.get(index).ok_or(RunError::UnknownCandidate {
-            generation,
-            candidate: index as u32,
-            count: record.individuals.len(),
-        })?;
+        let ind = record
+            .individuals
+            .get(index)
+            .ok_or(RunError::UnknownCandidate {
+                generation,
+                candidate: index as u32,
+                count: record.individuals.len(),
+            })?;
         Ok(IndividualView {
             generation,
             candidate: ind.candidate,
@@ -842,7 +1013,11 @@ impl Run {
             genes: hex::decode(&ind.genes).unwrap_or_default(),
             fitness: ind.fitness,
             selected: ind.selected,
-            trials: ind.trials.iter().map(|t| (t.components.clone(), t.failure.is_some())).collect(),
+            trials: ind
+                .trials
+                .iter()
+                .map(|t| (t.components.clone(), t.failure.is_some()))
+                .collect(),
         })
     }
 }
@@ -859,7 +1034,9 @@ fn read_history(path: &Path, generations: usize) -> Result<(Vec<GenerationRecord
     let mut line = String::new();
     for i in 0..generations {
         line.clear();
-        let n = reader.read_line(&mut line).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        let n = reader
+            .read_line(&mut line)
+            .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
         if n == 0 || !line.ends_with('\n') {
             break;
         }
@@ -867,7 +1044,12 @@ fn read_history(path: &Path, generations: usize) -> Result<(Vec<GenerationRecord
         let record: GenerationRecord = serde_json::from_str(&line)
             .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
         if record.generation as usize != i {
-            return Err(format!("{} line {} holds generation {}", path.display(), i + 1, record.generation));
+            return Err(format!(
+                "{} line {} holds generation {}",
+                path.display(),
+                i + 1,
+                record.generation
+            ));
         }
         records.push(record);
     }
@@ -909,7 +1091,9 @@ pub fn history_path(dir: &Path) -> PathBuf {
 /// Whether the run in `dir` has started: it has written a checkpoint (its first is written as it
 /// is created), so it can be resumed.
 pub fn has_started(dir: &Path) -> bool {
-    CheckpointStore::new(dir.join(CHECKPOINT_DIR), 1).list().is_ok_and(|list| !list.is_empty())
+    CheckpointStore::new(dir.join(CHECKPOINT_DIR), 1)
+        .list()
+        .is_ok_and(|list| !list.is_empty())
 }
 
 /// Each finished generation's wall time in seconds, as `timing.jsonl` in `dir` holds them (0 for
@@ -924,10 +1108,16 @@ pub fn stored_experiment(dir: &Path) -> Result<Experiment, RunError> {
 }
 
 /// Reads the teaching file copied into a run directory, if the run has one.
-pub fn stored_teaching(dir: &Path, experiment: &Experiment) -> Result<Option<TeachingFile>, RunError> {
+pub fn stored_teaching(
+    dir: &Path,
+    experiment: &Experiment,
+) -> Result<Option<TeachingFile>, RunError> {
     let path = dir.join(TEACHING_FILE);
     if experiment.evolution.mode == Mode::Pure || !path.exists() {
         return Ok(None);
     }
-    Ok(Some(TeachingFile::load(&path, &NetworkShape::of(experiment))?))
+    Ok(Some(TeachingFile::load(
+        &path,
+        &NetworkShape::of(experiment),
+    )?))
 }

@@ -42,7 +42,11 @@ impl TrialSchedule {
     /// Each threshold passed maps to one more increment (0.5 → 8, 0.6 → 12, 0.7 → 16), so a
     /// generation that jumps past two thresholds raises the count by two steps at once.
     pub fn observe(&mut self, best_fitness: f64) -> bool {
-        let passed = self.thresholds.iter().filter(|&&t| best_fitness > t).count();
+        let passed = self
+            .thresholds
+            .iter()
+            .filter(|&&t| best_fitness > t)
+            .count();
         let rose = passed > self.level;
         self.level = self.level.max(passed);
         rose

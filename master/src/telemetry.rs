@@ -29,7 +29,9 @@ pub const EVALUATION_SECONDS: &str = "kinevo_evaluation_seconds";
 
 /// Evaluation latency buckets, in seconds: a trial takes tens of milliseconds, a job of 64
 /// trials on a busy worker tens of seconds.
-const EVALUATION_BUCKETS: [f64; 12] = [0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 25.0, 60.0, 120.0, 300.0];
+const EVALUATION_BUCKETS: [f64; 12] = [
+    0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 25.0, 60.0, 120.0, 300.0,
+];
 
 /// How often the gauges are refreshed from the run.
 const SAMPLE_PERIOD: Duration = Duration::from_secs(1);
@@ -40,7 +42,10 @@ const SAMPLE_PERIOD: Duration = Duration::from_secs(1);
 pub fn serve_metrics(addr: SocketAddr, handle: MasterHandle) -> Result<(), String> {
     PrometheusBuilder::new()
         .with_http_listener(addr)
-        .set_buckets_for_metric(Matcher::Full(EVALUATION_SECONDS.into()), &EVALUATION_BUCKETS)
+        .set_buckets_for_metric(
+            Matcher::Full(EVALUATION_SECONDS.into()),
+            &EVALUATION_BUCKETS,
+        )
         .and_then(PrometheusBuilder::install)
         .map_err(|e| format!("cannot serve metrics on {addr}: {e}"))?;
     describe();
@@ -64,18 +69,39 @@ fn describe() {
     describe_counter!(EVALUATIONS, "Individuals evaluated (accepted reports)");
     describe_counter!(TRIALS, "Trials simulated in accepted reports");
     describe_counter!(JOBS_LEASED, "Jobs handed to workers");
-    describe_counter!(JOBS_EXPIRED, "Leases that ran out before their job was reported");
+    describe_counter!(
+        JOBS_EXPIRED,
+        "Leases that ran out before their job was reported"
+    );
     describe_counter!(JOBS_REQUEUED, "Leases of a job that had been leased before");
-    describe_counter!(REPORTS, "Reports received, by outcome (accepted, duplicate, stale, refused)");
-    describe_counter!(COMMIT_FAILURES, "Generations the run directory refused to store");
+    describe_counter!(
+        REPORTS,
+        "Reports received, by outcome (accepted, duplicate, stale, refused)"
+    );
+    describe_counter!(
+        COMMIT_FAILURES,
+        "Generations the run directory refused to store"
+    );
     describe_gauge!(GENERATION, "Generation being evaluated (0-based)");
     describe_gauge!(GENERATIONS, "Generations the run will do");
-    describe_gauge!(TRIALS_PER_INDIVIDUAL, "Trials per individual at the current threshold");
-    describe_gauge!(CONNECTED_WORKERS, "Workers heard from within one lease period");
+    describe_gauge!(
+        TRIALS_PER_INDIVIDUAL,
+        "Trials per individual at the current threshold"
+    );
+    describe_gauge!(
+        CONNECTED_WORKERS,
+        "Workers heard from within one lease period"
+    );
     describe_gauge!(BEST_FITNESS, "Best fitness of the last finished generation");
     describe_gauge!(MEAN_FITNESS, "Mean fitness of the last finished generation");
-    describe_gauge!(EVALUATIONS_PER_SECOND, "Evaluations per second over the last minute");
-    describe_histogram!(EVALUATION_SECONDS, "Seconds from a job's lease to its accepted report");
+    describe_gauge!(
+        EVALUATIONS_PER_SECOND,
+        "Evaluations per second over the last minute"
+    );
+    describe_histogram!(
+        EVALUATION_SECONDS,
+        "Seconds from a job's lease to its accepted report"
+    );
 }
 
 fn sample(handle: &MasterHandle) {

@@ -26,7 +26,9 @@ fn config() -> ServiceConfig {
 
 async fn start_master(dir: &std::path::Path) -> RunningMaster {
     let run = Run::create(experiment(PARENTS, GENERATIONS), None, dir, options(LEASE)).unwrap();
-    RunningMaster::start_with(run, "127.0.0.1:0".parse().unwrap(), config()).await.unwrap()
+    RunningMaster::start_with(run, "127.0.0.1:0".parse().unwrap(), config())
+        .await
+        .unwrap()
 }
 
 async fn run_to_end(master: RunningMaster) -> Vec<u8> {
@@ -44,7 +46,6 @@ fn the_job(reply: pb::LeaseResponse) -> pb::Job {
         other => panic!("expected a job, got {other:?}"),
     }
 }
-
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
@@ -125,9 +126,17 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
     assert!(err.message().contains("too large"), "{}", err.message());
 
     // The honest report of that job, twice: accepted, then a harmless duplicate.
-    let first = c.report(report_for("sloppy", &hash, &job)).await.unwrap().into_inner();
+    let first = c
+        .report(report_for("sloppy", &hash, &job))
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(first.outcome, pb::ReportOutcome::Accepted as i32);
-    let again = c.report(report_for("sloppy", &hash, &job)).await.unwrap().into_inner();
+    let again = c
+        .report(report_for("sloppy", &hash, &job))
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(again.outcome, pb::ReportOutcome::Duplicate as i32);
 
     // A worker that leases and never reports: its job comes back after the lease.
@@ -136,7 +145,13 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
     // It went to the back of the queue: the rescuer finishes the generation and meets it.
     let mut rescued = false;
     for _ in 0..2 * PARENTS {
-        let job = match c.lease(lease("rescuer")).await.unwrap().into_inner().outcome {
+        let job = match c
+            .lease(lease("rescuer"))
+            .await
+            .unwrap()
+            .into_inner()
+            .outcome
+        {
             Some(pb::lease_response::Outcome::Job(job)) => job,
             _ => break,
         };
@@ -147,7 +162,10 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
 
     // Through all of it the master served: an honest worker finishes the run.
     let history = run_to_end(master).await;
-    assert!(history == expected, "the history differs from an undisturbed run");
+    assert!(
+        history == expected,
+        "the history differs from an undisturbed run"
+    );
 
     // The stalled watcher was cut off: it gets what was buffered, then the stream ends.
     let received = tokio::time::timeout(Duration::from_secs(10), async {
@@ -159,7 +177,10 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
     })
     .await
     .expect("the stalled stream ends instead of hanging");
-    assert!(received < GENERATIONS, "a watcher that never read got all {received} generations");
+    assert!(
+        received < GENERATIONS,
+        "a watcher that never read got all {received} generations"
+    );
     drop(idle);
 }
 
@@ -174,20 +195,35 @@ async fn worker_identities_are_bounded_checked_and_forgotten() {
 
     let huge = "w".repeat(100 << 10);
     let err = c
-        .lease(pb::LeaseRequest { worker: identity(&huge), experiment_hash: hash.clone() })
+        .lease(pb::LeaseRequest {
+            worker: identity(&huge),
+            experiment_hash: hash.clone(),
+        })
         .await
         .unwrap_err();
     assert_eq!(err.code(), Code::InvalidArgument, "{err}");
     assert!(err.message().contains("too long"), "{}", err.message());
     let err = c
-        .renew(pb::RenewRequest { worker: identity(&huge), job_id: 1, experiment_hash: hash.clone() })
+        .renew(pb::RenewRequest {
+            worker: identity(&huge),
+            job_id: 1,
+            experiment_hash: hash.clone(),
+        })
         .await
         .unwrap_err();
     assert_eq!(err.code(), Code::InvalidArgument, "{err}");
-    assert_eq!(master.handle.lock().remembered_workers(), 0, "a refused id is not remembered");
+    assert_eq!(
+        master.handle.lock().remembered_workers(),
+        0,
+        "a refused id is not remembered"
+    );
 
     let err = c
-        .renew(pb::RenewRequest { worker: identity("w"), job_id: 1, experiment_hash: "another".into() })
+        .renew(pb::RenewRequest {
+            worker: identity("w"),
+            job_id: 1,
+            experiment_hash: "another".into(),
+        })
         .await
         .unwrap_err();
     assert_eq!(err.code(), Code::FailedPrecondition, "{err}");
@@ -204,7 +240,11 @@ async fn worker_identities_are_bounded_checked_and_forgotten() {
         for i in 0..300 {
             run.lease(&format!("late{i}"), &hash, later).unwrap();
         }
-        assert!(run.remembered_workers() < 400, "{} remembered", run.remembered_workers());
+        assert!(
+            run.remembered_workers() < 400,
+            "{} remembered",
+            run.remembered_workers()
+        );
     }
     master.stop().await.unwrap();
 }
@@ -218,11 +258,25 @@ async fn a_report_from_a_worker_other_than_the_lessee_is_accepted_once() {
     let mut c = client(&master).await;
     let hash = hash(&mut c).await;
     let job = the_job(
-        c.lease(pb::LeaseRequest { worker: identity("lessee"), experiment_hash: hash.clone() }).await.unwrap().into_inner(),
+        c.lease(pb::LeaseRequest {
+            worker: identity("lessee"),
+            experiment_hash: hash.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner(),
     );
-    let reply = c.report(report_for("another", &hash, &job)).await.unwrap().into_inner();
+    let reply = c
+        .report(report_for("another", &hash, &job))
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(reply.outcome, pb::ReportOutcome::Accepted as i32);
-    let again = c.report(report_for("lessee", &hash, &job)).await.unwrap().into_inner();
+    let again = c
+        .report(report_for("lessee", &hash, &job))
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(again.outcome, pb::ReportOutcome::Duplicate as i32);
     master.stop().await.unwrap();
 }

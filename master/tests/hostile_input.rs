@@ -24,9 +24,26 @@ const PRESETS: [&str; 3] = [
 /// Lines a hostile or careless user might add to an experiment.
 fn toml_fragment() -> impl Strategy<Value = String> {
     let key = prop::sample::select(vec![
-        "parents", "generations", "steps", "seed", "initial", "increment", "thresholds", "formula",
-        "genetic_hidden", "kinesthetic_hidden", "ball_mass", "areas", "table_x", "mode", "kind",
-        "solver_iterations", "demonstrations", "anticipation", "decay", "unknown_key",
+        "parents",
+        "generations",
+        "steps",
+        "seed",
+        "initial",
+        "increment",
+        "thresholds",
+        "formula",
+        "genetic_hidden",
+        "kinesthetic_hidden",
+        "ball_mass",
+        "areas",
+        "table_x",
+        "mode",
+        "kind",
+        "solver_iterations",
+        "demonstrations",
+        "anticipation",
+        "decay",
+        "unknown_key",
     ]);
     let value = prop_oneof![
         any::<i64>().prop_map(|v| v.to_string()),
@@ -55,29 +72,37 @@ fn mutated_experiment() -> impl Strategy<Value = String> {
         (any::<prop::sample::Index>(), toml_fragment()).prop_map(|(i, f)| (1u8, i, f)),
         (any::<prop::sample::Index>(), "[ -~]{1,4}").prop_map(|(i, b)| (2u8, i, b)),
     ];
-    (prop::sample::select(PRESETS.to_vec()), prop::collection::vec(edit, 1..6)).prop_map(|(preset, edits)| {
-        let mut lines: Vec<String> = preset.lines().map(str::to_owned).collect();
-        for (kind, at, text) in edits {
-            match kind {
-                0 if !lines.is_empty() => {
-                    let i = at.index(lines.len());
-                    lines.remove(i);
+    (
+        prop::sample::select(PRESETS.to_vec()),
+        prop::collection::vec(edit, 1..6),
+    )
+        .prop_map(|(preset, edits)| {
+            let mut lines: Vec<String> = preset.lines().map(str::to_owned).collect();
+            for (kind, at, text) in edits {
+                match kind {
+                    0 if !lines.is_empty() => {
+                        let i = at.index(lines.len());
+                        lines.remove(i);
+                    }
+                    1 => {
+                        let i = at.index(lines.len() + 1);
+                        lines.insert(i, text.trim_end().to_owned());
+                    }
+                    _ if !lines.is_empty() => {
+                        let i = at.index(lines.len());
+                        let line = &mut lines[i];
+                        let cut = line
+                            .char_indices()
+                            .map(|(k, _)| k)
+                            .nth(text.len() % (line.len() + 1))
+                            .unwrap_or(line.len());
+                        line.insert_str(cut, &text);
+                    }
+                    _ => {}
                 }
-                1 => {
-                    let i = at.index(lines.len() + 1);
-                    lines.insert(i, text.trim_end().to_owned());
-                }
-                _ if !lines.is_empty() => {
-                    let i = at.index(lines.len());
-                    let line = &mut lines[i];
-                    let cut = line.char_indices().map(|(k, _)| k).nth(text.len() % (line.len() + 1)).unwrap_or(line.len());
-                    line.insert_str(cut, &text);
-                }
-                _ => {}
             }
-        }
-        lines.join("\n")
-    })
+            lines.join("\n")
+        })
 }
 
 /// What the master does with an accepted experiment before any worker shows up.
@@ -94,8 +119,32 @@ fn use_experiment(e: &Experiment) {
 
 fn formula_text() -> impl Strategy<Value = String> {
     let token = prop::sample::select(vec![
-        "dist", "touch", "open_far", "close_near", "grasp", "grasp_succ", "move", "force", "+", "-", "*", "/",
-        "(", ")", "0.5", "1e308", "1e-320", "0", " ", "2", ".", "e", "1e", "nope", "--", "((((((((",
+        "dist",
+        "touch",
+        "open_far",
+        "close_near",
+        "grasp",
+        "grasp_succ",
+        "move",
+        "force",
+        "+",
+        "-",
+        "*",
+        "/",
+        "(",
+        ")",
+        "0.5",
+        "1e308",
+        "1e-320",
+        "0",
+        " ",
+        "2",
+        ".",
+        "e",
+        "1e",
+        "nope",
+        "--",
+        "((((((((",
     ]);
     prop_oneof![
         prop::collection::vec(token, 0..40).prop_map(|t| t.concat()),

@@ -41,8 +41,14 @@ async fn run_until(master: RunningMaster, k: u32) {
 }
 
 async fn resume(dir: &Path) -> (RunningMaster, kinevo_master::run::ResumeReport) {
-    let (run, report) = Run::resume(experiment(PARENTS, GENERATIONS), None, dir, options(LEASE)).unwrap();
-    (RunningMaster::start(run, "127.0.0.1:0".parse().unwrap()).await.unwrap(), report)
+    let (run, report) =
+        Run::resume(experiment(PARENTS, GENERATIONS), None, dir, options(LEASE)).unwrap();
+    (
+        RunningMaster::start(run, "127.0.0.1:0".parse().unwrap())
+            .await
+            .unwrap(),
+        report,
+    )
 }
 
 /// Byte equality, reported by the first differing line rather than by dumping both files.
@@ -50,7 +56,10 @@ fn assert_same(actual: &[u8], expected: &[u8], what: &str) {
     if actual == expected {
         return;
     }
-    let (a, e) = (String::from_utf8_lossy(actual), String::from_utf8_lossy(expected));
+    let (a, e) = (
+        String::from_utf8_lossy(actual),
+        String::from_utf8_lossy(expected),
+    );
     let line = a.lines().zip(e.lines()).position(|(x, y)| x != y);
     panic!(
         "{what} differs: {} vs {} bytes, {} vs {} lines, first differing line {:?}",
@@ -74,7 +83,11 @@ fn newest_checkpoint(dir: &Path) -> Vec<u8> {
 
 async fn uninterrupted() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    run_to_end(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 1).await;
+    run_to_end(
+        start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await,
+        1,
+    )
+    .await;
     dir
 }
 
@@ -82,17 +95,32 @@ async fn uninterrupted() -> tempfile::TempDir {
 async fn stop_and_resume_is_byte_identical_to_an_uninterrupted_run() {
     let reference = uninterrupted().await;
     let history = fs::read(reference.path().join("history.jsonl")).unwrap();
-    assert_eq!(history.iter().filter(|&&b| b == b'\n').count(), GENERATIONS as usize);
+    assert_eq!(
+        history.iter().filter(|&&b| b == b'\n').count(),
+        GENERATIONS as usize
+    );
 
     let dir = tempfile::tempdir().unwrap();
-    run_until(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 3).await;
+    run_until(
+        start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await,
+        3,
+    )
+    .await;
     let (master, report) = resume(dir.path()).await;
     assert_eq!(report.generation, 3);
     assert!(report.skipped.is_empty());
     run_to_end(master, 2).await;
 
-    assert_same(&fs::read(dir.path().join("history.jsonl")).unwrap(), &history, "history");
-    assert_same(&newest_checkpoint(dir.path()), &newest_checkpoint(reference.path()), "final population");
+    assert_same(
+        &fs::read(dir.path().join("history.jsonl")).unwrap(),
+        &history,
+        "history",
+    );
+    assert_same(
+        &newest_checkpoint(dir.path()),
+        &newest_checkpoint(reference.path()),
+        "final population",
+    );
 }
 
 #[tokio::test]
@@ -100,7 +128,11 @@ async fn a_checkpoint_taken_mid_generation_keeps_the_reported_jobs_and_resumes_i
     use kinevo_proto::v1 as pb;
     let reference = uninterrupted().await;
     let dir = tempfile::tempdir().unwrap();
-    run_until(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 2).await;
+    run_until(
+        start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await,
+        2,
+    )
+    .await;
     let (master, _) = resume(dir.path()).await;
 
     // Two jobs of generation 2 reported, a third leased and never reported: then the stop.
@@ -132,13 +164,21 @@ async fn a_checkpoint_taken_mid_generation_keeps_the_reported_jobs_and_resumes_i
     let _in_flight = lease().await;
     let (path, done, jobs) = master.handle.lock().checkpoint_now().unwrap();
     assert_eq!((done, jobs), (2, 2 * PARENTS));
-    assert!(path.ends_with("checkpoint-000002.kvck"), "{}", path.display());
+    assert!(
+        path.ends_with("checkpoint-000002.kvck"),
+        "{}",
+        path.display()
+    );
     master.stop().await.unwrap();
 
     let (master, report) = resume(dir.path()).await;
     assert_eq!((report.generation, report.jobs_done), (2, 2));
     let status = master.handle.lock().status(std::time::Instant::now());
-    assert_eq!(status.jobs, (2, 0, 2 * PARENTS - 2), "the reported jobs are done, the one in flight waits");
+    assert_eq!(
+        status.jobs,
+        (2, 0, 2 * PARENTS - 2),
+        "the reported jobs are done, the one in flight waits"
+    );
     run_to_end(master, 1).await;
     assert_same(
         &fs::read(dir.path().join("history.jsonl")).unwrap(),
@@ -151,7 +191,11 @@ async fn a_checkpoint_taken_mid_generation_keeps_the_reported_jobs_and_resumes_i
 async fn the_worker_count_does_not_change_the_results() {
     let reference = uninterrupted().await;
     let dir = tempfile::tempdir().unwrap();
-    run_to_end(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 4).await;
+    run_to_end(
+        start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await,
+        4,
+    )
+    .await;
     assert_same(
         &fs::read(dir.path().join("history.jsonl")).unwrap(),
         &fs::read(reference.path().join("history.jsonl")).unwrap(),
@@ -166,7 +210,11 @@ async fn a_truncated_or_bit_flipped_checkpoint_is_skipped_for_the_previous_one()
 
     for damage in ["truncate", "flip"] {
         let dir = tempfile::tempdir().unwrap();
-        run_until(start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await, 4).await;
+        run_until(
+            start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await,
+            4,
+        )
+        .await;
         let newest = dir.path().join("checkpoints/checkpoint-000004.kvck");
         let mut bytes = fs::read(&newest).unwrap();
         match damage {
@@ -179,27 +227,62 @@ async fn a_truncated_or_bit_flipped_checkpoint_is_skipped_for_the_previous_one()
         fs::write(&newest, bytes).unwrap();
 
         let (master, report) = resume(dir.path()).await;
-        assert_eq!(report.generation, 3, "{damage}: falls back to the previous checkpoint");
+        assert_eq!(
+            report.generation, 3,
+            "{damage}: falls back to the previous checkpoint"
+        );
         assert_eq!(report.skipped.len(), 1, "{damage}");
-        assert!(report.skipped[0].contains("checkpoint-000004"), "{damage}: {:?}", report.skipped);
+        assert!(
+            report.skipped[0].contains("checkpoint-000004"),
+            "{damage}: {:?}",
+            report.skipped
+        );
         run_to_end(master, 1).await;
-        assert_same(&fs::read(dir.path().join("history.jsonl")).unwrap(), &history, damage);
+        assert_same(
+            &fs::read(dir.path().join("history.jsonl")).unwrap(),
+            &history,
+            damage,
+        );
     }
 }
 
 #[test]
 fn a_second_start_in_the_same_directory_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    Run::create(experiment(PARENTS, GENERATIONS), None, dir.path(), options(LEASE)).unwrap();
-    let err = Run::create(experiment(PARENTS, GENERATIONS), None, dir.path(), options(LEASE)).unwrap_err();
+    Run::create(
+        experiment(PARENTS, GENERATIONS),
+        None,
+        dir.path(),
+        options(LEASE),
+    )
+    .unwrap();
+    let err = Run::create(
+        experiment(PARENTS, GENERATIONS),
+        None,
+        dir.path(),
+        options(LEASE),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("--resume"), "{err}");
 }
 
 #[test]
 fn resume_with_another_experiment_is_refused_naming_both_hashes() {
     let dir = tempfile::tempdir().unwrap();
-    Run::create(experiment(PARENTS, GENERATIONS), None, dir.path(), options(LEASE)).unwrap();
-    let err = Run::resume(experiment(PARENTS, GENERATIONS + 1), None, dir.path(), options(LEASE)).unwrap_err();
+    Run::create(
+        experiment(PARENTS, GENERATIONS),
+        None,
+        dir.path(),
+        options(LEASE),
+    )
+    .unwrap();
+    let err = Run::resume(
+        experiment(PARENTS, GENERATIONS + 1),
+        None,
+        dir.path(),
+        options(LEASE),
+    )
+    .unwrap_err();
     let a = experiment(PARENTS, GENERATIONS).content_hash(&[]);
     let b = experiment(PARENTS, GENERATIONS + 1).content_hash(&[]);
     let msg = err.to_string();

@@ -8,16 +8,22 @@ use std::time::Duration;
 
 use kinevo_master::{Run, RunningMaster, ServiceConfig, TlsIdentity};
 use kinevo_proto::auth::{ClientSecurity, Token};
-use kinevo_proto::v1::{self as pb, monitor_client::MonitorClient, work_queue_client::WorkQueueClient};
+use kinevo_proto::v1::{
+    self as pb, monitor_client::MonitorClient, work_queue_client::WorkQueueClient,
+};
 use support::*;
 use tonic::Code;
-use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
+use tonic_health::pb::{
+    HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+};
 
 const LEASE: Duration = Duration::from_secs(30);
 
 async fn start_secured(dir: &std::path::Path, config: ServiceConfig) -> RunningMaster {
     let run = Run::create(experiment(2, 3), None, dir, options(LEASE)).unwrap();
-    RunningMaster::start_with(run, "127.0.0.1:0".parse().unwrap(), config).await.unwrap()
+    RunningMaster::start_with(run, "127.0.0.1:0".parse().unwrap(), config)
+        .await
+        .unwrap()
 }
 
 fn security(token: Option<&str>, ca: Option<&[u8]>) -> ClientSecurity {
@@ -29,7 +35,10 @@ fn security(token: Option<&str>, ca: Option<&[u8]>) -> ClientSecurity {
 }
 
 /// GetExperiment (WorkQueue) and GetStatus (Monitor) with `security` against `url`.
-async fn calls(url: &str, security: &ClientSecurity) -> (Result<(), tonic::Status>, Result<(), tonic::Status>) {
+async fn calls(
+    url: &str,
+    security: &ClientSecurity,
+) -> (Result<(), tonic::Status>, Result<(), tonic::Status>) {
     let channel = match security.endpoint(url).unwrap().connect().await {
         Ok(c) => c,
         Err(e) => {
@@ -39,8 +48,16 @@ async fn calls(url: &str, security: &ClientSecurity) -> (Result<(), tonic::Statu
     };
     let mut work = WorkQueueClient::with_interceptor(channel.clone(), security.interceptor());
     let mut monitor = MonitorClient::with_interceptor(channel, security.interceptor());
-    let a = work.get_experiment(pb::GetExperimentRequest { worker: identity("w") }).await.map(|_| ());
-    let b = monitor.get_status(pb::GetStatusRequest {}).await.map(|_| ());
+    let a = work
+        .get_experiment(pb::GetExperimentRequest {
+            worker: identity("w"),
+        })
+        .await
+        .map(|_| ());
+    let b = monitor
+        .get_status(pb::GetStatusRequest {})
+        .await
+        .map(|_| ());
     (a, b)
 }
 
@@ -54,21 +71,38 @@ async fn without_the_token_or_with_a_wrong_one_calls_are_unauthenticated_and_hea
     let master = start_secured(dir.path(), config).await;
     let url = master.url();
 
-    for (token, what) in [(None, "no token"), (Some("guess"), "a wrong token"), (Some("s3cret-tokeN"), "a near miss")] {
+    for (token, what) in [
+        (None, "no token"),
+        (Some("guess"), "a wrong token"),
+        (Some("s3cret-tokeN"), "a near miss"),
+    ] {
         let (work, monitor) = calls(&url, &security(token, None)).await;
         for (service, result) in [("WorkQueue", work), ("Monitor", monitor)] {
             let status = result.expect_err(&format!("{service} with {what} must be refused"));
-            assert_eq!(status.code(), Code::Unauthenticated, "{service} with {what}: {status}");
+            assert_eq!(
+                status.code(),
+                Code::Unauthenticated,
+                "{service} with {what}: {status}"
+            );
         }
     }
     let (work, monitor) = calls(&url, &security(Some("s3cret-token"), None)).await;
     work.expect("WorkQueue with the token");
     monitor.expect("Monitor with the token");
     let (missing, _) = calls(&url, &security(None, None)).await;
-    assert!(missing.unwrap_err().message().contains("--token-file"), "the refusal says how to fix it");
+    assert!(
+        missing.unwrap_err().message().contains("--token-file"),
+        "the refusal says how to fix it"
+    );
 
     // Kubernetes probes send no token.
-    let mut health = HealthClient::new(tonic::transport::Channel::from_shared(url.clone()).unwrap().connect().await.unwrap());
+    let mut health = HealthClient::new(
+        tonic::transport::Channel::from_shared(url.clone())
+            .unwrap()
+            .connect()
+            .await
+            .unwrap(),
+    );
     let reply = health
         .check(HealthCheckRequest {
             service: "kinevo.v1.WorkQueue".into(),
@@ -89,7 +123,8 @@ fn certificates() -> (String, String, String) {
     let ca = ca_params.self_signed(&ca_key).unwrap();
     let issuer = Issuer::new(ca_params, &ca_key);
     let key = KeyPair::generate().unwrap();
-    let params = CertificateParams::new(vec!["localhost".to_owned(), "127.0.0.1".to_owned()]).unwrap();
+    let params =
+        CertificateParams::new(vec!["localhost".to_owned(), "127.0.0.1".to_owned()]).unwrap();
     let cert = params.signed_by(&key, &issuer).unwrap();
     (ca.pem(), cert.pem(), key.serialize_pem())
 }
@@ -112,7 +147,13 @@ async fn a_tls_master_refuses_plaintext_and_serves_a_client_that_trusts_its_ca()
 
     let (plain, _) = calls(&master.url(), &security(Some("t"), None)).await;
     let refused = plain.expect_err("a plaintext client is refused");
-    assert!(matches!(refused.code(), Code::Unavailable | Code::Unknown | Code::Internal), "{refused}");
+    assert!(
+        matches!(
+            refused.code(),
+            Code::Unavailable | Code::Unknown | Code::Internal
+        ),
+        "{refused}"
+    );
 
     let (untrusted, _) = calls(&https, &security(Some("t"), Some(other_ca.as_bytes()))).await;
     untrusted.expect_err("a client that does not trust the master's CA cannot talk to it");
@@ -121,7 +162,11 @@ async fn a_tls_master_refuses_plaintext_and_serves_a_client_that_trusts_its_ca()
     work.expect("WorkQueue over TLS");
     monitor.expect("Monitor over TLS");
     let (no_token, _) = calls(&https, &security(None, Some(ca.as_bytes()))).await;
-    assert_eq!(no_token.unwrap_err().code(), Code::Unauthenticated, "TLS does not replace the token");
+    assert_eq!(
+        no_token.unwrap_err().code(),
+        Code::Unauthenticated,
+        "TLS does not replace the token"
+    );
 
     // A bad key is refused at start-up, not by a server that never comes up.
     let bad = ServiceConfig {
@@ -133,7 +178,9 @@ async fn a_tls_master_refuses_plaintext_and_serves_a_client_that_trusts_its_ca()
     };
     let other = tempfile::tempdir().unwrap();
     let run = Run::create(experiment(2, 3), None, other.path(), options(LEASE)).unwrap();
-    let err = RunningMaster::start_with(run, "127.0.0.1:0".parse().unwrap(), bad).await.unwrap_err();
+    let err = RunningMaster::start_with(run, "127.0.0.1:0".parse().unwrap(), bad)
+        .await
+        .unwrap_err();
     assert!(err.to_string().contains("TLS certificate or key"), "{err}");
     master.stop().await.unwrap();
 }

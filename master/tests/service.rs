@@ -18,7 +18,11 @@ fn job(reply: pb::LeaseResponse) -> pb::Job {
     }
 }
 
-async fn lease(c: &mut pb::work_queue_client::WorkQueueClient<tonic::transport::Channel>, id: &str, hash: &str) -> pb::LeaseResponse {
+async fn lease(
+    c: &mut pb::work_queue_client::WorkQueueClient<tonic::transport::Channel>,
+    id: &str,
+    hash: &str,
+) -> pb::LeaseResponse {
     c.lease(pb::LeaseRequest {
         worker: identity(id),
         experiment_hash: hash.to_owned(),
@@ -28,14 +32,15 @@ async fn lease(c: &mut pb::work_queue_client::WorkQueueClient<tonic::transport::
     .into_inner()
 }
 
-
 #[tokio::test]
 async fn lease_report_round_trip() {
     let dir = tempfile::tempdir().unwrap();
     let master = start(experiment(2, 3), dir.path(), LEASE).await;
     let mut c = client(&master).await;
     let definition = c
-        .get_experiment(pb::GetExperimentRequest { worker: identity("w") })
+        .get_experiment(pb::GetExperimentRequest {
+            worker: identity("w"),
+        })
         .await
         .unwrap()
         .into_inner();
@@ -46,13 +51,26 @@ async fn lease_report_round_trip() {
     let j = job(lease(&mut c, "w", &hash).await);
     assert_eq!((j.generation, j.candidate), (0, 0));
     assert_eq!(j.trials.len(), 2);
-    assert_eq!(j.genes.len(), 23 * 8 + 9 * 10, "pure mode: every weight evolves");
+    assert_eq!(
+        j.genes.len(),
+        23 * 8 + 9 * 10,
+        "pure mode: every weight evolves"
+    );
     assert_eq!(j.lease_ms, 30_000);
-    let outcome = c.report(report_for("w", &hash, &j)).await.unwrap().into_inner().outcome;
+    let outcome = c
+        .report(report_for("w", &hash, &j))
+        .await
+        .unwrap()
+        .into_inner()
+        .outcome;
     assert_eq!(outcome, pb::ReportOutcome::Accepted as i32);
 
     let mut m = MonitorClient::connect(master.url()).await.unwrap();
-    let status = m.get_status(pb::GetStatusRequest {}).await.unwrap().into_inner();
+    let status = m
+        .get_status(pb::GetStatusRequest {})
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!((status.jobs_done, status.jobs_waiting), (1, 3));
     assert_eq!(status.connected_workers, 1);
     assert_eq!(status.run_name, "stand-in");
@@ -70,9 +88,15 @@ async fn lease_report_round_trip() {
         .generations;
     assert_eq!(gens.len(), 1);
     assert_eq!(gens[0].component_means.len(), 8);
-    assert!(gens[0].best_fitness >= gens[0].mean_fitness && gens[0].mean_fitness >= gens[0].worst_fitness);
+    assert!(
+        gens[0].best_fitness >= gens[0].mean_fitness
+            && gens[0].mean_fitness >= gens[0].worst_fitness
+    );
     let best = m
-        .get_individual(pb::GetIndividualRequest { generation: 0, candidate: None })
+        .get_individual(pb::GetIndividualRequest {
+            generation: 0,
+            candidate: None,
+        })
         .await
         .unwrap()
         .into_inner();
@@ -93,11 +117,17 @@ async fn an_expired_lease_is_requeued_and_its_late_report_changes_nothing() {
     let slow = job(lease(&mut c, "slow", &hash).await);
     let other = job(lease(&mut c, "fast", &hash).await);
     c.report(report_for("fast", &hash, &other)).await.unwrap();
-    assert!(matches!(lease(&mut c, "fast", &hash).await.outcome, Some(pb::lease_response::Outcome::Wait(_))));
+    assert!(matches!(
+        lease(&mut c, "fast", &hash).await.outcome,
+        Some(pb::lease_response::Outcome::Wait(_))
+    ));
 
     tokio::time::sleep(Duration::from_millis(400)).await;
     let again = job(lease(&mut c, "fast", &hash).await);
-    assert_eq!(again.job_id, slow.job_id, "the expired job is handed out again");
+    assert_eq!(
+        again.job_id, slow.job_id,
+        "the expired job is handed out again"
+    );
     c.report(report_for("fast", &hash, &again)).await.unwrap();
     let history = std::fs::read(dir.path().join("history.jsonl")).unwrap();
     assert_eq!(history.iter().filter(|&&b| b == b'\n').count(), 1);
@@ -107,7 +137,10 @@ async fn an_expired_lease_is_requeued_and_its_late_report_changes_nothing() {
     late.trials[0].components[0] = 0.999;
     let outcome = c.report(late).await.unwrap().into_inner().outcome;
     assert_eq!(outcome, pb::ReportOutcome::Stale as i32);
-    assert_eq!(std::fs::read(dir.path().join("history.jsonl")).unwrap(), history);
+    assert_eq!(
+        std::fs::read(dir.path().join("history.jsonl")).unwrap(),
+        history
+    );
     master.stop().await.unwrap();
 }
 
@@ -124,7 +157,11 @@ async fn a_duplicate_report_is_harmless() {
     let outcome = c.report(again).await.unwrap().into_inner().outcome;
     assert_eq!(outcome, pb::ReportOutcome::Duplicate as i32);
     let mut m = MonitorClient::connect(master.url()).await.unwrap();
-    let status = m.get_status(pb::GetStatusRequest {}).await.unwrap().into_inner();
+    let status = m
+        .get_status(pb::GetStatusRequest {})
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(status.jobs_done, 1);
     master.stop().await.unwrap();
 }
@@ -141,7 +178,12 @@ async fn bad_reports_get_the_right_status_codes() {
     short.trials[1].components.pop();
     let err = c.report(short).await.unwrap_err();
     assert_eq!(err.code(), Code::InvalidArgument);
-    assert!(err.message().contains("expected 8 fitness components, got 7"), "{}", err.message());
+    assert!(
+        err.message()
+            .contains("expected 8 fitness components, got 7"),
+        "{}",
+        err.message()
+    );
 
     let mut nan = report_for("w", &hash, &j);
     nan.trials[0].components[3] = f64::NAN;
@@ -151,7 +193,10 @@ async fn bad_reports_get_the_right_status_codes() {
 
     let mut missing = report_for("w", &hash, &j);
     missing.trials.pop();
-    assert_eq!(c.report(missing).await.unwrap_err().code(), Code::InvalidArgument);
+    assert_eq!(
+        c.report(missing).await.unwrap_err().code(),
+        Code::InvalidArgument
+    );
 
     let err = c
         .lease(pb::LeaseRequest {
@@ -161,7 +206,11 @@ async fn bad_reports_get_the_right_status_codes() {
         .await
         .unwrap_err();
     assert_eq!(err.code(), Code::FailedPrecondition);
-    assert!(err.message().contains("0123abcd") && err.message().contains(&hash), "{}", err.message());
+    assert!(
+        err.message().contains("0123abcd") && err.message().contains(&hash),
+        "{}",
+        err.message()
+    );
     let err = c.report(report_for("w", "0123abcd", &j)).await.unwrap_err();
     assert_eq!(err.code(), Code::FailedPrecondition);
 
@@ -171,7 +220,14 @@ async fn bad_reports_get_the_right_status_codes() {
 
     // Nothing of the above was recorded.
     let mut m = MonitorClient::connect(master.url()).await.unwrap();
-    assert_eq!(m.get_status(pb::GetStatusRequest {}).await.unwrap().into_inner().jobs_done, 0);
+    assert_eq!(
+        m.get_status(pb::GetStatusRequest {})
+            .await
+            .unwrap()
+            .into_inner()
+            .jobs_done,
+        0
+    );
     master.stop().await.unwrap();
 }
 
@@ -187,7 +243,10 @@ async fn unknown_generation_is_not_found() {
     assert_eq!(err.code(), Code::NotFound);
     assert!(err.message().contains("generation 5"), "{}", err.message());
     let err = m
-        .get_individual(pb::GetIndividualRequest { generation: 0, candidate: None })
+        .get_individual(pb::GetIndividualRequest {
+            generation: 0,
+            candidate: None,
+        })
         .await
         .unwrap_err();
     assert_eq!(err.code(), Code::NotFound);
@@ -196,17 +255,25 @@ async fn unknown_generation_is_not_found() {
 
 #[tokio::test]
 async fn health_answers_serving() {
-    use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
+    use tonic_health::pb::{
+        HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+    };
     let dir = tempfile::tempdir().unwrap();
     let master = start(experiment(2, 3), dir.path(), LEASE).await;
     let mut h = HealthClient::new(channel(&master).await);
     for service in ["", "kinevo.v1.WorkQueue", "kinevo.v1.Monitor"] {
         let reply = h
-            .check(HealthCheckRequest { service: service.into() })
+            .check(HealthCheckRequest {
+                service: service.into(),
+            })
             .await
             .unwrap()
             .into_inner();
-        assert_eq!(reply.status, ServingStatus::Serving as i32, "service {service:?}");
+        assert_eq!(
+            reply.status,
+            ServingStatus::Serving as i32,
+            "service {service:?}"
+        );
     }
     master.stop().await.unwrap();
 }
@@ -220,26 +287,49 @@ async fn reflection_lists_the_kinevo_services_in_v1_and_v1alpha() {
     let mut c = v1::server_reflection_client::ServerReflectionClient::new(channel(&master).await);
     let request = v1::ServerReflectionRequest {
         host: String::new(),
-        message_request: Some(v1::server_reflection_request::MessageRequest::ListServices(String::new())),
+        message_request: Some(v1::server_reflection_request::MessageRequest::ListServices(
+            String::new(),
+        )),
     };
-    let mut stream = c.server_reflection_info(tokio_stream::iter([request])).await.unwrap().into_inner();
+    let mut stream = c
+        .server_reflection_info(tokio_stream::iter([request]))
+        .await
+        .unwrap()
+        .into_inner();
     let reply = stream.message().await.unwrap().unwrap();
-    let Some(v1::server_reflection_response::MessageResponse::ListServicesResponse(list)) = reply.message_response else {
+    let Some(v1::server_reflection_response::MessageResponse::ListServicesResponse(list)) =
+        reply.message_response
+    else {
         panic!("no service list: {reply:?}");
     };
     let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-    for expected in ["kinevo.v1.WorkQueue", "kinevo.v1.Monitor", "grpc.health.v1.Health"] {
-        assert!(names.iter().any(|n| n == expected), "{expected} missing from {names:?}");
+    for expected in [
+        "kinevo.v1.WorkQueue",
+        "kinevo.v1.Monitor",
+        "grpc.health.v1.Health",
+    ] {
+        assert!(
+            names.iter().any(|n| n == expected),
+            "{expected} missing from {names:?}"
+        );
     }
 
-    let mut c = v1alpha::server_reflection_client::ServerReflectionClient::new(channel(&master).await);
+    let mut c =
+        v1alpha::server_reflection_client::ServerReflectionClient::new(channel(&master).await);
     let request = v1alpha::ServerReflectionRequest {
         host: String::new(),
-        message_request: Some(v1alpha::server_reflection_request::MessageRequest::ListServices(String::new())),
+        message_request: Some(
+            v1alpha::server_reflection_request::MessageRequest::ListServices(String::new()),
+        ),
     };
-    let mut stream = c.server_reflection_info(tokio_stream::iter([request])).await.unwrap().into_inner();
+    let mut stream = c
+        .server_reflection_info(tokio_stream::iter([request]))
+        .await
+        .unwrap()
+        .into_inner();
     let reply = stream.message().await.unwrap().unwrap();
-    let Some(v1alpha::server_reflection_response::MessageResponse::ListServicesResponse(list)) = reply.message_response
+    let Some(v1alpha::server_reflection_response::MessageResponse::ListServicesResponse(list)) =
+        reply.message_response
     else {
         panic!("no service list: {reply:?}");
     };

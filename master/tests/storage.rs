@@ -30,12 +30,18 @@ impl Tmpfs {
     fn mount(size: &str) -> Option<Tmpfs> {
         let uid = Command::new("id").arg("-u").output().ok()?;
         if String::from_utf8_lossy(&uid.stdout).trim() != "0" {
-            assert!(std::env::var("KINEVO_CI").as_deref() != Ok("1"), "the storage-fault tests need root");
+            assert!(
+                std::env::var("KINEVO_CI").as_deref() != Ok("1"),
+                "the storage-fault tests need root"
+            );
             eprintln!("skipped: mounting a tmpfs for storage faults needs root");
             return None;
         }
         let dir = tempfile::tempdir().unwrap();
-        mount(&["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"], dir.path());
+        mount(
+            &["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"],
+            dir.path(),
+        );
         Some(Tmpfs { dir })
     }
 
@@ -55,7 +61,11 @@ impl Drop for Tmpfs {
 }
 
 fn mount(args: &[&str], at: &Path) {
-    let out = Command::new("mount").args(args).arg(at).output().expect("mount runs");
+    let out = Command::new("mount")
+        .args(args)
+        .arg(at)
+        .output()
+        .expect("mount runs");
     assert!(
         out.status.success(),
         "mount {args:?} {} failed: {}",
@@ -126,24 +136,46 @@ async fn a_run_directory_turned_read_only_mid_run_stalls_the_run_and_it_goes_on_
     fs.remount("ro");
 
     let error = storage_error(&master).await;
-    assert!(error.contains("Read-only file system") && error.contains("retries"), "{error}");
+    assert!(
+        error.contains("Read-only file system") && error.contains("retries"),
+        "{error}"
+    );
     let stuck = master.handle.lock().generation();
     let (path, bytes) = newest_checkpoint(&run_dir);
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    assert_eq!(master.handle.lock().generation(), stuck, "the run waits while it cannot store");
-    assert_eq!(newest_checkpoint(&run_dir), (path, bytes), "the last good checkpoint is untouched");
+    assert_eq!(
+        master.handle.lock().generation(),
+        stuck,
+        "the run waits while it cannot store"
+    );
+    assert_eq!(
+        newest_checkpoint(&run_dir),
+        (path, bytes),
+        "the last good checkpoint is untouched"
+    );
 
     fs.remount("rw");
     master.handle.finished().await;
-    assert_eq!(master.handle.lock().status(Instant::now()).storage_error, None);
+    assert_eq!(
+        master.handle.lock().status(Instant::now()).storage_error,
+        None
+    );
     worker.await.unwrap();
     master.stop().await.unwrap();
-    assert!(history(&run_dir) == expected, "the history differs from an undisturbed run");
-    assert!(temporaries(&run_dir).is_empty(), "{:?}", temporaries(&run_dir));
+    assert!(
+        history(&run_dir) == expected,
+        "the history differs from an undisturbed run"
+    );
+    assert!(
+        temporaries(&run_dir).is_empty(),
+        "{:?}",
+        temporaries(&run_dir)
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_the_run_resumes_once_space_is_freed() {
+async fn a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_the_run_resumes_once_space_is_freed()
+ {
     let Some(fs) = Tmpfs::mount("8m") else { return };
     let expected = reference().await;
     let run_dir = fs.path().join("run");
@@ -167,20 +199,42 @@ async fn a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_the_run_resumes_
     // Stop while the disk is full (as an operator would), free the space, resume.
     worker.abort();
     let refused = master.handle.lock().checkpoint_now();
-    assert!(refused.is_err(), "a checkpoint cannot be written on a full disk");
+    assert!(
+        refused.is_err(),
+        "a checkpoint cannot be written on a full disk"
+    );
     master.stop().await.unwrap();
-    assert_eq!(newest_checkpoint(&run_dir), (path, bytes), "the last good checkpoint is untouched");
-    assert!(temporaries(&run_dir).is_empty(), "{:?}", temporaries(&run_dir));
+    assert_eq!(
+        newest_checkpoint(&run_dir),
+        (path, bytes),
+        "the last good checkpoint is untouched"
+    );
+    assert!(
+        temporaries(&run_dir).is_empty(),
+        "{:?}",
+        temporaries(&run_dir)
+    );
 
     std::fs::remove_file(&filler).unwrap();
-    let (run, report) = Run::resume(experiment(PARENTS, GENERATIONS), None, &run_dir, options(LEASE)).unwrap();
+    let (run, report) = Run::resume(
+        experiment(PARENTS, GENERATIONS),
+        None,
+        &run_dir,
+        options(LEASE),
+    )
+    .unwrap();
     assert!(report.skipped.is_empty(), "{:?}", report.skipped);
-    let master = RunningMaster::start(run, "127.0.0.1:0".parse().unwrap()).await.unwrap();
+    let master = RunningMaster::start(run, "127.0.0.1:0".parse().unwrap())
+        .await
+        .unwrap();
     let worker = tokio::spawn(stand_in_worker(master.url(), "w".into()));
     master.handle.finished().await;
     worker.await.unwrap();
     master.stop().await.unwrap();
-    assert!(history(&run_dir) == expected, "the history differs from an undisturbed run");
+    assert!(
+        history(&run_dir) == expected,
+        "the history differs from an undisturbed run"
+    );
 }
 
 /// A history deleted under a running master is not recreated (it used to come back as
@@ -197,8 +251,15 @@ async fn a_history_deleted_mid_run_is_a_storage_error_and_never_rewritten() {
     assert!(error.contains("history.jsonl was deleted"), "{error}");
     let stuck = master.handle.lock().generation();
     tokio::time::sleep(Duration::from_millis(500)).await;
-    assert_eq!(master.handle.lock().generation(), stuck, "no generation is saved without its history");
-    assert!(!run_dir.join("history.jsonl").exists(), "the master wrote no new history");
+    assert_eq!(
+        master.handle.lock().generation(),
+        stuck,
+        "no generation is saved without its history"
+    );
+    assert!(
+        !run_dir.join("history.jsonl").exists(),
+        "the master wrote no new history"
+    );
     master.stop().await.unwrap();
     worker.abort();
 }

@@ -26,10 +26,15 @@ impl std::fmt::Debug for Token {
 #[derive(Debug, thiserror::Error)]
 pub enum TokenError {
     #[error("cannot read the token file {path}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("the token {0} is empty: put the shared token in it")]
     Empty(String),
-    #[error("the token {0} holds characters that cannot be sent as gRPC metadata: use printable ASCII")]
+    #[error(
+        "the token {0} holds characters that cannot be sent as gRPC metadata: use printable ASCII"
+    )]
     NotAscii(String),
 }
 
@@ -72,10 +77,16 @@ impl Token {
                 "this master needs a token: give the worker or monitor --token-file FILE or $KINEVO_TOKEN",
             ));
         };
-        let presented = value.to_str().unwrap_or("").strip_prefix("Bearer ").unwrap_or("");
+        let presented = value
+            .to_str()
+            .unwrap_or("")
+            .strip_prefix("Bearer ")
+            .unwrap_or("");
         // Compare digests, so the time taken says nothing about how much of the token matched.
         if Sha256::digest(presented.as_bytes()) != Sha256::digest(self.0.as_bytes()) {
-            return Err(Status::unauthenticated("wrong token: use the master's shared token"));
+            return Err(Status::unauthenticated(
+                "wrong token: use the master's shared token",
+            ));
         }
         Ok(())
     }
@@ -98,7 +109,9 @@ impl AttachToken {
 impl Interceptor for AttachToken {
     fn call(&mut self, mut request: Request<()>) -> Result<Request<()>, Status> {
         if let Some(value) = &self.0 {
-            request.metadata_mut().insert("authorization", value.clone());
+            request
+                .metadata_mut()
+                .insert("authorization", value.clone());
         }
         Ok(request)
     }
@@ -130,11 +143,16 @@ pub struct ClientSecurity {
 impl ClientSecurity {
     /// An endpoint for `url` (`http://…`, or `https://…` with a CA).
     pub fn endpoint(&self, url: &str) -> Result<tonic::transport::Endpoint, String> {
-        let mut endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
-            .map_err(|_| format!("invalid master address {url:?}: use http://HOST:PORT (https:// with --tls-ca)"))?;
+        let mut endpoint =
+            tonic::transport::Endpoint::from_shared(url.to_owned()).map_err(|_| {
+                format!(
+                    "invalid master address {url:?}: use http://HOST:PORT (https:// with --tls-ca)"
+                )
+            })?;
         match (&self.tls_ca, url.starts_with("https://")) {
             (Some(ca), _) => {
-                let mut tls = tonic::transport::ClientTlsConfig::new().ca_certificate(tonic::transport::Certificate::from_pem(ca));
+                let mut tls = tonic::transport::ClientTlsConfig::new()
+                    .ca_certificate(tonic::transport::Certificate::from_pem(ca));
                 if let Some(domain) = &self.tls_domain {
                     tls = tls.domain_name(domain.clone());
                 }
@@ -142,7 +160,11 @@ impl ClientSecurity {
                     .tls_config(tls)
                     .map_err(|e| format!("TLS settings for {url}: {e}"))?;
             }
-            (None, true) => return Err(format!("{url} uses TLS: give the CA that signed its certificate with --tls-ca FILE")),
+            (None, true) => {
+                return Err(format!(
+                    "{url} uses TLS: give the CA that signed its certificate with --tls-ca FILE"
+                ));
+            }
             (None, false) => {}
         }
         Ok(endpoint)
@@ -168,9 +190,15 @@ mod tests {
         assert_eq!(token.0, "abc-123");
         assert_eq!(format!("{token:?}"), "Token(…)", "Debug shows no secret");
         std::fs::write(&file, "\n").unwrap();
-        assert!(matches!(Token::from_file_or_env(Some(&file)), Err(TokenError::Empty(_))));
+        assert!(matches!(
+            Token::from_file_or_env(Some(&file)),
+            Err(TokenError::Empty(_))
+        ));
         std::fs::write(&file, "two words").unwrap();
-        assert!(matches!(Token::from_file_or_env(Some(&file)), Err(TokenError::NotAscii(_))));
+        assert!(matches!(
+            Token::from_file_or_env(Some(&file)),
+            Err(TokenError::NotAscii(_))
+        ));
         let missing = Token::from_file_or_env(Some(&dir.join("missing"))).unwrap_err();
         assert!(missing.to_string().contains("cannot read the token file"));
         std::fs::remove_dir_all(&dir).unwrap();

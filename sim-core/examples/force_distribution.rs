@@ -23,7 +23,14 @@ fn report(label: &str, mut v: Vec<f64>) {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let n = v.len();
     let mean = v.iter().sum::<f64>() / n as f64;
-    println!("{label}: n {n} mean {mean:.1} N, p50 {:.1}, p90 {:.1}, max {:.1} N; force component p50 {:.3} max {:.3}", v[n/2], v[n*9/10], v[n-1], kinevo_sim::fitness::normalised_force(v[n / 2]), kinevo_sim::fitness::normalised_force(v[n - 1]));
+    println!(
+        "{label}: n {n} mean {mean:.1} N, p50 {:.1}, p90 {:.1}, max {:.1} N; force component p50 {:.3} max {:.3}",
+        v[n / 2],
+        v[n * 9 / 10],
+        v[n - 1],
+        kinevo_sim::fitness::normalised_force(v[n / 2]),
+        kinevo_sim::fitness::normalised_force(v[n - 1])
+    );
 }
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -38,15 +45,38 @@ fn main() {
     for _ in 0..80 {
         let genes: Vec<u8> = (0..shape.genetic_weights()).map(|_| rng.random()).collect();
         let net = Network::from_genes(shape, vec![], &genes).unwrap();
-        for _ in 0..4 { v.push(newtons(run_trial(&pure, &mut net.clone(), rng.random()).components.get(Component::Force))); }
+        for _ in 0..4 {
+            v.push(newtons(
+                run_trial(&pure, &mut net.clone(), rng.random())
+                    .components
+                    .get(Component::Force),
+            ));
+        }
     }
     report("random grasp-pure generation (80 networks x 4 trials)", v);
     let e = Experiment::load(args[1].as_ref()).unwrap();
     let shape = NetworkShape::of(&e);
     let file = TeachingFile::load(args[2].as_ref(), &shape).unwrap();
-    let net = Network::new(shape, file.kinesthetic_weights.clone(), vec![0.0; shape.genetic_weights()]).unwrap();
-    let v: Vec<f64> = (0..20).map(|i| newtons(run_trial(&e, &mut net.clone(), evaluation_seed(e.seed, i)).components.get(Component::Force))).collect();
+    let net = Network::new(
+        shape,
+        file.kinesthetic_weights.clone(),
+        vec![0.0; shape.genetic_weights()],
+    )
+    .unwrap();
+    let v: Vec<f64> = (0..20)
+        .map(|i| {
+            newtons(
+                run_trial(&e, &mut net.clone(), evaluation_seed(e.seed, i))
+                    .components
+                    .get(Component::Force),
+            )
+        })
+        .collect();
     report("taught grasp network (20 fresh placements)", v);
-    let demos: Vec<f64> = (0..10).map(|i| kinevo_sim::demonstration::demonstrate(&e, i)).filter(|d| d.succeeded).map(|d| newtons(d.components.get(Component::Force))).collect();
+    let demos: Vec<f64> = (0..10)
+        .map(|i| kinevo_sim::demonstration::demonstrate(&e, i))
+        .filter(|d| d.succeeded)
+        .map(|d| newtons(d.components.get(Component::Force)))
+        .collect();
     report("grasp demonstrations that held the ball", demos);
 }

@@ -113,7 +113,8 @@ pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
         // The fingers are recorded as the teacher commanded them, not as their encoders read: a
         // PD finger grips by the error it is left with at contact, so a network taught the
         // encoder's contact angle would command a grip with no force (see GRASP_CLOSURE).
-        demo.postures.push(posture(&arm, scene.commanded_closure(), kind));
+        demo.postures
+            .push(posture(&arm, scene.commanded_closure(), kind));
 
         let top = ball + Vector3::new(0.0, 0.0, r);
         let above = top + Vector3::new(0.0, 0.0, 0.03);
@@ -131,7 +132,11 @@ pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
                 }
                 // Reach: straight at the ball (eq. 4.1). Grasp and move: over the ball first, the
                 // palm turned down, then down onto it, so the fingers can close around it.
-                if over || kind == TaskKind::Reach { top - Vector3::new(0.0, 0.0, 0.004) } else { above }
+                if over || kind == TaskKind::Reach {
+                    top - Vector3::new(0.0, 0.0, 0.004)
+                } else {
+                    above
+                }
             }
             Phase::Close { since } => {
                 if t - since > CLOSE_STEPS {
@@ -172,9 +177,16 @@ pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
         };
         // Move: the carry must bring the ball over the goal by the time the table comes back
         // (by default step 220 of 370), so the teacher's hand is firmer while carrying.
-        let k = if phase == Phase::Carry { CARRY_PUSH * teaching.force } else { teaching.force };
+        let k = if phase == Phase::Carry {
+            CARRY_PUSH * teaching.force
+        } else {
+            teaching.force
+        };
         let mut force = teacher_push(&target, &palm, k);
-        if matches!(phase, Phase::Lift { .. } | Phase::Carry | Phase::Lower | Phase::Hold) {
+        if matches!(
+            phase,
+            Phase::Lift { .. } | Phase::Carry | Phase::Lower | Phase::Hold
+        ) {
             // The teacher carries the ball's weight too, as the robot's own weight is compensated:
             // the push then moves the arm as fast with the ball as without it.
             force.z += config.ball_mass * 9.81;
@@ -195,7 +207,11 @@ pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
         }
         score.after_step(t, &scene, &contacts);
     }
-    demo.components = if exploded { score.abandon() } else { score.finish(&scene) };
+    demo.components = if exploded {
+        score.abandon()
+    } else {
+        score.finish(&scene)
+    };
     let held = demo.components.get(Component::GraspSucc) > 0.0;
     demo.succeeded = !exploded
         && match kind {

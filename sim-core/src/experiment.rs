@@ -126,8 +126,14 @@ impl TaskConfig {
     pub fn table_window(&self, steps: u32) -> (u32, u32) {
         match self.kind {
             TaskKind::Reach => (steps, steps),
-            TaskKind::Grasp => (steps - self.table_off_steps.unwrap_or(TABLE_OFF_STEPS).min(steps), steps),
-            TaskKind::Move => (self.table_off_at.unwrap_or(TABLE_OFF_AT), self.table_on_at.unwrap_or(TABLE_ON_AT)),
+            TaskKind::Grasp => (
+                steps - self.table_off_steps.unwrap_or(TABLE_OFF_STEPS).min(steps),
+                steps,
+            ),
+            TaskKind::Move => (
+                self.table_off_at.unwrap_or(TABLE_OFF_AT),
+                self.table_on_at.unwrap_or(TABLE_ON_AT),
+            ),
         }
     }
 }
@@ -668,18 +674,29 @@ impl Experiment {
             return Err(self.invalid("scene.friction must be >= 0 and scene.table_top finite"));
         }
         if sc.solver_iterations == 0 || sc.pgs_iterations == 0 {
-            return Err(self.invalid("scene.solver_iterations and scene.pgs_iterations must be at least 1"));
+            return Err(
+                self.invalid("scene.solver_iterations and scene.pgs_iterations must be at least 1")
+            );
         }
         let ordered = |r: [f64; 2]| r[0].is_finite() && r[1].is_finite() && r[0] < r[1];
-        if !ordered(sc.table_x) || !ordered(sc.table_y) || sc.areas.iter().any(|a| !ordered([a[0], a[1]]) || !ordered([a[2], a[3]])) {
-            return Err(self.invalid("scene.table_x, table_y and every area need [min, max] with min < max"));
+        if !ordered(sc.table_x)
+            || !ordered(sc.table_y)
+            || sc
+                .areas
+                .iter()
+                .any(|a| !ordered([a[0], a[1]]) || !ordered([a[2], a[3]]))
+        {
+            return Err(self
+                .invalid("scene.table_x, table_y and every area need [min, max] with min < max"));
         }
         let te = &self.teaching;
         if !non_negative(te.force) || !non_negative(te.tolerance) {
             return Err(self.invalid("teaching.force and teaching.tolerance must be >= 0"));
         }
         // Pure evolution never teaches: its teaching settings are not used.
-        if self.evolution.mode != Mode::Pure && (te.steps(t) == 0 || te.anticipation(t.kind) >= te.steps(t)) {
+        if self.evolution.mode != Mode::Pure
+            && (te.steps(t) == 0 || te.anticipation(t.kind) >= te.steps(t))
+        {
             return Err(self.invalid(
                 "teaching needs steps >= 1 and anticipation < steps (teaching.steps defaults to task.steps)",
             ));
@@ -697,11 +714,27 @@ impl Experiment {
             + u64::from(ev.trials.increment) * ev.trials.thresholds.len() as u64;
         for (name, value, limit) in [
             ("evolution.parents", ev.parents as u64, MAX_PARENTS),
-            ("trials per individual (initial + increment × thresholds)", most_trials, MAX_TRIALS),
+            (
+                "trials per individual (initial + increment × thresholds)",
+                most_trials,
+                MAX_TRIALS,
+            ),
             ("task.steps", u64::from(t.steps()), MAX_STEPS),
-            ("network.kinesthetic_hidden", self.network.kinesthetic_hidden as u64, MAX_HIDDEN),
-            ("network.genetic_hidden", self.network.genetic_hidden as u64, MAX_HIDDEN),
-            ("teaching.demonstrations", u64::from(te.demonstrations(t.kind)), MAX_DEMONSTRATIONS),
+            (
+                "network.kinesthetic_hidden",
+                self.network.kinesthetic_hidden as u64,
+                MAX_HIDDEN,
+            ),
+            (
+                "network.genetic_hidden",
+                self.network.genetic_hidden as u64,
+                MAX_HIDDEN,
+            ),
+            (
+                "teaching.demonstrations",
+                u64::from(te.demonstrations(t.kind)),
+                MAX_DEMONSTRATIONS,
+            ),
             ("teaching.steps", u64::from(te.steps(t)), MAX_STEPS),
         ] {
             if value > limit {
@@ -709,11 +742,16 @@ impl Experiment {
             }
         }
         let thresholds = &ev.trials.thresholds;
-        if thresholds.iter().any(|t| !t.is_finite()) || thresholds.windows(2).any(|w| w[0] >= w[1]) {
+        if thresholds.iter().any(|t| !t.is_finite()) || thresholds.windows(2).any(|w| w[0] >= w[1])
+        {
             return Err(self.invalid("evolution.trials.thresholds must be increasing"));
         }
         let b = &ev.bitflip;
-        for (name, p) in [("initial", b.initial), ("floor", b.floor), ("decay", b.decay)] {
+        for (name, p) in [
+            ("initial", b.initial),
+            ("floor", b.floor),
+            ("decay", b.decay),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(self.invalid(format!("evolution.bitflip.{name} must be in [0, 1]")));
             }
@@ -758,16 +796,25 @@ fn non_negative(x: f64) -> bool {
 /// toml's messages span several lines with a source excerpt; fold them into one line that keeps
 /// the position, the offending source line and the reason ("unknown field `x`, expected ...").
 fn one_line(message: &str) -> String {
-    let lines: Vec<&str> = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let lines: Vec<&str> = message
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect();
     let Some((first, rest)) = lines.split_first() else {
         return String::new();
     };
     let first = first.trim_start_matches("TOML parse error at ");
     let source = rest
         .iter()
-        .find_map(|l| l.split_once(" | ").filter(|(n, _)| n.trim().parse::<u32>().is_ok()))
+        .find_map(|l| {
+            l.split_once(" | ")
+                .filter(|(n, _)| n.trim().parse::<u32>().is_ok())
+        })
         .map(|(_, text)| text.trim());
-    let reason = rest.last().filter(|l| !l.starts_with('|') && !l.contains(" | "));
+    let reason = rest
+        .last()
+        .filter(|l| !l.starts_with('|') && !l.contains(" | "));
     match (source, reason) {
         (Some(source), Some(reason)) => format!("{first} (`{source}`): {reason}"),
         (None, Some(reason)) => format!("{first}: {reason}"),

@@ -48,16 +48,26 @@ pub fn move_score(goal: &Vector3<f64>, ball: &Vector3<f64>) -> f64 {
 
 /// Whether the ball is held: ball and palm above the table top and the ball within
 /// `max_distance` of the palm.
-pub fn grasp_success(ball: &Vector3<f64>, palm: &Vector3<f64>, table_top: f64, max_distance: f64) -> bool {
+pub fn grasp_success(
+    ball: &Vector3<f64>,
+    palm: &Vector3<f64>,
+    table_top: f64,
+    max_distance: f64,
+) -> bool {
     ball.z > table_top && palm.z > table_top && (ball - palm).norm() < max_distance
 }
 
 /// `d_c = (1 - |b - centroid(p, touching fingertips)|)³`.
-pub fn grasp_centring(ball: &Vector3<f64>, palm: &Vector3<f64>, touching_tips: &[Vector3<f64>]) -> f64 {
+pub fn grasp_centring(
+    ball: &Vector3<f64>,
+    palm: &Vector3<f64>,
+    touching_tips: &[Vector3<f64>],
+) -> f64 {
     if touching_tips.is_empty() {
         return 0.0;
     }
-    let centroid = (palm + touching_tips.iter().sum::<Vector3<f64>>()) / (touching_tips.len() + 1) as f64;
+    let centroid =
+        (palm + touching_tips.iter().sum::<Vector3<f64>>()) / (touching_tips.len() + 1) as f64;
     (1.0 - (ball - centroid).norm()).max(0.0).powi(3)
 }
 
@@ -165,10 +175,16 @@ impl ComponentMeter {
         c.set(Component::Dist, self.dist.unwrap_or(0.0));
         c.set(Component::Touch, touch(self.palm_contacts));
         c.set(Component::OpenFar, ratio(self.open_sum, self.open_steps));
-        c.set(Component::CloseNear, ratio(self.close_sum, self.close_steps));
+        c.set(
+            Component::CloseNear,
+            ratio(self.close_sum, self.close_steps),
+        );
         let n = self.max_tips as f64;
         c.set(Component::Grasp, n * n / 25.0 * self.centring_sum / t);
-        c.set(Component::GraspSucc, f64::from(u8::from(self.grasp_succ.unwrap_or(false))));
+        c.set(
+            Component::GraspSucc,
+            f64::from(u8::from(self.grasp_succ.unwrap_or(false))),
+        );
         let mv = match self.move_final {
             Some(m) => m,
             None if self.move_over_trial => self.move_sum / t,
@@ -201,7 +217,10 @@ mod tests {
     fn dist_is_one_at_the_ball_and_exp_minus_one_half_a_metre_away() {
         let b = Vector3::new(-0.35, 0.1, -0.05);
         assert!(close(dist(&b, &b), 1.0));
-        assert!(close(dist(&b, &(b + Vector3::new(0.0, 0.5, 0.0))), (-1.0f64).exp()));
+        assert!(close(
+            dist(&b, &(b + Vector3::new(0.0, 0.5, 0.0))),
+            (-1.0f64).exp()
+        ));
     }
 
     #[test]
@@ -253,7 +272,11 @@ mod tests {
         assert!(close(c.get(Component::OpenFar), 1.0));
         // p_c reaches 5 at the 5th touching step: steps 5–10 count, (0.5 + 5·1) / 6. Counting
         // from the 4th contact would give 5.5 / 7, from the 6th 1.0.
-        assert!(close(c.get(Component::CloseNear), 5.5 / 6.0), "{}", c.get(Component::CloseNear));
+        assert!(
+            close(c.get(Component::CloseNear), 5.5 / 6.0),
+            "{}",
+            c.get(Component::CloseNear)
+        );
         assert!(close(c.get(Component::Touch), 1.0));
     }
 
@@ -261,7 +284,10 @@ mod tests {
     fn grasp_rewards_more_fingertips_and_a_centred_ball() {
         let ball = Vector3::new(0.0, 0.0, 0.0);
         let palm = Vector3::new(0.0, 0.0, 0.035);
-        let tips = [Vector3::new(0.035, 0.0, 0.0), Vector3::new(-0.035, 0.0, -0.0)];
+        let tips = [
+            Vector3::new(0.035, 0.0, 0.0),
+            Vector3::new(-0.035, 0.0, -0.0),
+        ];
         let d = grasp_centring(&ball, &palm, &tips);
         assert!(d > 0.95 && d <= 1.0, "{d}");
         let mut m = ComponentMeter::new(1);

@@ -99,10 +99,18 @@ impl DhLink {
         let (s, c) = (0.5 * (self.offset + q)).sin_cos();
         let (sa, ca) = (0.5 * self.alpha).sin_cos();
         // Rz(θ)·Rx(α) as quaternions (w, i, j, k): (c, 0, 0, s)·(ca, sa, 0, 0).
-        let rotation = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c * ca, c * sa, s * sa, s * ca));
+        let rotation = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+            c * ca,
+            c * sa,
+            s * sa,
+            s * ca,
+        ));
         // Rz(θ)·(a, 0, d), with cos θ and sin θ from the half angle.
         let (cos, sin) = (c * c - s * s, 2.0 * s * c);
-        Isometry3::from_parts(Translation3::new(self.a * cos, self.a * sin, self.d), rotation)
+        Isometry3::from_parts(
+            Translation3::new(self.a * cos, self.a * sin, self.d),
+            rotation,
+        )
     }
 
     /// `Rz(offset + q)`.
@@ -182,19 +190,34 @@ pub struct PalmTarget {
 pub const PALM_FACE: Vector3<f64> = Vector3::new(0.0, 0.0, -1.0);
 
 /// Error of a palm pose against a target: position (m) and orientation (rad, small-angle).
-fn pose_error(pose: &Isometry3<f64>, target: &PalmTarget, orientation_weight: f64) -> SVector<f64, 6> {
+fn pose_error(
+    pose: &Isometry3<f64>,
+    target: &PalmTarget,
+    orientation_weight: f64,
+) -> SVector<f64, 6> {
     let p = pose.translation.vector;
     let r = pose.rotation.to_rotation_matrix();
     let x = r.matrix().column(0).into_owned();
     let z = r.matrix().column(2).into_owned();
     let rot = 0.5 * (x.cross(&target.fingers) + z.cross(&target.normal));
     let e = target.position - p;
-    SVector::<f64, 6>::new(e.x, e.y, e.z, rot.x * orientation_weight, rot.y * orientation_weight, rot.z * orientation_weight)
+    SVector::<f64, 6>::new(
+        e.x,
+        e.y,
+        e.z,
+        rot.x * orientation_weight,
+        rot.y * orientation_weight,
+        rot.z * orientation_weight,
+    )
 }
 
 /// Damped least-squares IK from `start`, within joint limits; returns the angles and the
 /// remaining position error in metres.
-pub fn solve_ik(start: &[f64; ARM_DOF], target: &PalmTarget, iterations: usize) -> ([f64; ARM_DOF], f64) {
+pub fn solve_ik(
+    start: &[f64; ARM_DOF],
+    target: &PalmTarget,
+    iterations: usize,
+) -> ([f64; ARM_DOF], f64) {
     const W_ORIENT: f64 = 0.3;
     const LAMBDA: f64 = 0.02;
     const H: f64 = 1e-6;
@@ -236,14 +259,27 @@ mod tests {
                 let fast = l.transform(q);
                 let composed = l.rotation(q) * l.fixed();
                 assert!((fast.translation.vector - composed.translation.vector).norm() < 1e-12);
-                assert!(fast.rotation.angle_to(&composed.rotation) < 1e-9, "{l:?} at {q}");
+                assert!(
+                    fast.rotation.angle_to(&composed.rotation) < 1e-9,
+                    "{l:?} at {q}"
+                );
             }
         }
     }
 
     #[test]
     fn palm_is_in_front_and_to_the_right_at_a_bent_arm_pose() {
-        let home = [0.0, 0.0, deg(-30.0), deg(30.0), 0.0, deg(50.0), 0.0, 0.0, 0.0];
+        let home = [
+            0.0,
+            0.0,
+            deg(-30.0),
+            deg(30.0),
+            0.0,
+            deg(50.0),
+            0.0,
+            0.0,
+            0.0,
+        ];
         let p = palm_pose(&home).translation.vector;
         assert!(p.x < -0.1, "in front (x < 0): {p:?}");
         assert!(p.y > 0.05, "right side: {p:?}");
@@ -252,7 +288,10 @@ mod tests {
     #[test]
     fn eye_sits_above_the_torso() {
         let e = eye_pose(0.0, 0.0, 0.0, 0.0).translation.vector;
-        assert!((e - Vector3::new(-0.063, 0.034, 0.341)).norm() < 0.03, "{e:?}");
+        assert!(
+            (e - Vector3::new(-0.063, 0.034, 0.341)).norm() < 0.03,
+            "{e:?}"
+        );
     }
 }
 
@@ -269,7 +308,12 @@ mod reach {
         let top = config.table_top + config.ball_diameter;
         let goal = [(config.move_goal[0], config.move_goal[1])];
         for area in &config.areas {
-            let corners = [(area[0], area[2]), (area[1], area[3]), (area[0], area[3]), (area[1], area[2])];
+            let corners = [
+                (area[0], area[2]),
+                (area[1], area[3]),
+                (area[0], area[3]),
+                (area[1], area[2]),
+            ];
             for (x, y) in corners.into_iter().chain(goal) {
                 let t = PalmTarget {
                     position: Vector3::new(x, y, top),
@@ -278,7 +322,10 @@ mod reach {
                 };
                 let (q, err) = solve_ik(&HOME_POSTURE, &t, 300);
                 let z = palm_pose(&q).rotation * Vector3::z();
-                assert!(err < 0.005 && z.dot(&t.normal) > 0.95, "({x}, {y}): error {err}, normal {z:?}");
+                assert!(
+                    err < 0.005 && z.dot(&t.normal) > 0.95,
+                    "({x}, {y}): error {err}, normal {z:?}"
+                );
             }
         }
     }

@@ -54,13 +54,21 @@ impl NetworkShape {
     /// Weights of the kinesthetic group: input→hidden with biases, hidden→output, plus the
     /// output biases when the group owns them. 265 for reaching and 274 for grasping with 8 units.
     pub fn kinesthetic_weights(&self) -> usize {
-        let bias = if self.output_bias_in_genetic { 0 } else { self.outputs };
+        let bias = if self.output_bias_in_genetic {
+            0
+        } else {
+            self.outputs
+        };
         (self.inputs + 1) * self.kinesthetic_hidden + self.kinesthetic_hidden * self.outputs + bias
     }
 
     /// Weights of the genetic group, the ones a genotype encodes (one gene each).
     pub fn genetic_weights(&self) -> usize {
-        let bias = if self.output_bias_in_genetic { self.outputs } else { 0 };
+        let bias = if self.output_bias_in_genetic {
+            self.outputs
+        } else {
+            0
+        };
         (self.inputs + 1) * self.genetic_hidden + self.genetic_hidden * self.outputs + bias
     }
 }
@@ -127,13 +135,25 @@ pub struct WeightCountError {
 
 impl Network {
     /// A network from both groups' weights.
-    pub fn new(shape: NetworkShape, kinesthetic: Vec<f64>, genetic: Vec<f64>) -> Result<Self, WeightCountError> {
+    pub fn new(
+        shape: NetworkShape,
+        kinesthetic: Vec<f64>,
+        genetic: Vec<f64>,
+    ) -> Result<Self, WeightCountError> {
         for (group, expected, got) in [
-            ("kinesthetic", shape.kinesthetic_weights(), kinesthetic.len()),
+            (
+                "kinesthetic",
+                shape.kinesthetic_weights(),
+                kinesthetic.len(),
+            ),
             ("genetic", shape.genetic_weights(), genetic.len()),
         ] {
             if expected != got {
-                return Err(WeightCountError { group, expected, got });
+                return Err(WeightCountError {
+                    group,
+                    expected,
+                    got,
+                });
             }
         }
         Ok(Network {
@@ -146,8 +166,16 @@ impl Network {
     }
 
     /// A network whose genetic group comes from a genotype (one gene per weight).
-    pub fn from_genes(shape: NetworkShape, kinesthetic: Vec<f64>, genes: &[u8]) -> Result<Self, WeightCountError> {
-        Self::new(shape, kinesthetic, genes.iter().copied().map(gene_weight).collect())
+    pub fn from_genes(
+        shape: NetworkShape,
+        kinesthetic: Vec<f64>,
+        genes: &[u8],
+    ) -> Result<Self, WeightCountError> {
+        Self::new(
+            shape,
+            kinesthetic,
+            genes.iter().copied().map(gene_weight).collect(),
+        )
     }
 
     pub fn shape(&self) -> &NetworkShape {
@@ -175,13 +203,28 @@ impl Network {
         hidden_layer(&self.genetic, s.inputs, inputs, &mut self.hidden_g);
         let k_out = &self.kinesthetic[(s.inputs + 1) * s.kinesthetic_hidden..];
         let g_out = &self.genetic[(s.inputs + 1) * s.genetic_hidden..];
-        let (k_bias, g_bias) = (&k_out[s.kinesthetic_hidden * s.outputs..], &g_out[s.genetic_hidden * s.outputs..]);
+        let (k_bias, g_bias) = (
+            &k_out[s.kinesthetic_hidden * s.outputs..],
+            &g_out[s.genetic_hidden * s.outputs..],
+        );
         for (o, out) in outputs.iter_mut().enumerate() {
-            let mut a = if s.output_bias_in_genetic { g_bias[o] } else { k_bias[o] };
+            let mut a = if s.output_bias_in_genetic {
+                g_bias[o]
+            } else {
+                k_bias[o]
+            };
             let wk = &k_out[o * s.kinesthetic_hidden..(o + 1) * s.kinesthetic_hidden];
-            a += wk.iter().zip(&self.hidden_k).map(|(w, h)| w * h).sum::<f64>();
+            a += wk
+                .iter()
+                .zip(&self.hidden_k)
+                .map(|(w, h)| w * h)
+                .sum::<f64>();
             let wg = &g_out[o * s.genetic_hidden..(o + 1) * s.genetic_hidden];
-            a += wg.iter().zip(&self.hidden_g).map(|(w, h)| w * h).sum::<f64>();
+            a += wg
+                .iter()
+                .zip(&self.hidden_g)
+                .map(|(w, h)| w * h)
+                .sum::<f64>();
             *out = sigmoid(a);
         }
     }
@@ -195,7 +238,12 @@ impl Network {
 fn hidden_layer(weights: &[f64], inputs_len: usize, inputs: &[f64], hidden: &mut [f64]) {
     for (h, out) in hidden.iter_mut().enumerate() {
         let w = &weights[h * (inputs_len + 1)..(h + 1) * (inputs_len + 1)];
-        let a = w[inputs_len] + w[..inputs_len].iter().zip(inputs).map(|(w, x)| w * x).sum::<f64>();
+        let a = w[inputs_len]
+            + w[..inputs_len]
+                .iter()
+                .zip(inputs)
+                .map(|(w, x)| w * x)
+                .sum::<f64>();
         *out = sigmoid(a);
     }
 }
@@ -227,7 +275,8 @@ mod forward_tests {
     #[test]
     fn wrong_weight_counts_are_refused() {
         let shape = NetworkShape::of(&minimal("reach", "combined"));
-        let err = Network::new(shape, vec![0.0; 264], vec![0.0; shape.genetic_weights()]).unwrap_err();
+        let err =
+            Network::new(shape, vec![0.0; 264], vec![0.0; shape.genetic_weights()]).unwrap_err();
         assert_eq!(err.expected, 265);
     }
 }

@@ -44,10 +44,16 @@ mod tests {
 
     #[test]
     fn held_out_seeds_are_none_of_the_seeds_evolution_uses() {
-        let evolution: std::collections::HashSet<u64> =
-            (0..2000).flat_map(|g| (0..16).map(move |t| placement_seed(7, g, t))).collect();
-        let held_out: std::collections::HashSet<u64> = (0..1000).map(|t| held_out_placement_seed(7, t)).collect();
-        assert_eq!(held_out.len(), 1000, "every held-out placement has its own seed");
+        let evolution: std::collections::HashSet<u64> = (0..2000)
+            .flat_map(|g| (0..16).map(move |t| placement_seed(7, g, t)))
+            .collect();
+        let held_out: std::collections::HashSet<u64> =
+            (0..1000).map(|t| held_out_placement_seed(7, t)).collect();
+        assert_eq!(
+            held_out.len(),
+            1000,
+            "every held-out placement has its own seed"
+        );
         assert!(evolution.is_disjoint(&held_out));
         assert_ne!(held_out_placement_seed(7, 0), held_out_placement_seed(8, 0));
     }

@@ -52,7 +52,18 @@ fn floor_groups() -> InteractionGroups {
 
 /// Masses of the arm's links (URDF iCubGazeboV2_5, ICUB.md A3), by DH link; the locked torso
 /// roll's mass goes to the pitch link, the chest's to the yaw link.
-const LINK_MASS: [f32; 10] = [0.671 + 0.426, 0.0, 7.638, 0.115, 0.238, 0.359 + 0.745, 0.268, 0.635, 0.036, 0.05];
+const LINK_MASS: [f32; 10] = [
+    0.671 + 0.426,
+    0.0,
+    7.638,
+    0.115,
+    0.238,
+    0.359 + 0.745,
+    0.268,
+    0.635,
+    0.036,
+    0.05,
+];
 /// The rest of r_hand's 0.248 kg sits on the last link, with the palm.
 const HAND_MASS: f32 = 0.198;
 
@@ -60,7 +71,11 @@ const HAND_MASS: f32 = 0.198;
 /// DH segment, from its joint to the next frame's origin. Chest: the torso-yaw link, the spine up
 /// to the shoulders, 14 cm wide (chosen here; the iCub's chest is about 0.2 m wide); upper arm and
 /// forearm: iCub_SIM's cylinders (r 0.026 and 0.02, ICUB.md A3).
-const ARM_CAPSULES: [(usize, f32); 3] = [(CHEST_LINK, 0.07), (UPPER_ARM_LINK, 0.026), (FOREARM_LINK, 0.02)];
+const ARM_CAPSULES: [(usize, f32); 3] = [
+    (CHEST_LINK, 0.07),
+    (UPPER_ARM_LINK, 0.026),
+    (FOREARM_LINK, 0.02),
+];
 /// DH links (indices into RIGHT_ARM) that end at the chest top, the elbow and the wrist.
 const CHEST_LINK: usize = 2;
 const UPPER_ARM_LINK: usize = 5;
@@ -73,7 +88,11 @@ pub const PALM_PATCHES: usize = 4;
 /// Palm box half-extents: 7 cm long, 7.2 cm wide (four 18 mm fingers), 2 cm thick.
 const PALM_HALF: [f32; 3] = [0.035, 0.036, 0.01];
 /// Finger phalanges (length, radius, mass): PHYSICS.md's hand that held the ball.
-const FINGER_PHALANGES: [(f32, f32, f32); 3] = [(0.035, 0.009, 0.03), (0.025, 0.009, 0.02), (0.020, 0.009, 0.015)];
+const FINGER_PHALANGES: [(f32, f32, f32); 3] = [
+    (0.035, 0.009, 0.03),
+    (0.025, 0.009, 0.02),
+    (0.020, 0.009, 0.015),
+];
 const THUMB_PHALANGES: [(f32, f32, f32); 2] = [(0.035, 0.011, 0.03), (0.030, 0.011, 0.02)];
 
 pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
@@ -189,10 +208,18 @@ impl Scene {
         let [y0, y1] = config.table_y;
         let thickness = 0.03;
         let table = world.insert_collider(
-            ColliderBuilder::cuboid(((x1 - x0) / 2.0) as f32, ((y1 - y0) / 2.0) as f32, thickness / 2.0)
-                .translation(Vector::new(((x0 + x1) / 2.0) as f32, ((y0 + y1) / 2.0) as f32, config.table_top as f32 - thickness / 2.0))
-                .friction(friction)
-                .collision_groups(table_groups()),
+            ColliderBuilder::cuboid(
+                ((x1 - x0) / 2.0) as f32,
+                ((y1 - y0) / 2.0) as f32,
+                thickness / 2.0,
+            )
+            .translation(Vector::new(
+                ((x0 + x1) / 2.0) as f32,
+                ((y0 + y1) / 2.0) as f32,
+                config.table_top as f32 - thickness / 2.0,
+            ))
+            .friction(friction)
+            .collision_groups(table_groups()),
             None,
         );
         world.insert_collider(
@@ -207,7 +234,11 @@ impl Scene {
         let r = (config.ball_diameter / 2.0) as f32;
         let ball = world.insert_body(
             RigidBodyBuilder::dynamic()
-                .translation(Vector::new(ball_xy[0] as f32, ball_xy[1] as f32, config.table_top as f32 + r))
+                .translation(Vector::new(
+                    ball_xy[0] as f32,
+                    ball_xy[1] as f32,
+                    config.table_top as f32 + r,
+                ))
                 .can_sleep(false),
         );
         let ball_collider = world.insert_collider(
@@ -242,13 +273,22 @@ impl Scene {
             // plus the armature: the rotor inertia geared joints reflect onto their link. Without
             // it an impulse-joint chain gives its lightest links (the 36 g wrist, the shoulder's
             // zero-length links) almost no stiffness and they twist off their axes.
-            let mass = LINK_MASS[i] + if i == RIGHT_ARM.len() - 1 { HAND_MASS } else { 0.0 };
+            let mass = LINK_MASS[i]
+                + if i == RIGHT_ARM.len() - 1 {
+                    HAND_MASS
+                } else {
+                    0.0
+                };
             let radius = if mass > 1.0 { 0.08 } else { 0.03 };
             let inertia = 0.4 * mass * radius * radius + config.arm_armature as f32;
             let body = world.insert_body(
                 RigidBodyBuilder::dynamic()
                     .pose(to_pose(&pose))
-                    .additional_mass_properties(MassProperties::new(Vector::ZERO, mass, Vector::splat(inertia)))
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        mass,
+                        Vector::splat(inertia),
+                    ))
                     .can_sleep(false),
             );
             if let Some(&(_, radius)) = ARM_CAPSULES.iter().find(|(k, _)| *k == i) {
@@ -256,13 +296,15 @@ impl Scene {
                 // Rx(−α)·(−a, 0, −d) in it, whatever the joint angle.
                 let (sa, ca) = l.alpha.sin_cos();
                 let joint_end = Vector::new(-l.a as f32, (-l.d * sa) as f32, (-l.d * ca) as f32);
-                arm_colliders.push(world.insert_collider(
-                    ColliderBuilder::capsule_from_endpoints(joint_end, Vector::ZERO, radius)
-                        .mass(0.0)
-                        .friction(friction)
-                        .collision_groups(robot_groups()),
-                    Some(body),
-                ));
+                arm_colliders.push(
+                    world.insert_collider(
+                        ColliderBuilder::capsule_from_endpoints(joint_end, Vector::ZERO, radius)
+                            .mass(0.0)
+                            .friction(friction)
+                            .collision_groups(robot_groups()),
+                        Some(body),
+                    ),
+                );
             }
             links[i] = Some(body);
             let frame1 = parent_extra * l.rotation(0.0) * x_to_z;
@@ -272,7 +314,12 @@ impl Scene {
                 .local_frame2(to_pose(&frame2))
                 .limits(JointAxis::AngX, [l.min as f32, l.max as f32])
                 .motor_model(JointAxis::AngX, MotorModel::ForceBased)
-                .motor_position(JointAxis::AngX, q as f32, config.arm_stiffness as f32, config.arm_damping as f32)
+                .motor_position(
+                    JointAxis::AngX,
+                    q as f32,
+                    config.arm_stiffness as f32,
+                    config.arm_damping as f32,
+                )
                 .motor_max_force(JointAxis::AngX, config.arm_max_torque as f32)
                 .contacts_enabled(false)
                 .build();
@@ -329,13 +376,29 @@ impl Scene {
         for f in 0..4 {
             let y = -hy + spacing * (f as f32 + 0.5);
             let base = Vector::new(hx, y, -0.009);
-            let finger = self.chain(hand_pose, base, 1.0, Vector::NEG_Y, &FINGER_PHALANGES, closure_max, friction);
+            let finger = self.chain(
+                hand_pose,
+                base,
+                1.0,
+                Vector::NEG_Y,
+                &FINGER_PHALANGES,
+                closure_max,
+                friction,
+            );
             self.fingers.push(finger);
         }
         // The thumb at the wrist edge pointing back, curling towards the face: it opposes the
         // fingers across the ball.
         let base = Vector::new(-hx, 0.0, -0.011);
-        let thumb = self.chain(hand_pose, base, -1.0, Vector::Y, &THUMB_PHALANGES, closure_max, friction);
+        let thumb = self.chain(
+            hand_pose,
+            base,
+            -1.0,
+            Vector::Y,
+            &THUMB_PHALANGES,
+            closure_max,
+            friction,
+        );
         self.fingers.push(thumb);
     }
 
@@ -364,20 +427,26 @@ impl Scene {
                     .can_sleep(false),
             );
             let half = (length / 2.0 - radius).max(0.001);
-            colliders.push(self.world.insert_collider(
-                ColliderBuilder::capsule_x(half, radius)
-                    .translation(Vector::new(direction * length / 2.0, 0.0, 0.0))
-                    .mass(mass)
-                    .friction(friction)
-                    .collision_groups(robot_groups()),
-                Some(body),
-            ));
+            colliders.push(
+                self.world.insert_collider(
+                    ColliderBuilder::capsule_x(half, radius)
+                        .translation(Vector::new(direction * length / 2.0, 0.0, 0.0))
+                        .mass(mass)
+                        .friction(friction)
+                        .collision_groups(robot_groups()),
+                    Some(body),
+                ),
+            );
             let joint = RevoluteJointBuilder::new(axis)
                 .local_anchor1(anchor)
                 .local_anchor2(Vector::ZERO)
                 .limits([0.0, closure_max.max(0.1) + 0.2])
                 .motor_model(MotorModel::ForceBased)
-                .motor_position(0.0, self.config.finger_stiffness as f32, self.config.finger_damping as f32)
+                .motor_position(
+                    0.0,
+                    self.config.finger_stiffness as f32,
+                    self.config.finger_damping as f32,
+                )
                 .contacts_enabled(false);
             joints.push(self.world.insert_impulse_joint(parent, body, joint));
             parent = body;
@@ -393,15 +462,24 @@ impl Scene {
         if self.arm_free {
             return;
         }
-        let (k, d) = (self.config.arm_stiffness as f32, self.config.arm_damping as f32);
+        let (k, d) = (
+            self.config.arm_stiffness as f32,
+            self.config.arm_damping as f32,
+        );
         let max_step = self.config.arm_max_speed.to_radians() * DT;
         for (i, &h) in self.arm.iter().enumerate() {
             let l = &RIGHT_ARM[ARM_JOINTS[i]];
             let target = l.clamp(q[i]);
             let sp = &mut self.set_points[i];
             *sp += (target - *sp).clamp(-max_step, max_step);
-            let joint = self.world.impulse_joints.get_mut(h, false).expect("arm joint");
-            joint.data.set_motor_position(JointAxis::AngX, *sp as f32, k, d);
+            let joint = self
+                .world
+                .impulse_joints
+                .get_mut(h, false)
+                .expect("arm joint");
+            joint
+                .data
+                .set_motor_position(JointAxis::AngX, *sp as f32, k, d);
         }
     }
 
@@ -415,9 +493,17 @@ impl Scene {
         }
         self.arm_free = free;
         let current = self.arm_angles();
-        let (k, d) = (self.config.arm_stiffness as f32, self.config.arm_damping as f32);
+        let (k, d) = (
+            self.config.arm_stiffness as f32,
+            self.config.arm_damping as f32,
+        );
         for (i, &h) in self.arm.iter().enumerate() {
-            let data = &mut self.world.impulse_joints.get_mut(h, true).expect("arm joint").data;
+            let data = &mut self
+                .world
+                .impulse_joints
+                .get_mut(h, true)
+                .expect("arm joint")
+                .data;
             if free {
                 free_joint(data, self.free_damping);
             } else {
@@ -432,14 +518,28 @@ impl Scene {
     /// (N·m·s/rad), so that the teacher's force alone moves the arm.
     pub fn compensate_gravity(&mut self, joint_damping: f64) {
         let ball = self.ball;
-        let handles: Vec<RigidBodyHandle> = self.world.bodies.iter().map(|(h, _)| h).filter(|&h| h != ball).collect();
+        let handles: Vec<RigidBodyHandle> = self
+            .world
+            .bodies
+            .iter()
+            .map(|(h, _)| h)
+            .filter(|&h| h != ball)
+            .collect();
         for h in handles {
             self.world.bodies[h].set_gravity_scale(0.0, true);
         }
         self.free_damping = joint_damping;
         if self.arm_free {
             for &h in &self.arm {
-                free_joint(&mut self.world.impulse_joints.get_mut(h, true).expect("arm joint").data, joint_damping);
+                free_joint(
+                    &mut self
+                        .world
+                        .impulse_joints
+                        .get_mut(h, true)
+                        .expect("arm joint")
+                        .data,
+                    joint_damping,
+                );
             }
         }
     }
@@ -450,8 +550,14 @@ impl Scene {
         let body = &mut self.world.bodies[self.hand];
         body.reset_forces(true);
         body.reset_torques(true);
-        body.add_force(Vector::new(force.x as f32, force.y as f32, force.z as f32), true);
-        body.add_torque(Vector::new(torque.x as f32, torque.y as f32, torque.z as f32), true);
+        body.add_force(
+            Vector::new(force.x as f32, force.y as f32, force.z as f32),
+            true,
+        );
+        body.add_torque(
+            Vector::new(torque.x as f32, torque.y as f32, torque.z as f32),
+            true,
+        );
     }
 
     /// Angular velocity of the palm, rad/s.
@@ -474,7 +580,10 @@ impl Scene {
         let closure = closure.clamp(0.0, 1.0);
         self.closure = closure;
         let target = (closure * self.config.finger_closure.to_radians()) as f32;
-        let (k, d) = (self.config.finger_stiffness as f32, self.config.finger_damping as f32);
+        let (k, d) = (
+            self.config.finger_stiffness as f32,
+            self.config.finger_damping as f32,
+        );
         for finger in &self.fingers {
             for &j in &finger.joints {
                 if let Some(joint) = self.world.impulse_joints.get_mut(j, true) {
@@ -511,7 +620,11 @@ impl Scene {
                     let b2 = &self.world.bodies[joint.body2()];
                     let rel = b1.rotation().inverse() * *b2.rotation();
                     let (axis, angle) = rel.to_axis_angle();
-                    let signed = if axis.dot(joint.data.local_axis1()) >= 0.0 { angle } else { -angle };
+                    let signed = if axis.dot(joint.data.local_axis1()) >= 0.0 {
+                        angle
+                    } else {
+                        -angle
+                    };
                     sum += (1.0 - f64::from(signed) / max).clamp(0.0, 1.0);
                     n += 1;
                 }
@@ -540,7 +653,11 @@ impl Scene {
 
     /// Switches the table's collider on or off.
     pub fn set_table(&mut self, on: bool) {
-        let groups = if on { table_groups() } else { InteractionGroups::none() };
+        let groups = if on {
+            table_groups()
+        } else {
+            InteractionGroups::none()
+        };
         self.world.colliders[self.table].set_collision_groups(groups);
     }
 
@@ -566,7 +683,11 @@ impl Scene {
             if f <= 0.0 {
                 continue;
             }
-            let other_collider = if pair.collider1 == collider { pair.collider2 } else { pair.collider1 };
+            let other_collider = if pair.collider1 == collider {
+                pair.collider2
+            } else {
+                pair.collider1
+            };
             if other_collider == self.ball_collider {
                 ball += f;
             } else {
@@ -614,8 +735,13 @@ impl Scene {
             .contact_pairs_with(self.ball_collider)
             .filter(|p| p.has_any_active_contact())
             .filter(|p| {
-                let other = if p.collider1 == self.ball_collider { p.collider2 } else { p.collider1 };
-                self.world.colliders[other].collision_groups().memberships != ROBOT || robot.is_none()
+                let other = if p.collider1 == self.ball_collider {
+                    p.collider2
+                } else {
+                    p.collider1
+                };
+                self.world.colliders[other].collision_groups().memberships != ROBOT
+                    || robot.is_none()
             })
             .map(|p| f64::from(p.total_impulse_magnitude()) / dt)
             .sum()
@@ -655,7 +781,11 @@ impl Scene {
     /// The move task's goal `c`: `scene.move_goal` on the table, at a resting ball's height.
     pub fn move_goal(&self) -> Vector3<f64> {
         let c = &self.config;
-        Vector3::new(c.move_goal[0], c.move_goal[1], c.table_top + c.ball_diameter / 2.0)
+        Vector3::new(
+            c.move_goal[0],
+            c.move_goal[1],
+            c.table_top + c.ball_diameter / 2.0,
+        )
     }
 
     /// The elbow (the end of the upper arm) in the root frame.
@@ -678,13 +808,20 @@ impl Scene {
     pub fn push_forearm(&mut self, force: &Vector3<f64>) {
         let body = &mut self.world.bodies[self.links[FOREARM_LINK].expect("the forearm link")];
         body.reset_forces(true);
-        body.add_force(Vector::new(force.x as f32, force.y as f32, force.z as f32), true);
+        body.add_force(
+            Vector::new(force.x as f32, force.y as f32, force.z as f32),
+            true,
+        );
     }
 
     /// The height (root-frame z) of the forearm capsule's lowest point.
     pub fn forearm_bottom(&self) -> f64 {
         let body = &self.world.bodies[self.links[FOREARM_LINK].expect("the forearm link")];
-        let handle = body.colliders().iter().find(|h| self.arm_colliders.contains(h)).expect("the forearm has a capsule");
+        let handle = body
+            .colliders()
+            .iter()
+            .find(|h| self.arm_colliders.contains(h))
+            .expect("the forearm has a capsule");
         let collider = &self.world.colliders[*handle];
         let pose = *body.position() * *collider.position_wrt_parent().expect("attached");
         f64::from(collider.shape().compute_aabb(&pose).mins.z)

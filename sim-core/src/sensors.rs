@@ -17,7 +17,9 @@
 
 use nalgebra::{Point3, Vector3};
 
-use crate::kinematics::{ARM_DOF, ARM_JOINTS, EyeChain, NECK_PAN, NECK_TILT, RIGHT_ARM, RIGHT_EYE_AFTER_TORSO};
+use crate::kinematics::{
+    ARM_DOF, ARM_JOINTS, EyeChain, NECK_PAN, NECK_TILT, RIGHT_ARM, RIGHT_EYE_AFTER_TORSO,
+};
 use crate::network::SENSOR_INPUTS;
 use crate::scene::{Contacts, Scene};
 
@@ -32,7 +34,10 @@ const NECK_SPEED: f64 = 0.02;
 /// Projects a root-frame point into the right eye's image: pixel (u, v) and whether it lies in
 /// front of the camera.
 pub fn project(torso: [f64; 2], neck: [f64; 2], point: &Vector3<f64>) -> ([f64; 2], bool) {
-    project_from(&EyeChain::new(torso[0], torso[1]).eye(neck[0], neck[1]), point)
+    project_from(
+        &EyeChain::new(torso[0], torso[1]).eye(neck[0], neck[1]),
+        point,
+    )
 }
 
 /// Projects a root-frame point into the image of a camera at `eye`.
@@ -102,7 +107,12 @@ pub struct Reading {
 
 /// One step of the robot's senses: the neck reflex follows the ball, then the 22 inputs are
 /// filled from the scene and the contacts felt after the previous step.
-pub fn sense(scene: &Scene, neck: &mut Neck, contacts: &Contacts, out: &mut [f64; SENSOR_INPUTS]) -> Reading {
+pub fn sense(
+    scene: &Scene,
+    neck: &mut Neck,
+    contacts: &Contacts,
+    out: &mut [f64; SENSOR_INPUTS],
+) -> Reading {
     let arm = scene.arm_angles();
     let palm = scene.palm_position();
     let ball = scene.ball_position();
@@ -165,7 +175,10 @@ mod tests {
         }
         let (uv, in_front) = project([0.0, 0.0], neck.angles, &ball);
         assert!(in_front);
-        assert!((uv[0] - 160.0).abs() < 1.0 && (uv[1] - 120.0).abs() < 1.0, "{uv:?}");
+        assert!(
+            (uv[0] - 160.0).abs() < 1.0 && (uv[1] - 120.0).abs() < 1.0,
+            "{uv:?}"
+        );
     }
 
     #[test]
@@ -177,7 +190,10 @@ mod tests {
             neck.track([0.0, 0.0], &ball);
         }
         let (uv, in_front) = project([0.0, 0.0], neck.angles, &ball);
-        assert!(in_front && (0.0..IMAGE_WIDTH).contains(&uv[0]) && (0.0..IMAGE_HEIGHT).contains(&uv[1]), "{uv:?}");
+        assert!(
+            in_front && (0.0..IMAGE_WIDTH).contains(&uv[0]) && (0.0..IMAGE_HEIGHT).contains(&uv[1]),
+            "{uv:?}"
+        );
         let (lo, hi) = Neck::limits(0);
         assert!(neck.angles[0] >= lo && neck.angles[0] <= hi);
     }

@@ -116,7 +116,10 @@ pub enum TeachingError {
 /// demonstration that went wrong rather than teach the failure — so up to three times the
 /// configured number are tried until that many succeeded. `progress` hears each demonstration
 /// and each LM iteration (iteration, MSE, λ).
-pub fn teach(experiment: &crate::Experiment, mut progress: impl FnMut(TeachingProgress)) -> Result<Taught, TeachingError> {
+pub fn teach(
+    experiment: &crate::Experiment,
+    mut progress: impl FnMut(TeachingProgress),
+) -> Result<Taught, TeachingError> {
     use crate::demonstration::demonstrate;
     use crate::network::Network;
     use crate::training::{Dataset, levenberg_marquardt, nguyen_widrow};
@@ -157,9 +160,19 @@ pub fn teach(experiment: &crate::Experiment, mut progress: impl FnMut(TeachingPr
     progress(TeachingProgress::Fitting {
         jacobian: [data.len() * shape.outputs, shape.kinesthetic_weights()],
     });
-    let fit = levenberg_marquardt(&mut network, &data, config.max_iterations, config.tolerance, |iteration, mse, lambda| {
-        progress(TeachingProgress::Iteration { iteration, mse, lambda })
-    });
+    let fit = levenberg_marquardt(
+        &mut network,
+        &data,
+        config.max_iterations,
+        config.tolerance,
+        |iteration, mse, lambda| {
+            progress(TeachingProgress::Iteration {
+                iteration,
+                mse,
+                lambda,
+            })
+        },
+    );
     let file = TeachingFile {
         format: TEACHING_FORMAT,
         experiment: experiment.name.clone(),
@@ -169,16 +182,31 @@ pub fn teach(experiment: &crate::Experiment, mut progress: impl FnMut(TeachingPr
         jacobian_shape: fit.jacobian_shape,
         dataset_pairs: data.len(),
     };
-    Ok(Taught { file, demonstrations, failed })
+    Ok(Taught {
+        file,
+        demonstrations,
+        failed,
+    })
 }
 
 /// What [`teach`] reports while it works.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum TeachingProgress {
     /// Demonstration `index` (from 0) ran; `fitted` of the `of` wanted have succeeded so far.
-    Demonstration { index: u32, fitted: u32, of: u32, succeeded: bool },
-    Fitting { jacobian: [usize; 2] },
-    Iteration { iteration: usize, mse: f64, lambda: f64 },
+    Demonstration {
+        index: u32,
+        fitted: u32,
+        of: u32,
+        succeeded: bool,
+    },
+    Fitting {
+        jacobian: [usize; 2],
+    },
+    Iteration {
+        iteration: usize,
+        mse: f64,
+        lambda: f64,
+    },
 }
 
 /// Means of every component over a set of trials, and how many touched and held the ball.
@@ -211,18 +239,36 @@ impl Summary {
     /// `dist 0.99 touch 1.00 … force 0.12, touched 10/10, held 9/10`.
     pub fn line(&self) -> String {
         let means = self.means();
-        let parts: Vec<String> = Component::ALL.iter().map(|&c| format!("{c} {:.2}", means.get(c))).collect();
-        format!("{}, touched {}/{n}, held {}/{n}", parts.join(" "), self.touched, self.held, n = self.trials)
+        let parts: Vec<String> = Component::ALL
+            .iter()
+            .map(|&c| format!("{c} {:.2}", means.get(c)))
+            .collect();
+        format!(
+            "{}, touched {}/{n}, held {}/{n}",
+            parts.join(" "),
+            self.touched,
+            self.held,
+            n = self.trials
+        )
     }
 }
 
 /// The taught network alone (genetic weights 0) on `trials` fresh placements — seeds that no
 /// demonstration and no generation uses.
-pub fn evaluate_network(experiment: &crate::Experiment, kinesthetic: &[f64], trials: u32) -> Summary {
+pub fn evaluate_network(
+    experiment: &crate::Experiment,
+    kinesthetic: &[f64],
+    trials: u32,
+) -> Summary {
     use crate::network::Network;
     use crate::trial::run_trial;
     let shape = NetworkShape::of(experiment);
-    let network = Network::new(shape, kinesthetic.to_vec(), vec![0.0; shape.genetic_weights()]).expect("teaching fits its shape");
+    let network = Network::new(
+        shape,
+        kinesthetic.to_vec(),
+        vec![0.0; shape.genetic_weights()],
+    )
+    .expect("teaching fits its shape");
     let mut summary = Summary::default();
     for i in 0..trials {
         let seed = evaluation_seed(experiment.seed, i);

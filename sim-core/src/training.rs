@@ -29,7 +29,8 @@ impl Dataset {
         }
         for t in 0..n {
             self.inputs.push(demo.inputs[t]);
-            self.targets.push(demo.postures[(t + tau).min(n - 1)].clone());
+            self.targets
+                .push(demo.postures[(t + tau).min(n - 1)].clone());
         }
     }
 
@@ -186,7 +187,10 @@ pub fn levenberg_marquardt(
 ) -> Fit {
     let mut lambda = 0.1;
     let mut current = mse(network, data);
-    let shape = [data.len() * network.shape().outputs, network.shape().kinesthetic_weights()];
+    let shape = [
+        data.len() * network.shape().outputs,
+        network.shape().kinesthetic_weights(),
+    ];
     let mut fit = Fit {
         mse: vec![current],
         lambda: vec![lambda],
@@ -208,7 +212,11 @@ pub fn levenberg_marquardt(
             }
             let step = a.cholesky().map(|c| c.solve(&jte));
             if let Some(step) = step {
-                for (w, (w0, dw)) in network.kinesthetic_mut().iter_mut().zip(before.iter().zip(step.iter())) {
+                for (w, (w0, dw)) in network
+                    .kinesthetic_mut()
+                    .iter_mut()
+                    .zip(before.iter().zip(step.iter()))
+                {
                     *w = w0 + dw;
                 }
                 let trial = mse(network, data);
@@ -262,7 +270,22 @@ fn matrixmultiply_dgemm(
     // asserts above guarantee every index it forms lies inside the slices.
     #[allow(unsafe_code)]
     unsafe {
-        matrixmultiply::dgemm(m, k, n, 1.0, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, 0.0, c.as_mut_ptr(), rsc, csc);
+        matrixmultiply::dgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            rsa,
+            csa,
+            b.as_ptr(),
+            rsb,
+            csb,
+            0.0,
+            c.as_mut_ptr(),
+            rsc,
+            csc,
+        );
     }
 }
 
@@ -282,7 +305,12 @@ mod tests {
     }
 
     fn network(shape: NetworkShape, seed: u64) -> Network {
-        Network::new(shape, nguyen_widrow(&shape, seed), vec![0.0; shape.genetic_weights()]).unwrap()
+        Network::new(
+            shape,
+            nguyen_widrow(&shape, seed),
+            vec![0.0; shape.genetic_weights()],
+        )
+        .unwrap()
     }
 
     fn synthetic(target: &mut Network, n: usize) -> Dataset {
@@ -303,7 +331,11 @@ mod tests {
 
     #[test]
     fn gram_matches_the_naive_product() {
-        let j = Jacobian { rows: 3, cols: 2, data: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0] };
+        let j = Jacobian {
+            rows: 3,
+            cols: 2,
+            data: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+        };
         let g = j.gram();
         assert_eq!(g, DMatrix::from_row_slice(2, 2, &[35.0, 44.0, 44.0, 56.0]));
         let e = DVector::from_vec(vec![1.0, 0.0, -1.0]);
@@ -330,7 +362,10 @@ mod tests {
                 for out in 0..o {
                     let numeric = (y1[out] - y0[out]) / h;
                     let analytic = j[(p * o + out, col)];
-                    assert!((numeric - analytic).abs() < 1e-5, "column {col}: {numeric} vs {analytic}");
+                    assert!(
+                        (numeric - analytic).abs() < 1e-5,
+                        "column {col}: {numeric} vs {analytic}"
+                    );
                 }
             }
         }
@@ -345,10 +380,21 @@ mod tests {
         let genetic_before = net.genetic().to_vec();
         let fit = levenberg_marquardt(&mut net, &data, 200, 1e-7, |_, _, _| {});
         let last = *fit.mse.last().unwrap();
-        assert!(last < 1e-6, "MSE {last} after {} iterations", fit.mse.len() - 1);
-        assert_eq!(net.genetic(), &genetic_before[..], "genetic weights untouched");
+        assert!(
+            last < 1e-6,
+            "MSE {last} after {} iterations",
+            fit.mse.len() - 1
+        );
+        assert_eq!(
+            net.genetic(),
+            &genetic_before[..],
+            "genetic weights untouched"
+        );
         assert!(net.genetic().iter().all(|&w| w == 0.0));
-        assert!(fit.mse.windows(2).all(|w| w[1] <= w[0]), "the error never rises");
+        assert!(
+            fit.mse.windows(2).all(|w| w[1] <= w[0]),
+            "the error never rises"
+        );
     }
 
     #[test]
@@ -363,9 +409,15 @@ mod tests {
         for w in a.windows(2) {
             let ((l0, ok), (l1, _)) = (w[0], w[1]);
             if ok {
-                assert!((l1 - l0 / 10.0).abs() <= 1e-9 * l0 || l1 == 1e-12, "÷10 after a good step: {a:?}");
+                assert!(
+                    (l1 - l0 / 10.0).abs() <= 1e-9 * l0 || l1 == 1e-12,
+                    "÷10 after a good step: {a:?}"
+                );
             } else {
-                assert!((l1 - l0 * 10.0).abs() <= 1e-9 * l1, "×10 after a failed step: {a:?}");
+                assert!(
+                    (l1 - l0 * 10.0).abs() <= 1e-9 * l1,
+                    "×10 after a failed step: {a:?}"
+                );
             }
         }
     }
@@ -384,7 +436,10 @@ mod tests {
         let targets: Vec<f64> = data.targets.iter().map(|t| t[0]).collect();
         // t → t + 2 inside each trial; the last τ inputs map to the trial's last posture, never to
         // the next trial's first.
-        assert_eq!(targets, vec![2.0, 3.0, 4.0, 5.0, 5.0, 5.0, 102.0, 103.0, 103.0, 103.0]);
+        assert_eq!(
+            targets,
+            vec![2.0, 3.0, 4.0, 5.0, 5.0, 5.0, 102.0, 103.0, 103.0, 103.0]
+        );
         assert_eq!(data.inputs[6][0], 100.0);
     }
 

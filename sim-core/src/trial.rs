@@ -50,7 +50,11 @@ pub struct StepView<'a> {
 }
 
 /// Runs one trial of `experiment` with `network` on the placement of `placement_seed`.
-pub fn run_trial(experiment: &Experiment, network: &mut Network, placement_seed: u64) -> TrialOutcome {
+pub fn run_trial(
+    experiment: &Experiment,
+    network: &mut Network,
+    placement_seed: u64,
+) -> TrialOutcome {
     run_trial_observed(experiment, network, placement_seed, |_| {})
 }
 
@@ -80,7 +84,11 @@ pub fn run_trial_observed(
             *target = l.min + y[i] * (l.max - l.min);
         }
         scene.set_arm_targets(&targets);
-        scene.set_finger_closure(if y.len() > ARM_OUTPUTS { y[ARM_OUTPUTS] } else { 0.0 });
+        scene.set_finger_closure(if y.len() > ARM_OUTPUTS {
+            y[ARM_OUTPUTS]
+        } else {
+            0.0
+        });
         if !score.before_step(t, &mut scene) {
             break;
         }
@@ -98,8 +106,15 @@ pub fn run_trial_observed(
             scene: &scene,
         });
     }
-    let components = if failure.is_none() { score.finish(&scene) } else { score.abandon() };
-    TrialOutcome { components, failure }
+    let components = if failure.is_none() {
+        score.finish(&scene)
+    } else {
+        score.abandon()
+    };
+    TrialOutcome {
+        components,
+        failure,
+    }
 }
 
 /// A task's clock and score: it switches the table off and on as the task says, stops a move
@@ -166,7 +181,12 @@ impl TaskScore {
             scene.set_table(false);
         }
         if t == self.on_at && self.kind == TaskKind::Move {
-            self.meter.record_grasp_success(grasp_success(&ball, &palm, self.table_top, self.grasp_distance));
+            self.meter.record_grasp_success(grasp_success(
+                &ball,
+                &palm,
+                self.table_top,
+                self.grasp_distance,
+            ));
             if ball.z < self.table_top {
                 // The ball fell while the table was away: the trial has failed; stop early.
                 self.meter.skip_move_steps(self.steps.saturating_sub(t));
@@ -223,7 +243,12 @@ impl TaskScore {
             }
             TaskKind::Grasp => {
                 self.meter.record_dist(&ball, &palm);
-                self.meter.record_grasp_success(grasp_success(&ball, &palm, self.table_top, self.grasp_distance));
+                self.meter.record_grasp_success(grasp_success(
+                    &ball,
+                    &palm,
+                    self.table_top,
+                    self.grasp_distance,
+                ));
                 self.meter.record_final_move(&self.goal, &ball);
             }
             TaskKind::Move => {}

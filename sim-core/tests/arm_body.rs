@@ -41,15 +41,29 @@ fn press_down(scene: &mut Scene, steps: u32) -> f64 {
 fn a_forearm_pressed_onto_the_table_stops_at_its_surface() {
     let (mut scene, config) = arm_over_the_table([-0.60, -0.25]);
     let top = config.table_top;
-    assert!(scene.forearm_bottom() > top + 0.05, "starts well above the table");
+    assert!(
+        scene.forearm_bottom() > top + 0.05,
+        "starts well above the table"
+    );
     let lowest = press_down(&mut scene, 150);
     let now = scene.forearm_bottom();
-    assert!(lowest > top - 0.005, "the forearm went {:.1} mm into the table", (top - lowest) * 1e3);
-    assert!(now < top + 0.01, "and rests on it: {:.1} mm above", (now - top) * 1e3);
+    assert!(
+        lowest > top - 0.005,
+        "the forearm went {:.1} mm into the table",
+        (top - lowest) * 1e3
+    );
+    assert!(
+        now < top + 0.01,
+        "and rests on it: {:.1} mm above",
+        (now - top) * 1e3
+    );
     // The table pushes back with the teacher's 20 N (the arm's weight is compensated), and the
     // force component scores that contact as eq. 4.9 normalised: 20 / (20 + 100).
     let pushed = scene.contacts().robot_force;
-    assert!((pushed - 20.0).abs() < 4.0, "the table pushes back with {pushed:.1} N");
+    assert!(
+        (pushed - 20.0).abs() < 4.0,
+        "the table pushes back with {pushed:.1} N"
+    );
     let mut meter = ComponentMeter::new(1);
     meter.observe(&StepObservation {
         ball: scene.ball_position(),
@@ -61,13 +75,20 @@ fn a_forearm_pressed_onto_the_table_stops_at_its_surface() {
         grasp_window: true,
     });
     let force = meter.finish().get(Component::Force);
-    assert!((force - pushed / (pushed + 100.0)).abs() < 1e-12 && (0.15..0.18).contains(&force), "force {force}");
+    assert!(
+        (force - pushed / (pushed + 100.0)).abs() < 1e-12 && (0.15..0.18).contains(&force),
+        "force {force}"
+    );
 
     // The same press with the table's collider off goes through: it is the collider that stops it.
     let (mut ghost, _) = arm_over_the_table([-0.60, -0.25]);
     ghost.set_table(false);
     let lowest = press_down(&mut ghost, 150);
-    assert!(lowest < top - 0.03, "without the table the forearm sinks below it: {:.3}", lowest - top);
+    assert!(
+        lowest < top - 0.03,
+        "without the table the forearm sinks below it: {:.3}",
+        lowest - top
+    );
 }
 
 #[test]
@@ -84,6 +105,12 @@ fn the_forearm_pushes_the_ball() {
     }
     let moved = scene.ball_position() - start;
     assert!(pushed, "the forearm touched the ball");
-    assert!(moved.y < -0.02, "the ball was pushed towards −y: moved {moved:?}");
-    assert!(!scene.contacts().palm_on_ball, "by the forearm, not the palm");
+    assert!(
+        moved.y < -0.02,
+        "the ball was pushed towards −y: moved {moved:?}"
+    );
+    assert!(
+        !scene.contacts().palm_on_ball,
+        "by the forearm, not the palm"
+    );
 }

@@ -1,11 +1,14 @@
 //! The invisible teacher's demonstrations: they must show the task, or there is nothing to learn.
 
-use kinevo_sim::{Component, Experiment};
 use kinevo_sim::demonstration::demonstrate;
 use kinevo_sim::teaching::DEMONSTRATION_ATTEMPTS;
+use kinevo_sim::{Component, Experiment};
 
 fn experiment(kind: &str) -> Experiment {
-    Experiment::from_toml_str(&format!("name = \"d\"\n[task]\nkind = \"{kind}\"\n[fitness]\nformula = \"dist\"\n")).unwrap()
+    Experiment::from_toml_str(&format!(
+        "name = \"d\"\n[task]\nkind = \"{kind}\"\n[fitness]\nformula = \"dist\"\n"
+    ))
+    .unwrap()
 }
 
 #[test]
@@ -15,9 +18,16 @@ fn reach_demonstrations_bring_the_palm_onto_the_ball() {
         let d = demonstrate(&e, i);
         assert_eq!(d.inputs.len(), 300);
         assert!(d.succeeded, "demonstration {i} touched the ball");
-        assert!(d.postures.iter().all(|p| p.len() == 9 && p.iter().all(|v| (0.0..=1.0).contains(v))));
+        assert!(
+            d.postures
+                .iter()
+                .all(|p| p.len() == 9 && p.iter().all(|v| (0.0..=1.0).contains(v)))
+        );
         // The touch inputs record the contact the network must learn from.
-        assert!(d.inputs.iter().any(|x| x[13..17].contains(&1.0)), "palm touch recorded");
+        assert!(
+            d.inputs.iter().any(|x| x[13..17].contains(&1.0)),
+            "palm touch recorded"
+        );
     }
 }
 
@@ -30,10 +40,16 @@ fn grasp_demonstrations_close_the_fingers_and_lift_the_ball() {
         assert_eq!(d.inputs.len(), 320);
         let closure: Vec<f64> = d.postures.iter().map(|p| p[9]).collect();
         assert!(closure[0] < 0.2, "fingers start open");
-        assert!(closure.iter().any(|&c| c > 0.5), "and close around the ball");
+        assert!(
+            closure.iter().any(|&c| c > 0.5),
+            "and close around the ball"
+        );
         lifted += usize::from(d.succeeded);
     }
-    assert!(lifted >= 3, "{lifted}/4 demonstrations held the ball when the table went");
+    assert!(
+        lifted >= 3,
+        "{lifted}/4 demonstrations held the ball when the table went"
+    );
 }
 
 #[test]

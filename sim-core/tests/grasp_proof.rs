@@ -47,7 +47,10 @@ fn scripted_grasp(config: &SceneConfig, ball_xy: [f64; 2], verbose: bool) -> (bo
     let touch = ball + Vector3::new(0.0, 0.0, r - 0.004);
     let lifted = touch + Vector3::new(0.0, 0.0, 0.10);
     let mut step = 0;
-    let mut run = |scene: &mut Scene, ctl: &mut Scripted, n: usize, f: &dyn Fn(f64) -> Option<Vector3<f64>>| {
+    let mut run = |scene: &mut Scene,
+                   ctl: &mut Scripted,
+                   n: usize,
+                   f: &dyn Fn(f64) -> Option<Vector3<f64>>| {
         for i in 0..n {
             if let Some(p) = f(i as f64 / n as f64) {
                 ctl.aim(scene, p);
@@ -57,12 +60,22 @@ fn scripted_grasp(config: &SceneConfig, ball_xy: [f64; 2], verbose: bool) -> (bo
             if verbose && step % 50 == 0 {
                 let p = scene.palm_position();
                 let b = scene.ball_position();
-                println!("step {step}: palm {:.3?} ball {:.3?} ext {:.2} contacts {:?}", p.as_slice(), b.as_slice(), scene.finger_extension(), scene.contacts());
+                println!(
+                    "step {step}: palm {:.3?} ball {:.3?} ext {:.2} contacts {:?}",
+                    p.as_slice(),
+                    b.as_slice(),
+                    scene.finger_extension(),
+                    scene.contacts()
+                );
             }
         }
     };
-    run(&mut scene, &mut ctl, 150, &|t| Some(lerp(start, above, t * 1.2)));
-    run(&mut scene, &mut ctl, 100, &|t| Some(lerp(above, touch, t * 1.2)));
+    run(&mut scene, &mut ctl, 150, &|t| {
+        Some(lerp(start, above, t * 1.2))
+    });
+    run(&mut scene, &mut ctl, 100, &|t| {
+        Some(lerp(above, touch, t * 1.2))
+    });
     scene.set_finger_closure(1.0);
     run(&mut scene, &mut ctl, 80, &|_| Some(touch));
     scene.set_table(false);
@@ -82,7 +95,8 @@ fn scripted_grasp(config: &SceneConfig, ball_xy: [f64; 2], verbose: bool) -> (bo
     let d = (b - scene.palm_position()).norm();
     let height = b.z - config.table_top;
     // grasp_succ's own test, with its default 8 cm threshold.
-    let held = kinevo_sim::fitness::grasp_success(&b, &scene.palm_position(), config.table_top, 0.08);
+    let held =
+        kinevo_sim::fitness::grasp_success(&b, &scene.palm_position(), config.table_top, 0.08);
     (held && carries, d, height)
 }
 
@@ -93,9 +107,14 @@ fn the_hand_holds_the_ball_in_every_area() {
     for (k, area) in config.areas.iter().enumerate() {
         // Every corner and the centre.
         for (fx, fy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (0.5, 0.5)] {
-            let xy = [area[0] + fx * (area[1] - area[0]), area[2] + fy * (area[3] - area[2])];
+            let xy = [
+                area[0] + fx * (area[1] - area[0]),
+                area[2] + fy * (area[3] - area[2]),
+            ];
             let (held, d, h) = scripted_grasp(&config, xy, std::env::var("VERBOSE").is_ok());
-            println!("area {k} at {xy:.3?}: held {held} (ball {d:.3} m from the palm, {h:.3} m above the table)");
+            println!(
+                "area {k} at {xy:.3?}: held {held} (ball {d:.3} m from the palm, {h:.3} m above the table)"
+            );
             if !held {
                 failures.push((k, xy, d, h));
             }
@@ -110,16 +129,26 @@ fn the_hand_holds_the_ball_in_every_area() {
 #[ignore]
 fn sweep_solver_settings() {
     for (iters, pgs) in [(3, 2), (2, 3), (2, 2), (2, 4), (1, 6)] {
-        let config = SceneConfig { solver_iterations: iters, pgs_iterations: pgs, ..SceneConfig::default() };
+        let config = SceneConfig {
+            solver_iterations: iters,
+            pgs_iterations: pgs,
+            ..SceneConfig::default()
+        };
         let t = std::time::Instant::now();
         let mut held = 0;
         for area in config.areas.iter() {
             for (fx, fy) in [(0.1, 0.1), (0.9, 0.9), (0.5, 0.5), (0.1, 0.9)] {
-                let xy = [area[0] + fx * (area[1] - area[0]), area[2] + fy * (area[3] - area[2])];
+                let xy = [
+                    area[0] + fx * (area[1] - area[0]),
+                    area[2] + fy * (area[3] - area[2]),
+                ];
                 held += usize::from(scripted_grasp(&config, xy, false).0);
             }
         }
-        println!("iterations {iters} pgs {pgs}: held {held}/16 in {:.2} s", t.elapsed().as_secs_f64());
+        println!(
+            "iterations {iters} pgs {pgs}: held {held}/16 in {:.2} s",
+            t.elapsed().as_secs_f64()
+        );
     }
 }
 
@@ -174,18 +203,39 @@ fn in_a_lift_move_task_grasp_stops_and_move_starts_at_the_first_lift() {
 
     let lift = Experiment::from_toml_str(&text("lift")).unwrap();
     let (at_lift, balls, first, rest) = script(&lift);
-    let expected_first = balls.iter().position(|b| b.z > rest.z + lift.task.lift_height).expect("the script lifts the ball") as u32;
-    assert_eq!(first, Some(expected_first), "the switch is the first step above rest + lift_height");
-    assert!((330..480).contains(&expected_first), "the lift starts when the hand rises: step {expected_first}");
+    let expected_first = balls
+        .iter()
+        .position(|b| b.z > rest.z + lift.task.lift_height)
+        .expect("the script lifts the ball") as u32;
+    assert_eq!(
+        first,
+        Some(expected_first),
+        "the switch is the first step above rest + lift_height"
+    );
+    assert!(
+        (330..480).contains(&expected_first),
+        "the lift starts when the hand rises: step {expected_first}"
+    );
     // move: eq. 4.11 summed from the lift on, over the trial's T steps.
     let goal = Scene::new(&lift.scene, &HOME, xy).move_goal();
-    let expected_move: f64 = balls[expected_first as usize..].iter().map(|b| move_score(&goal, b)).sum::<f64>() / 480.0;
-    assert!((at_lift.get(Component::Move) - expected_move).abs() < 1e-12, "{} vs {expected_move}", at_lift.get(Component::Move));
+    let expected_move: f64 = balls[expected_first as usize..]
+        .iter()
+        .map(|b| move_score(&goal, b))
+        .sum::<f64>()
+        / 480.0;
+    assert!(
+        (at_lift.get(Component::Move) - expected_move).abs() < 1e-12,
+        "{} vs {expected_move}",
+        at_lift.get(Component::Move)
+    );
 
     // The same script scored at the table windows: grasp keeps accumulating while the ball is
     // carried (until step 470), and move only counts the last 5 steps.
     let (at_table, ..) = script(&Experiment::from_toml_str(&text("table_on")).unwrap());
-    assert!(at_lift.get(Component::Grasp) > 0.0, "the grasp before the lift counts");
+    assert!(
+        at_lift.get(Component::Grasp) > 0.0,
+        "the grasp before the lift counts"
+    );
     assert!(
         at_table.get(Component::Grasp) > at_lift.get(Component::Grasp) * 1.2,
         "grasp stopped at the lift: {} (lift) vs {} (table)",

@@ -13,7 +13,11 @@ use rand_chacha::ChaCha8Rng;
 fn experiment(kind: &str, steps: u32) -> Experiment {
     let timing = match kind {
         "grasp" => format!("steps = {steps}\ntable_off_steps = {}\n", steps / 4),
-        "move" => format!("steps = {steps}\ntable_off_at = {}\ntable_on_at = {}\n", steps / 2, steps / 2 + steps / 10),
+        "move" => format!(
+            "steps = {steps}\ntable_off_at = {}\ntable_on_at = {}\n",
+            steps / 2,
+            steps / 2 + steps / 10
+        ),
         _ => format!("steps = {steps}\n"),
     };
     Experiment::from_toml_str(&format!(
@@ -29,7 +33,11 @@ fn random_network(e: &Experiment, rng: &mut ChaCha8Rng) -> Network {
 }
 
 fn bits(o: &kinevo_sim::trial::TrialOutcome) -> Vec<u64> {
-    o.components.as_slice().iter().map(|v| v.to_bits()).collect()
+    o.components
+        .as_slice()
+        .iter()
+        .map(|v| v.to_bits())
+        .collect()
 }
 
 #[test]
@@ -49,7 +57,11 @@ fn the_same_trial_gives_identical_bits_twice_and_on_two_threads() {
     for t in threads {
         assert_eq!(bits(&t.join().unwrap()), bits(&first));
     }
-    assert_ne!(bits(&run_trial(&e, &mut net.clone(), 78)), bits(&first), "another placement differs");
+    assert_ne!(
+        bits(&run_trial(&e, &mut net.clone(), 78)),
+        bits(&first),
+        "another placement differs"
+    );
 }
 
 #[test]
@@ -61,7 +73,10 @@ fn a_thousand_random_networks_never_panic_or_leak_nan() {
         let e = experiment(kinds[i % 3], 30);
         let mut net = random_network(&e, &mut rng);
         let outcome = run_trial(&e, &mut net, rng.random());
-        assert!(outcome.components.as_slice().iter().all(|v| v.is_finite()), "trial {i}: {outcome:?}");
+        assert!(
+            outcome.components.as_slice().iter().all(|v| v.is_finite()),
+            "trial {i}: {outcome:?}"
+        );
         for c in Component::ALL {
             let v = outcome.components.get(c);
             assert!((0.0..=1.0).contains(&v), "trial {i}: {c} = {v}");
@@ -85,7 +100,12 @@ fn inputs_are_in_the_unit_interval_and_touch_inputs_follow_contacts() {
         run_trial_observed(&e, &mut net, placement, |view| {
             steps += 1;
             assert_eq!(view.inputs.len(), SENSOR_INPUTS);
-            assert!(view.inputs.iter().all(|x| (0.0..=1.0).contains(x)), "step {}: {:?}", view.step, view.inputs);
+            assert!(
+                view.inputs.iter().all(|x| (0.0..=1.0).contains(x)),
+                "step {}: {:?}",
+                view.step,
+                view.inputs
+            );
             // The inputs of a step are what the hand felt after the step before.
             if let Some(c) = previous {
                 for k in 0..4 {
@@ -104,7 +124,10 @@ fn inputs_are_in_the_unit_interval_and_touch_inputs_follow_contacts() {
             break;
         }
     }
-    assert!(touched > 0, "no random network touched anything in 20 trials");
+    assert!(
+        touched > 0,
+        "no random network touched anything in 20 trials"
+    );
 }
 
 #[test]
@@ -116,9 +139,15 @@ fn a_resting_ball_presses_on_the_table_with_its_weight() {
     }
     let f = scene.ball_support_force();
     let weight = config.ball_mass * 9.81;
-    assert!((f - weight).abs() < 0.05 * weight, "support {f} N vs weight {weight} N");
+    assert!(
+        (f - weight).abs() < 0.05 * weight,
+        "support {f} N vs weight {weight} N"
+    );
     let b = scene.ball_position();
-    assert!((b.z - (config.table_top + 0.035)).abs() < 0.005, "the ball rests on the table: {b:?}");
+    assert!(
+        (b.z - (config.table_top + 0.035)).abs() < 0.005,
+        "the ball rests on the table: {b:?}"
+    );
 }
 
 #[test]
@@ -143,13 +172,19 @@ fn a_freed_arm_yields_to_gravity_and_its_motors_hold_it_again() {
     for _ in 0..50 {
         scene.step();
     }
-    assert!((scene.palm_position() - held).norm() < 0.01, "motors hold the home pose");
+    assert!(
+        (scene.palm_position() - held).norm() < 0.01,
+        "motors hold the home pose"
+    );
     scene.set_arm_free(true);
     for _ in 0..30 {
         scene.step();
     }
     let fallen = scene.palm_position();
-    assert!(held.z - fallen.z > 0.02, "a free arm falls: {held:?} -> {fallen:?}");
+    assert!(
+        held.z - fallen.z > 0.02,
+        "a free arm falls: {held:?} -> {fallen:?}"
+    );
     scene.set_arm_free(false);
     for _ in 0..20 {
         scene.step();
@@ -158,7 +193,10 @@ fn a_freed_arm_yields_to_gravity_and_its_motors_hold_it_again() {
     for _ in 0..50 {
         scene.step();
     }
-    assert!((scene.palm_position() - caught).norm() < 0.01, "motors hold where the arm was caught");
+    assert!(
+        (scene.palm_position() - caught).norm() < 0.01,
+        "motors hold where the arm was caught"
+    );
 }
 
 /// Not a test of behaviour: the physics step alone, without sensors or network.
@@ -193,7 +231,14 @@ fn scene_build_cost() {
     let config = SceneConfig::default();
     let t = std::time::Instant::now();
     for i in 0..200 {
-        std::hint::black_box(Scene::new(&config, &HOME_POSTURE, [-0.35, 0.1 + f64::from(i) * 1e-4]));
+        std::hint::black_box(Scene::new(
+            &config,
+            &HOME_POSTURE,
+            [-0.35, 0.1 + f64::from(i) * 1e-4],
+        ));
     }
-    println!("Scene::new {:.0} us", t.elapsed().as_secs_f64() / 200.0 * 1e6);
+    println!(
+        "Scene::new {:.0} us",
+        t.elapsed().as_secs_f64() / 200.0 * 1e6
+    );
 }

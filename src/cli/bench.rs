@@ -76,7 +76,8 @@ fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
         for _ in 0..args.trials {
             let genes: Vec<u8> = (0..shape.genetic_weights()).map(|_| rng.random()).collect();
             let mut network = Network::from_genes(shape, vec![], &genes)?;
-            let outcome = run_trial_observed(&experiment, &mut network, rng.random(), |_| steps += 1);
+            let outcome =
+                run_trial_observed(&experiment, &mut network, rng.random(), |_| steps += 1);
             if let Some(why) = &outcome.failure {
                 eprintln!("task={task}: a trial failed: {why}");
                 failed += 1;
@@ -94,7 +95,10 @@ fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
 }
 
 async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
-    anyhow::ensure!(args.clients > 0 && args.jobs > 0 && args.trials > 0, "--clients, --jobs and --trials must be at least 1");
+    anyhow::ensure!(
+        args.clients > 0 && args.jobs > 0 && args.trials > 0,
+        "--clients, --jobs and --trials must be at least 1"
+    );
     // Generations large enough that every client has a job to hold.
     let parents = args.clients.max(500);
     let generations = args.jobs.div_ceil(2 * parents) as u32;
@@ -124,7 +128,11 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     let mut clients = Vec::with_capacity(args.clients);
     for i in 0..args.clients {
         let channel = Channel::from_shared(url.clone())?.connect().await?;
-        clients.push(tokio::spawn(client_loop(channel, format!("bench-{i}"), reported.clone())));
+        clients.push(tokio::spawn(client_loop(
+            channel,
+            format!("bench-{i}"),
+            reported.clone(),
+        )));
     }
     let mut latencies = Vec::new();
     for c in clients {
@@ -133,39 +141,72 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     let elapsed = started.elapsed();
     master.handle.finished().await;
     // Every job of every generation once in the history, with all its trials.
-    let history = kinevo_master::history::read_history_file(&dir.path().join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    let history = kinevo_master::history::read_history_file(&dir.path().join("history.jsonl"))
+        .map_err(anyhow::Error::msg)?;
     let history_lines = history.len();
     let in_history: usize = history.iter().map(|r| r.individuals.len()).sum();
-    let whole = history
-        .iter()
-        .all(|r| r.individuals.len() == 2 * parents && r.individuals.iter().all(|i| i.trials.len() == args.trials as usize));
+    let whole = history.iter().all(|r| {
+        r.individuals.len() == 2 * parents
+            && r.individuals
+                .iter()
+                .all(|i| i.trials.len() == args.trials as usize)
+    });
     master.stop().await?;
 
     let jobs = reported.load(Ordering::Relaxed);
     latencies.sort();
     let pct = |p: f64| latencies[((latencies.len() - 1) as f64 * p) as usize];
     say!("clients             {}", args.clients);
-    say!("jobs reported       {jobs} (expected {})", generations as usize * 2 * parents);
+    say!(
+        "jobs reported       {jobs} (expected {})",
+        generations as usize * 2 * parents
+    );
     say!("generations         {history_lines}");
-    say!("jobs in history     {in_history}, each once with all {} trials: {}", args.trials, if whole { "yes" } else { "NO" });
+    say!(
+        "jobs in history     {in_history}, each once with all {} trials: {}",
+        args.trials,
+        if whole { "yes" } else { "NO" }
+    );
     say!("wall time           {:.2} s", elapsed.as_secs_f64());
-    say!("jobs/s              {:.0}", jobs as f64 / elapsed.as_secs_f64());
-    say!("lease latency p50   {:.3} ms", pct(0.50).as_secs_f64() * 1e3);
-    say!("lease latency p99   {:.3} ms", pct(0.99).as_secs_f64() * 1e3);
+    say!(
+        "jobs/s              {:.0}",
+        jobs as f64 / elapsed.as_secs_f64()
+    );
+    say!(
+        "lease latency p50   {:.3} ms",
+        pct(0.50).as_secs_f64() * 1e3
+    );
+    say!(
+        "lease latency p99   {:.3} ms",
+        pct(0.99).as_secs_f64() * 1e3
+    );
     let expected = generations as usize * 2 * parents;
-    let complete = jobs == expected && in_history == expected && whole && history_lines == generations as usize;
-    Ok(if complete { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    let complete = jobs == expected
+        && in_history == expected
+        && whole
+        && history_lines == generations as usize;
+    Ok(if complete {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }
 
 /// One connection's lease → report loop; returns its lease latencies.
-async fn client_loop(channel: Channel, id: String, reported: Arc<AtomicUsize>) -> anyhow::Result<Vec<Duration>> {
+async fn client_loop(
+    channel: Channel,
+    id: String,
+    reported: Arc<AtomicUsize>,
+) -> anyhow::Result<Vec<Duration>> {
     let mut client = WorkQueueClient::new(channel);
     let worker = Some(pb::WorkerIdentity {
         worker_id: id,
         build: env!("CARGO_PKG_VERSION").into(),
     });
     let hash = client
-        .get_experiment(pb::GetExperimentRequest { worker: worker.clone() })
+        .get_experiment(pb::GetExperimentRequest {
+            worker: worker.clone(),
+        })
         .await?
         .into_inner()
         .experiment_hash;
@@ -222,5 +263,7 @@ async fn client_loop(channel: Channel, id: String, reported: Arc<AtomicUsize>) -
 fn synthetic_components(genes: &[u8], seed: u64) -> Vec<f64> {
     let g = f64::from(genes.first().copied().unwrap_or(0)) / 255.0;
     let s = (seed % 997) as f64 / 997.0;
-    (0..Component::COUNT).map(|i| (g + s * i as f64) % 1.0).collect()
+    (0..Component::COUNT)
+        .map(|i| (g + s * i as f64) % 1.0)
+        .collect()
 }

@@ -63,7 +63,9 @@ impl Pick {
             "best" => Pick::Best,
             "taught" => Pick::Taught,
             "zero" => Pick::Zero,
-            n => Pick::Candidate(n.parse().with_context(|| format!("--individual {n:?}: use best, taught, zero or a candidate index"))?),
+            n => Pick::Candidate(n.parse().with_context(|| {
+                format!("--individual {n:?}: use best, taught, zero or a candidate index")
+            })?),
         })
     }
 }
@@ -79,10 +81,17 @@ impl Spread {
     pub fn of(values: &[f64]) -> Spread {
         let n = values.len() as f64;
         if values.is_empty() {
-            return Spread { mean: f64::NAN, sd: f64::NAN };
+            return Spread {
+                mean: f64::NAN,
+                sd: f64::NAN,
+            };
         }
         let mean = values.iter().sum::<f64>() / n;
-        let sd = if values.len() < 2 { 0.0 } else { (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() };
+        let sd = if values.len() < 2 {
+            0.0
+        } else {
+            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        };
         Spread { mean, sd }
     }
 
@@ -110,33 +119,81 @@ pub struct Evaluation {
 pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.placements > 0, "--placements must be at least 1");
     let pick = Pick::parse(&args.individual)?;
-    let threads = args.threads.unwrap_or_else(super::worker::default_threads).max(1);
-    let e = evaluate_run(&args.run_dir, args.generation, pick, args.placements, threads)?;
+    let threads = args
+        .threads
+        .unwrap_or_else(super::worker::default_threads)
+        .max(1);
+    let e = evaluate_run(
+        &args.run_dir,
+        args.generation,
+        pick,
+        args.placements,
+        threads,
+    )?;
     if args.json {
         let mut json = e.to_json(&args.run_dir);
         if args.per_trial {
             json["trials"] = e.trials_json();
         }
-        say!("{}", serde_json::to_string(&json).expect("evaluations serialise"));
+        say!(
+            "{}",
+            serde_json::to_string(&json).expect("evaluations serialise")
+        );
         return Ok(ExitCode::SUCCESS);
     }
     say!("{}: {}", args.run_dir.display(), e.individual);
-    say!("{} held-out placements (never used in evolution), {threads} threads", e.placements);
+    say!(
+        "{} held-out placements (never used in evolution), {threads} threads",
+        e.placements
+    );
     say!("{:<12} {:>8} {:>8}", "", "mean", "sd");
     for (name, s) in &e.components {
         say!("{name:<12} {:>8.4} {:>8.4}", s.mean, s.sd);
     }
-    say!("{:<12} {:>8.4} {:>8.4}", "fitness", e.fitness.mean, e.fitness.sd);
-    say!("held         {}/{} trials ended with the ball held (grasp_succ)", e.held, e.placements);
+    say!(
+        "{:<12} {:>8.4} {:>8.4}",
+        "fitness",
+        e.fitness.mean,
+        e.fitness.sd
+    );
+    say!(
+        "held         {}/{} trials ended with the ball held (grasp_succ)",
+        e.held,
+        e.placements
+    );
     if e.failed > 0 {
-        say!("failed       {} trials were abandoned by the simulation (scored 0)", e.failed);
+        say!(
+            "failed       {} trials were abandoned by the simulation (scored 0)",
+            e.failed
+        );
     }
     if args.per_trial {
         let names: Vec<&str> = Component::ALL.iter().map(|c| c.name()).collect();
-        say!("{:>5} {:>7} {:>7}{}", "trial", "x", "y", names.iter().map(|n| format!(" {n:>10}")).collect::<String>());
+        say!(
+            "{:>5} {:>7} {:>7}{}",
+            "trial",
+            "x",
+            "y",
+            names
+                .iter()
+                .map(|n| format!(" {n:>10}"))
+                .collect::<String>()
+        );
         for (k, (at, o)) in e.trials.iter().enumerate() {
-            let values: String = o.components.as_slice().iter().map(|v| format!(" {v:>10.4}")).collect();
-            say!("{k:>5} {:>7.3} {:>7.3}{values}{}", at[0], at[1], o.failure.as_deref().map_or(String::new(), |f| format!("  failed: {f}")));
+            let values: String = o
+                .components
+                .as_slice()
+                .iter()
+                .map(|v| format!(" {v:>10.4}"))
+                .collect();
+            say!(
+                "{k:>5} {:>7.3} {:>7.3}{values}{}",
+                at[0],
+                at[1],
+                o.failure
+                    .as_deref()
+                    .map_or(String::new(), |f| format!("  failed: {f}"))
+            );
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -144,8 +201,11 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
 
 impl Evaluation {
     pub fn to_json(&self, run_dir: &Path) -> serde_json::Value {
-        let components: serde_json::Map<String, serde_json::Value> =
-            self.components.iter().map(|(n, s)| (n.clone(), s.to_json())).collect();
+        let components: serde_json::Map<String, serde_json::Value> = self
+            .components
+            .iter()
+            .map(|(n, s)| (n.clone(), s.to_json()))
+            .collect();
         serde_json::json!({
             "run_dir": run_dir,
             "individual": self.individual,
@@ -177,18 +237,35 @@ impl Evaluation {
 /// Scores the network `pick` names, of `generation` (default: the last), on `placements`
 /// held-out placements with `threads` threads. The result depends on neither the thread count
 /// nor the order the trials finish in.
-pub fn evaluate_run(run_dir: &Path, generation: Option<u32>, pick: Pick, placements: u32, threads: usize) -> anyhow::Result<Evaluation> {
+pub fn evaluate_run(
+    run_dir: &Path,
+    generation: Option<u32>,
+    pick: Pick,
+    placements: u32,
+    threads: usize,
+) -> anyhow::Result<Evaluation> {
     let experiment = stored_experiment(run_dir)?;
     let formula = kinevo_master::run::check_experiment(&experiment)?;
     let (network, individual) = chosen_network(run_dir, &experiment, generation, pick)?;
-    let seeds: Vec<u64> = (0..placements).map(|k| held_out_placement_seed(experiment.seed, k)).collect();
+    let seeds: Vec<u64> = (0..placements)
+        .map(|k| held_out_placement_seed(experiment.seed, k))
+        .collect();
     let outcomes = simulate(&experiment, &network, &seeds, threads);
     let mut e = summarise(&formula, individual, placements, &outcomes);
-    e.trials = seeds.iter().map(|&s| placement(&experiment.scene, s)).zip(outcomes).collect();
+    e.trials = seeds
+        .iter()
+        .map(|&s| placement(&experiment.scene, s))
+        .zip(outcomes)
+        .collect();
     Ok(e)
 }
 
-fn summarise(formula: &FitnessFormula, individual: String, placements: u32, outcomes: &[TrialOutcome]) -> Evaluation {
+fn summarise(
+    formula: &FitnessFormula,
+    individual: String,
+    placements: u32,
+    outcomes: &[TrialOutcome],
+) -> Evaluation {
     let components = Component::ALL
         .iter()
         .map(|&c| {
@@ -196,20 +273,31 @@ fn summarise(formula: &FitnessFormula, individual: String, placements: u32, outc
             (c.name().to_owned(), Spread::of(&values))
         })
         .collect();
-    let fitness: Vec<f64> = outcomes.iter().map(|o| individual_fitness(formula, std::slice::from_ref(o))).collect();
+    let fitness: Vec<f64> = outcomes
+        .iter()
+        .map(|o| individual_fitness(formula, std::slice::from_ref(o)))
+        .collect();
     Evaluation {
         individual,
         placements,
         components,
         fitness: Spread::of(&fitness),
-        held: outcomes.iter().filter(|o| o.failure.is_none() && o.components.get(Component::GraspSucc) >= 0.5).count(),
+        held: outcomes
+            .iter()
+            .filter(|o| o.failure.is_none() && o.components.get(Component::GraspSucc) >= 0.5)
+            .count(),
         failed: outcomes.iter().filter(|o| o.failure.is_some()).count(),
         trials: Vec::new(),
     }
 }
 
 /// The network to evaluate and its description.
-fn chosen_network(run_dir: &Path, experiment: &Experiment, generation: Option<u32>, pick: Pick) -> anyhow::Result<(Network, String)> {
+fn chosen_network(
+    run_dir: &Path,
+    experiment: &Experiment,
+    generation: Option<u32>,
+    pick: Pick,
+) -> anyhow::Result<(Network, String)> {
     let shape = NetworkShape::of(experiment);
     let taught = || -> anyhow::Result<Vec<f64>> {
         Ok(stored_teaching(run_dir, experiment)?
@@ -221,42 +309,69 @@ fn chosen_network(run_dir: &Path, experiment: &Experiment, generation: Option<u3
     let candidate = match pick {
         Pick::Zero => {
             let net = Network::new(shape, vec![0.0; shape.kinesthetic_weights()], zero_genetic)?;
-            return Ok((net, "the zero-weight network (nothing taught, nothing evolved)".to_owned()));
+            return Ok((
+                net,
+                "the zero-weight network (nothing taught, nothing evolved)".to_owned(),
+            ));
         }
         Pick::Taught => {
-            anyhow::ensure!(experiment.evolution.mode != Mode::Pure, "a pure-evolution run has no taught network");
+            anyhow::ensure!(
+                experiment.evolution.mode != Mode::Pure,
+                "a pure-evolution run has no taught network"
+            );
             let net = Network::new(shape, taught()?, zero_genetic)?;
             return Ok((net, "the taught network (genetic weights 0)".to_owned()));
         }
         Pick::Best if history.is_empty() && experiment.evolution.mode == Mode::Taught => {
             let net = Network::new(shape, taught()?, zero_genetic)?;
-            return Ok((net, "the taught network (the run evolves nothing)".to_owned()));
+            return Ok((
+                net,
+                "the taught network (the run evolves nothing)".to_owned(),
+            ));
         }
         Pick::Best | Pick::Candidate(_) => pick,
     };
     let g = match generation {
         Some(g) => g,
-        None => history.len().checked_sub(1).context("the run has no finished generation yet")? as u32,
+        None => history
+            .len()
+            .checked_sub(1)
+            .context("the run has no finished generation yet")? as u32,
     };
     let record = history
         .get(g as usize)
         .with_context(|| format!("generation {g} has not finished ({} have)", history.len()))?;
     let index = match candidate {
         Pick::Candidate(c) => {
-            anyhow::ensure!(c < record.individuals.len(), "generation {g} has candidates 0..{}", record.individuals.len());
+            anyhow::ensure!(
+                c < record.individuals.len(),
+                "generation {g} has candidates 0..{}",
+                record.individuals.len()
+            );
             c
         }
-        _ => record.best_candidate().map(|(i, _)| i).context("the generation has no candidates")?,
+        _ => record
+            .best_candidate()
+            .map(|(i, _)| i)
+            .context("the generation has no candidates")?,
     };
     let ind = &record.individuals[index];
     let genes = hex_decode(&ind.genes).context("the history holds malformed genes")?;
     let net = Network::from_genes(shape, taught()?, &genes)?;
-    let description = format!("generation {g}, candidate {index} (id {}), recorded fitness {:.4}", ind.id, ind.fitness);
+    let description = format!(
+        "generation {g}, candidate {index} (id {}), recorded fitness {:.4}",
+        ind.id, ind.fitness
+    );
     Ok((net, description))
 }
 
 /// One trial per placement seed, spread over `threads` threads; the outcomes in seed order.
-fn simulate(experiment: &Experiment, network: &Network, seeds: &[u64], threads: usize) -> Vec<TrialOutcome> {
+fn simulate(
+    experiment: &Experiment,
+    network: &Network,
+    seeds: &[u64],
+    threads: usize,
+) -> Vec<TrialOutcome> {
     let next = AtomicUsize::new(0);
     let mut results: Vec<(usize, TrialOutcome)> = std::thread::scope(|s| {
         let workers: Vec<_> = (0..threads.min(seeds.len()).max(1))
@@ -273,7 +388,10 @@ fn simulate(experiment: &Experiment, network: &Network, seeds: &[u64], threads: 
                 })
             })
             .collect();
-        workers.into_iter().flat_map(|w| w.join().expect("a simulation thread panicked")).collect()
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("a simulation thread panicked"))
+            .collect()
     });
     results.sort_by_key(|(k, _)| *k);
     results.into_iter().map(|(_, o)| o).collect()
@@ -281,7 +399,10 @@ fn simulate(experiment: &Experiment, network: &Network, seeds: &[u64], threads: 
 
 /// Genes from the history's hex text, two digits each.
 pub fn hex_decode(s: &str) -> Option<Vec<u8>> {
-    (0..s.len()).step_by(2).map(|i| s.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect()
+    (0..s.len())
+        .step_by(2)
+        .map(|i| s.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok()))
+        .collect()
 }
 
 #[cfg(test)]
@@ -302,6 +423,11 @@ mod tests {
         assert_eq!(Pick::parse("taught").unwrap(), Pick::Taught);
         assert_eq!(Pick::parse("zero").unwrap(), Pick::Zero);
         assert_eq!(Pick::parse("3").unwrap(), Pick::Candidate(3));
-        assert!(Pick::parse("worst").unwrap_err().to_string().contains("candidate index"));
+        assert!(
+            Pick::parse("worst")
+                .unwrap_err()
+                .to_string()
+                .contains("candidate index")
+        );
     }
 }

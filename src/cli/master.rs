@@ -66,9 +66,18 @@ impl ServiceArgs {
     }
 
     /// The service settings these flags set, on top of `config`.
-    fn service_config(&self, config: kinevo_master::ServiceConfig) -> anyhow::Result<kinevo_master::ServiceConfig> {
-        anyhow::ensure!(self.max_connections > 0, "--max-connections must be at least 1");
-        anyhow::ensure!(self.handshake_timeout_secs > 0, "--handshake-timeout-secs must be at least 1");
+    fn service_config(
+        &self,
+        config: kinevo_master::ServiceConfig,
+    ) -> anyhow::Result<kinevo_master::ServiceConfig> {
+        anyhow::ensure!(
+            self.max_connections > 0,
+            "--max-connections must be at least 1"
+        );
+        anyhow::ensure!(
+            self.handshake_timeout_secs > 0,
+            "--handshake-timeout-secs must be at least 1"
+        );
         Ok(kinevo_master::ServiceConfig {
             max_connections: self.max_connections,
             handshake_timeout: Duration::from_secs(self.handshake_timeout_secs),
@@ -95,10 +104,19 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
     })?;
     let (run, resumed) = match (&args.experiment, args.resume) {
         (Some(name_or_file), false) => {
-            let (experiment, dir) = super::run::requested_experiment(name_or_file, &args.overrides)?;
-            (super::run::create_run(experiment, &dir, &args.run_dir, options).await?, None)
+            let (experiment, dir) =
+                super::run::requested_experiment(name_or_file, &args.overrides)?;
+            (
+                super::run::create_run(experiment, &dir, &args.run_dir, options).await?,
+                None,
+            )
         }
-        _ => open_run(args.experiment.as_deref().map(Path::new), &args.run_dir, args.resume, options)?,
+        _ => open_run(
+            args.experiment.as_deref().map(Path::new),
+            &args.run_dir,
+            args.resume,
+            options,
+        )?,
     };
     if let Some(report) = &resumed {
         log_resume(report);
@@ -176,11 +194,16 @@ pub fn save_on_stop(handle: &kinevo_master::MasterHandle) -> ExitCode {
     let generation = run.generation();
     match run.checkpoint_now() {
         Ok((path, done, jobs)) => {
-            tracing::info!("checkpoint at generation {generation} with {done} of {jobs} jobs done: {}", path.display());
+            tracing::info!(
+                "checkpoint at generation {generation} with {done} of {jobs} jobs done: {}",
+                path.display()
+            );
             ExitCode::SUCCESS
         }
         Err(e) => {
-            tracing::error!("cannot write a checkpoint on stop: {e}; the last good checkpoint is kept");
+            tracing::error!(
+                "cannot write a checkpoint on stop: {e}; the last good checkpoint is kept"
+            );
             ExitCode::FAILURE
         }
     }

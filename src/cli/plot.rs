@@ -33,8 +33,13 @@ pub const COLOURS: [RGBColor; 8] = [
 ];
 
 pub fn run(args: PlotArgs) -> anyhow::Result<ExitCode> {
-    let history = read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
-    anyhow::ensure!(!history.is_empty(), "{} has no finished generation yet", args.run_dir.display());
+    let history =
+        read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(
+        !history.is_empty(),
+        "{} has no finished generation yet",
+        args.run_dir.display()
+    );
     let out = args.out.unwrap_or_else(|| args.run_dir.join("fitness.svg"));
     draw_history(&history, &out)?;
     say!("{}: {} generations", out.display(), history.len());
@@ -63,10 +68,18 @@ pub enum ImageFormat {
 
 impl ImageFormat {
     pub fn of(path: &Path) -> anyhow::Result<ImageFormat> {
-        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref()
+        {
             Some("svg") => Ok(ImageFormat::Svg),
             Some("png") => Ok(ImageFormat::Png),
-            _ => anyhow::bail!("{}: kinevo draws SVG or PNG; name the file *.svg or *.png", path.display()),
+            _ => anyhow::bail!(
+                "{}: kinevo draws SVG or PNG; name the file *.svg or *.png",
+                path.display()
+            ),
         }
     }
 }
@@ -82,7 +95,10 @@ pub fn register_fonts() {
     });
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, history: &[GenerationRecord]) -> Result<(), Box<dyn std::error::Error>>
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    history: &[GenerationRecord],
+) -> Result<(), Box<dyn std::error::Error>>
 where
     DB::ErrorType: 'static,
 {
@@ -95,15 +111,31 @@ where
     // Only finite values up to AXIS_LIMIT set a range or are drawn: an infinite range would
     // never finish laying out its key points, a huge one overflows them.
     let finite = |v: &f64| v.is_finite() && v.abs() <= AXIS_LIMIT;
-    let lo = history.iter().map(|r| r.worst_fitness).filter(finite).fold(0.0f64, f64::min).max(-AXIS_LIMIT);
-    let hi = (history.iter().map(|r| r.best_fitness).filter(finite).fold(0.0f64, f64::max).max(1e-3) * 1.05).min(AXIS_LIMIT);
+    let lo = history
+        .iter()
+        .map(|r| r.worst_fitness)
+        .filter(finite)
+        .fold(0.0f64, f64::min)
+        .max(-AXIS_LIMIT);
+    let hi = (history
+        .iter()
+        .map(|r| r.best_fitness)
+        .filter(finite)
+        .fold(0.0f64, f64::max)
+        .max(1e-3)
+        * 1.05)
+        .min(AXIS_LIMIT);
     let mut chart = ChartBuilder::on(&top)
         .caption("fitness", ("sans-serif", 20))
         .margin(10)
         .x_label_area_size(30)
         .y_label_area_size(50)
         .build_cartesian_2d(0u32..x_max, lo..hi)?;
-    chart.configure_mesh().x_desc("generation").y_desc("fitness").draw()?;
+    chart
+        .configure_mesh()
+        .x_desc("generation")
+        .y_desc("fitness")
+        .draw()?;
     // Where the trial count rose: every later generation uses more placements.
     for w in history.windows(2) {
         if w[1].trials_per_individual > w[0].trials_per_individual {
@@ -119,14 +151,31 @@ where
     ];
     for (name, value, colour) in series {
         chart
-            .draw_series(LineSeries::new(history.iter().map(|r| (r.generation, value(r))).filter(|p| finite(&p.1)), colour))?
+            .draw_series(LineSeries::new(
+                history
+                    .iter()
+                    .map(|r| (r.generation, value(r)))
+                    .filter(|p| finite(&p.1)),
+                colour,
+            ))?
             .label(name)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
 
     let names = &history[0].component_names;
-    let c_hi = (history.iter().flat_map(|r| r.component_means.iter().copied()).filter(finite).fold(0.0f64, f64::max).max(1e-3) * 1.05).min(AXIS_LIMIT);
+    let c_hi = (history
+        .iter()
+        .flat_map(|r| r.component_means.iter().copied())
+        .filter(finite)
+        .fold(0.0f64, f64::max)
+        .max(1e-3)
+        * 1.05)
+        .min(AXIS_LIMIT);
     let mut chart = ChartBuilder::on(&bottom)
         .caption("mean of each component", ("sans-serif", 20))
         .margin(10)
@@ -138,13 +187,20 @@ where
         let colour = COLOURS[k % COLOURS.len()];
         chart
             .draw_series(LineSeries::new(
-                history.iter().map(|r| (r.generation, r.component_means[k])).filter(|p| finite(&p.1)),
+                history
+                    .iter()
+                    .map(|r| (r.generation, r.component_means[k]))
+                    .filter(|p| finite(&p.1)),
                 colour,
             ))?
             .label(name.as_str())
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
     root.present()?;
     Ok(())
 }
@@ -161,8 +217,16 @@ pub struct TrialPaths {
 /// the vertical axis.
 pub fn draw_paths(paths: &TrialPaths, title: &str, out: &Path) -> anyhow::Result<()> {
     let drawn = match ImageFormat::of(out)? {
-        ImageFormat::Svg => draw_paths_on(SVGBackend::new(out, (800, 700)).into_drawing_area(), paths, title),
-        ImageFormat::Png => draw_paths_on(BitMapBackend::new(out, (800, 700)).into_drawing_area(), paths, title),
+        ImageFormat::Svg => draw_paths_on(
+            SVGBackend::new(out, (800, 700)).into_drawing_area(),
+            paths,
+            title,
+        ),
+        ImageFormat::Png => draw_paths_on(
+            BitMapBackend::new(out, (800, 700)).into_drawing_area(),
+            paths,
+            title,
+        ),
     };
     drawn.map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", out.display()))
 }
@@ -196,10 +260,18 @@ where
         p.scale = 0.85;
         p.into_matrix()
     });
-    chart.configure_axes().x_labels(5).y_labels(5).z_labels(5).draw()?;
+    chart
+        .configure_axes()
+        .x_labels(5)
+        .y_labels(5)
+        .z_labels(5)
+        .draw()?;
     let (palm_colour, ball_colour) = (COLOURS[0], COLOURS[3]);
     chart
-        .draw_series(LineSeries::new(paths.palm.iter().map(point), palm_colour.stroke_width(2)))?
+        .draw_series(LineSeries::new(
+            paths.palm.iter().map(point),
+            palm_colour.stroke_width(2),
+        ))?
         .label("palm (x, y, z up)")
         .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], palm_colour));
     chart
@@ -213,7 +285,11 @@ where
     if let Some(ball) = paths.ball.first() {
         chart.draw_series([Circle::new(point(ball), 8, ball_colour.filled())])?;
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
     root.present()?;
     Ok(())
 }
@@ -245,22 +321,36 @@ mod tests {
             failed_trials: 0,
             individuals: vec![],
         };
-        let history = vec![record(0, 0.5, 0.2), record(1, f64::INFINITY, f64::NAN), record(2, 1e308, 0.3)];
+        let history = vec![
+            record(0, 0.5, 0.2),
+            record(1, f64::INFINITY, f64::NAN),
+            record(2, 1e308, 0.3),
+        ];
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("fitness.svg");
         // A hang fails the test instead of stalling the suite.
         let (done, finished) = std::sync::mpsc::channel();
         let path = out.clone();
-        std::thread::spawn(move || done.send(draw_history(&history, &path).map_err(|e| e.to_string())));
-        let drawn = finished.recv_timeout(std::time::Duration::from_secs(60)).expect("the plot finished within 60 s");
+        std::thread::spawn(move || {
+            done.send(draw_history(&history, &path).map_err(|e| e.to_string()))
+        });
+        let drawn = finished
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("the plot finished within 60 s");
         drawn.unwrap();
         assert!(std::fs::read_to_string(&out).unwrap().contains("</svg>"));
     }
 
     #[test]
     fn the_format_follows_the_extension() {
-        assert_eq!(ImageFormat::of(Path::new("a/fitness.SVG")).unwrap(), ImageFormat::Svg);
-        assert_eq!(ImageFormat::of(Path::new("fitness.png")).unwrap(), ImageFormat::Png);
+        assert_eq!(
+            ImageFormat::of(Path::new("a/fitness.SVG")).unwrap(),
+            ImageFormat::Svg
+        );
+        assert_eq!(
+            ImageFormat::of(Path::new("fitness.png")).unwrap(),
+            ImageFormat::Png
+        );
         assert!(ImageFormat::of(Path::new("fitness.pdf")).is_err());
     }
 }

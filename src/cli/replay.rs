@@ -41,31 +41,57 @@ pub struct ReplayArgs {
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let experiment = stored_experiment(&args.run_dir)?;
     let teaching = stored_teaching(&args.run_dir, &experiment)?;
-    let history = read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    let history =
+        read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
     let generation = match args.generation {
         Some(g) => g,
-        None => history.len().checked_sub(1).context("the run has no finished generation yet")? as u32,
+        None => history
+            .len()
+            .checked_sub(1)
+            .context("the run has no finished generation yet")? as u32,
     };
-    let record = history
-        .get(generation as usize)
-        .with_context(|| format!("generation {generation} has not finished ({} have)", history.len()))?;
+    let record = history.get(generation as usize).with_context(|| {
+        format!(
+            "generation {generation} has not finished ({} have)",
+            history.len()
+        )
+    })?;
     let candidate = if args.individual == "best" {
-        record.best_candidate().map(|(i, _)| i).context("the generation has no candidates")?
+        record
+            .best_candidate()
+            .map(|(i, _)| i)
+            .context("the generation has no candidates")?
     } else {
-        let c: usize = args.individual.parse().with_context(|| format!("--individual {:?}: use best or a candidate index", args.individual))?;
-        anyhow::ensure!(c < record.individuals.len(), "generation {generation} has candidates 0..{}", record.individuals.len());
+        let c: usize = args.individual.parse().with_context(|| {
+            format!(
+                "--individual {:?}: use best or a candidate index",
+                args.individual
+            )
+        })?;
+        anyhow::ensure!(
+            c < record.individuals.len(),
+            "generation {generation} has candidates 0..{}",
+            record.individuals.len()
+        );
         c
     };
     let individual = &record.individuals[candidate];
     let genes = hex_decode(&individual.genes).context("the history holds malformed genes")?;
     let shape = NetworkShape::of(&experiment);
-    let kinesthetic = teaching.map(|t| t.kinesthetic_weights).unwrap_or_else(|| vec![0.0; shape.kinesthetic_weights()]);
+    let kinesthetic = teaching
+        .map(|t| t.kinesthetic_weights)
+        .unwrap_or_else(|| vec![0.0; shape.kinesthetic_weights()]);
     let network = Network::from_genes(shape, kinesthetic, &genes)?;
     let out_dir = args.out_dir.unwrap_or_else(|| args.run_dir.join("replay"));
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create {}", out_dir.display()))?;
     let trials: Vec<u32> = match args.trial {
         Some(k) => {
-            anyhow::ensure!((k as usize) < record.placement_seeds.len(), "generation {generation} has trials 0..{}", record.placement_seeds.len());
+            anyhow::ensure!(
+                (k as usize) < record.placement_seeds.len(),
+                "generation {generation} has trials 0..{}",
+                record.placement_seeds.len()
+            );
             vec![k]
         }
         None => (0..record.placement_seeds.len() as u32).collect(),
@@ -81,41 +107,73 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         let mut net = network.clone();
         let mut csv = String::from(CSV_HEADER);
         let mut paths = TrialPaths::default();
-        let outcome = run_trial_observed(&experiment, &mut net, record.placement_seeds[k as usize], |v| {
-            let s = v.scene;
-            let (p, b) = (s.palm_position(), s.ball_position());
-            paths.palm.push([p.x, p.y, p.z].map(f64::from));
-            paths.ball.push([b.x, b.y, b.z].map(f64::from));
-            let _ = write!(csv, "{},{},{},{},{},{},{}", v.step, p.x, p.y, p.z, b.x, b.y, b.z);
-            for joint in [s.elbow_position(), s.wrist_position()] {
-                let _ = write!(csv, ",{},{},{}", joint.x, joint.y, joint.z);
-            }
-            for tip in s.fingertip_positions() {
-                let _ = write!(csv, ",{},{},{}", tip.x, tip.y, tip.z);
-            }
-            for q in s.arm_angles() {
-                let _ = write!(csv, ",{q}");
-            }
-            let _ = write!(csv, ",{}", s.finger_closure());
-            for t in &v.inputs[13..22] {
-                let _ = write!(csv, ",{t}");
-            }
-            csv.push('\n');
-        });
+        let outcome = run_trial_observed(
+            &experiment,
+            &mut net,
+            record.placement_seeds[k as usize],
+            |v| {
+                let s = v.scene;
+                let (p, b) = (s.palm_position(), s.ball_position());
+                paths.palm.push([p.x, p.y, p.z].map(f64::from));
+                paths.ball.push([b.x, b.y, b.z].map(f64::from));
+                let _ = write!(
+                    csv,
+                    "{},{},{},{},{},{},{}",
+                    v.step, p.x, p.y, p.z, b.x, b.y, b.z
+                );
+                for joint in [s.elbow_position(), s.wrist_position()] {
+                    let _ = write!(csv, ",{},{},{}", joint.x, joint.y, joint.z);
+                }
+                for tip in s.fingertip_positions() {
+                    let _ = write!(csv, ",{},{},{}", tip.x, tip.y, tip.z);
+                }
+                for q in s.arm_angles() {
+                    let _ = write!(csv, ",{q}");
+                }
+                let _ = write!(csv, ",{}", s.finger_closure());
+                for t in &v.inputs[13..22] {
+                    let _ = write!(csv, ",{t}");
+                }
+                csv.push('\n');
+            },
+        );
         let path = out_dir.join(format!("g{generation}-c{candidate}-t{k}.csv"));
         std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
-        let plot = out_dir.join(format!("g{generation}-c{candidate}-t{k}-palm.{}", args.plot_format));
+        let plot = out_dir.join(format!(
+            "g{generation}-c{candidate}-t{k}-palm.{}",
+            args.plot_format
+        ));
         let title = format!("generation {generation}, candidate {candidate}, trial {k}: palm path");
         draw_paths(&paths, &title, &plot)?;
         let recorded = &individual.trials[k as usize].components;
-        let same = outcome.components.as_slice().iter().zip(recorded).all(|(a, b)| a.to_bits() == b.to_bits());
+        let same = outcome
+            .components
+            .as_slice()
+            .iter()
+            .zip(recorded)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
         all_match &= same;
-        let values: Vec<String> = Component::ALL.iter().map(|c| format!("{c} {:.4}", outcome.components.get(*c))).collect();
-        say!("trial {k}: {} — {}", values.join(", "), if same { "equal to the recorded components bit for bit" } else { "DIFFERENT from the recorded components" });
+        let values: Vec<String> = Component::ALL
+            .iter()
+            .map(|c| format!("{c} {:.4}", outcome.components.get(*c)))
+            .collect();
+        say!(
+            "trial {k}: {} — {}",
+            values.join(", "),
+            if same {
+                "equal to the recorded components bit for bit"
+            } else {
+                "DIFFERENT from the recorded components"
+            }
+        );
         say!("  trajectory: {}", path.display());
         say!("  palm path:  {}", plot.display());
     }
-    Ok(if all_match { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    Ok(if all_match {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }
 
 const CSV_HEADER: &str = "step,palm_x,palm_y,palm_z,ball_x,ball_y,ball_z,\

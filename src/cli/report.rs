@@ -81,13 +81,21 @@ impl Passing {
     /// The median over seeds, a seed that never passed counting as later than every other;
     /// `None` when at least half never passed.
     pub fn median(&self) -> Option<f64> {
-        let mut g: Vec<f64> = self.generations.iter().map(|g| g.map_or(f64::INFINITY, f64::from)).collect();
+        let mut g: Vec<f64> = self
+            .generations
+            .iter()
+            .map(|g| g.map_or(f64::INFINITY, f64::from))
+            .collect();
         g.sort_by(f64::total_cmp);
         let n = g.len();
         if n == 0 {
             return None;
         }
-        let m = if n % 2 == 1 { g[n / 2] } else { (g[n / 2 - 1] + g[n / 2]) / 2.0 };
+        let m = if n % 2 == 1 {
+            g[n / 2]
+        } else {
+            (g[n / 2 - 1] + g[n / 2]) / 2.0
+        };
         m.is_finite().then_some(m)
     }
 
@@ -101,8 +109,14 @@ impl Passing {
         let (Some(lo), Some(hi)) = (reached.iter().min(), reached.iter().max()) else {
             return "not reached".to_owned();
         };
-        let median = self.median().map_or("not reached".to_owned(), |m| format!("{m}"));
-        let share = if reached.len() < self.generations.len() { format!("; {}/{} seeds", reached.len(), self.generations.len()) } else { String::new() };
+        let median = self
+            .median()
+            .map_or("not reached".to_owned(), |m| format!("{m}"));
+        let share = if reached.len() < self.generations.len() {
+            format!("; {}/{} seeds", reached.len(), self.generations.len())
+        } else {
+            String::new()
+        };
         format!("{median} ({lo}–{hi}{share})")
     }
 }
@@ -111,16 +125,30 @@ impl Sweep {
     pub fn passing(&self, threshold: f64) -> Passing {
         Passing {
             threshold,
-            generations: self.runs.iter().map(|r| first_passing(&r.best, threshold)).collect(),
+            generations: self
+                .runs
+                .iter()
+                .map(|r| first_passing(&r.best, threshold))
+                .collect(),
         }
     }
 
     pub fn final_best(&self) -> Spread {
-        Spread::of(&self.runs.iter().filter_map(|r| r.best.last().copied()).collect::<Vec<_>>())
+        Spread::of(
+            &self
+                .runs
+                .iter()
+                .filter_map(|r| r.best.last().copied())
+                .collect::<Vec<_>>(),
+        )
     }
 
     fn held_out(&self) -> Option<(Spread, Spread, u32)> {
-        let evaluations: Vec<&Evaluation> = self.runs.iter().filter_map(|r| r.held_out.as_ref()).collect();
+        let evaluations: Vec<&Evaluation> = self
+            .runs
+            .iter()
+            .filter_map(|r| r.held_out.as_ref())
+            .collect();
         let first = evaluations.first()?;
         let held: Vec<f64> = evaluations.iter().map(|e| e.held_fraction()).collect();
         let fitness: Vec<f64> = evaluations.iter().map(|e| e.fitness.mean).collect();
@@ -131,18 +159,31 @@ impl Sweep {
     fn band(&self, value: impl Fn(&SeedRun) -> &[f64]) -> Vec<Spread> {
         let longest = self.runs.iter().map(|r| value(r).len()).max().unwrap_or(0);
         (0..longest)
-            .map(|g| Spread::of(&self.runs.iter().filter_map(|r| value(r).get(g).copied()).collect::<Vec<_>>()))
+            .map(|g| {
+                Spread::of(
+                    &self
+                        .runs
+                        .iter()
+                        .filter_map(|r| value(r).get(g).copied())
+                        .collect::<Vec<_>>(),
+                )
+            })
             .collect()
     }
 }
 
 /// Generations (counted from 1) until `best` first reached `threshold`.
 pub fn first_passing(best: &[f64], threshold: f64) -> Option<u32> {
-    best.iter().position(|&b| b >= threshold).map(|g| g as u32 + 1)
+    best.iter()
+        .position(|&b| b >= threshold)
+        .map(|g| g as u32 + 1)
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
-    let threads = args.threads.unwrap_or_else(super::worker::default_threads).max(1);
+    let threads = args
+        .threads
+        .unwrap_or_else(super::worker::default_threads)
+        .max(1);
     let mut sweeps = Vec::new();
     for dir in &args.dirs {
         sweeps.push(load_sweep(dir, args.placements, threads)?);
@@ -151,10 +192,14 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
         draw_report(&sweeps, out)?;
     }
     if let Some(path) = &args.csv {
-        std::fs::write(path, summary_csv(&sweeps)).with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::write(path, summary_csv(&sweeps))
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if args.json {
-        say!("{}", serde_json::to_string(&to_json(&sweeps, &args.thresholds)).expect("reports serialise"));
+        say!(
+            "{}",
+            serde_json::to_string(&to_json(&sweeps, &args.thresholds)).expect("reports serialise")
+        );
     } else {
         print_table(&sweeps, &args.thresholds);
         if let Some(out) = &args.out {
@@ -169,17 +214,33 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
     let seeds = if dir.join("experiment.toml").exists() {
         vec![(None, dir.to_owned())]
     } else {
-        let seeds: Vec<(Option<u64>, PathBuf)> = seed_dirs(dir)?.into_iter().map(|(s, d)| (Some(s), d)).collect();
-        anyhow::ensure!(!seeds.is_empty(), "{} is neither a run directory nor a sweep (no seed-K folders in it)", dir.display());
+        let seeds: Vec<(Option<u64>, PathBuf)> = seed_dirs(dir)?
+            .into_iter()
+            .map(|(s, d)| (Some(s), d))
+            .collect();
+        anyhow::ensure!(
+            !seeds.is_empty(),
+            "{} is neither a run directory nor a sweep (no seed-K folders in it)",
+            dir.display()
+        );
         seeds
     };
-    let label = dir.file_name().and_then(|n| n.to_str()).unwrap_or("run").to_owned();
+    let label = dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("run")
+        .to_owned();
     let mut runs = Vec::new();
     let mut name = None::<String>;
     for (seed, run_dir) in seeds {
         let experiment = stored_experiment(&run_dir)?;
         if let Some(n) = &name {
-            anyhow::ensure!(*n == experiment.name, "{} holds runs of {n} and of {}: one experiment per sweep", dir.display(), experiment.name);
+            anyhow::ensure!(
+                *n == experiment.name,
+                "{} holds runs of {n} and of {}: one experiment per sweep",
+                dir.display(),
+                experiment.name
+            );
         }
         name.get_or_insert_with(|| experiment.name.clone());
         let history = read_history_file(&history_path(&run_dir)).map_err(anyhow::Error::msg)?;
@@ -188,10 +249,16 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
             .filter(|w| w[1].trials_per_individual > w[0].trials_per_individual)
             .map(|w| w[1].generation)
             .collect();
-        let held_out = if placements == 0 || (history.is_empty() && experiment.evolution.mode != kinevo_sim::experiment::Mode::Taught) {
+        let held_out = if placements == 0
+            || (history.is_empty()
+                && experiment.evolution.mode != kinevo_sim::experiment::Mode::Taught)
+        {
             None
         } else {
-            Some(evaluate_run(&run_dir, None, Pick::Best, placements, threads).with_context(|| format!("evaluating {}", run_dir.display()))?)
+            Some(
+                evaluate_run(&run_dir, None, Pick::Best, placements, threads)
+                    .with_context(|| format!("evaluating {}", run_dir.display()))?,
+            )
         };
         runs.push(SeedRun {
             seed: seed.unwrap_or(experiment.seed),
@@ -200,7 +267,10 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
             mean: history.iter().map(|r| r.mean_fitness).collect(),
             worst: history.iter().map(|r| r.worst_fitness).collect(),
             trials: history.iter().map(|r| r.trials_per_individual).collect(),
-            component_names: history.first().map(|r| r.component_names.clone()).unwrap_or_default(),
+            component_names: history
+                .first()
+                .map(|r| r.component_names.clone())
+                .unwrap_or_default(),
             component_means: history.iter().map(|r| r.component_means.clone()).collect(),
             rises,
             wall_time_s: stored_timings(&run_dir, history.len()).iter().sum(),
@@ -216,14 +286,29 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
 }
 
 fn print_table(sweeps: &[Sweep], thresholds: &[f64]) {
-    say!("generations until the best fitness first reached each threshold: median (range over seeds)");
+    say!(
+        "generations until the best fitness first reached each threshold: median (range over seeds)"
+    );
     for s in sweeps {
         let generations: Vec<usize> = s.runs.iter().map(|r| r.best.len()).collect();
         let planned = s.runs.first().map_or(0, |r| r.planned);
         let wall = s.runs.iter().map(|r| r.wall_time_s).fold(0.0, |a, b| a + b);
-        let (lo, hi) = (generations.iter().min().copied().unwrap_or(0), generations.iter().max().copied().unwrap_or(0));
-        let run = if lo == hi { format!("{lo}") } else { format!("{lo}–{hi}") };
-        say!("{} ({}): {} seeds, {run} of {planned} generations, {:.1} min of evolution", s.label, s.experiment, s.runs.len(), wall / 60.0);
+        let (lo, hi) = (
+            generations.iter().min().copied().unwrap_or(0),
+            generations.iter().max().copied().unwrap_or(0),
+        );
+        let run = if lo == hi {
+            format!("{lo}")
+        } else {
+            format!("{lo}–{hi}")
+        };
+        say!(
+            "{} ({}): {} seeds, {run} of {planned} generations, {:.1} min of evolution",
+            s.label,
+            s.experiment,
+            s.runs.len(),
+            wall / 60.0
+        );
         for t in thresholds.iter().filter(|_| hi > 0) {
             say!("  best ≥ {t}: {}", s.passing(*t).describe());
         }
@@ -246,14 +331,31 @@ fn print_table(sweeps: &[Sweep], thresholds: &[f64]) {
 /// The per-generation summary of every seed of every sweep, as CSV.
 fn summary_csv(sweeps: &[Sweep]) -> String {
     use std::fmt::Write as _;
-    let names = sweeps.iter().flat_map(|s| &s.runs).map(|r| &r.component_names).find(|n| !n.is_empty()).cloned().unwrap_or_default();
-    let mut csv = format!("sweep,experiment,seed,generation,trials,best,mean,worst,{}\n", names.join(","));
+    let names = sweeps
+        .iter()
+        .flat_map(|s| &s.runs)
+        .map(|r| &r.component_names)
+        .find(|n| !n.is_empty())
+        .cloned()
+        .unwrap_or_default();
+    let mut csv = format!(
+        "sweep,experiment,seed,generation,trials,best,mean,worst,{}\n",
+        names.join(",")
+    );
     for s in sweeps {
         for r in &s.runs {
             for g in 0..r.best.len() {
-                let _ = write!(csv, "{},{},{},{g},{},{},{},{}", s.label, s.experiment, r.seed, r.trials[g], r.best[g], r.mean[g], r.worst[g]);
+                let _ = write!(
+                    csv,
+                    "{},{},{},{g},{},{},{},{}",
+                    s.label, s.experiment, r.seed, r.trials[g], r.best[g], r.mean[g], r.worst[g]
+                );
                 for k in 0..names.len() {
-                    let _ = write!(csv, ",{}", r.component_means[g].get(k).copied().unwrap_or(f64::NAN));
+                    let _ = write!(
+                        csv,
+                        ",{}",
+                        r.component_means[g].get(k).copied().unwrap_or(f64::NAN)
+                    );
                 }
                 csv.push('\n');
             }
@@ -320,49 +422,97 @@ fn draw_report(sweeps: &[Sweep], out: &Path) -> anyhow::Result<()> {
     drawn.map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", out.display()))
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, sweeps: &[Sweep]) -> Result<(), Box<dyn std::error::Error>>
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    sweeps: &[Sweep],
+) -> Result<(), Box<dyn std::error::Error>>
 where
     DB::ErrorType: 'static,
 {
     register_fonts();
     root.fill(&WHITE)?;
-    let longest = sweeps.iter().flat_map(|s| s.runs.iter().map(|r| r.best.len())).max().unwrap_or(0) as u32;
+    let longest = sweeps
+        .iter()
+        .flat_map(|s| s.runs.iter().map(|r| r.best.len()))
+        .max()
+        .unwrap_or(0) as u32;
     let x_max = longest.max(2) - 1;
     let finite = |v: f64| v.is_finite() && v.abs() <= 1e9;
     let (top, bottom) = root.split_vertically(400);
     for (area, title, value) in [
-        (&top, "best fitness per generation: mean +/- sd over seeds (ticks: trial count rose)", (|r: &SeedRun| r.best.as_slice()) as fn(&SeedRun) -> &[f64]),
-        (&bottom, "mean fitness per generation: mean +/- sd over seeds", |r: &SeedRun| r.mean.as_slice()),
+        (
+            &top,
+            "best fitness per generation: mean +/- sd over seeds (ticks: trial count rose)",
+            (|r: &SeedRun| r.best.as_slice()) as fn(&SeedRun) -> &[f64],
+        ),
+        (
+            &bottom,
+            "mean fitness per generation: mean +/- sd over seeds",
+            |r: &SeedRun| r.mean.as_slice(),
+        ),
     ] {
         let bands: Vec<Vec<Spread>> = sweeps.iter().map(|s| s.band(value)).collect();
-        let lo = bands.iter().flatten().map(|s| s.mean - s.sd).filter(|v| finite(*v)).fold(0.0f64, f64::min);
-        let hi = bands.iter().flatten().map(|s| s.mean + s.sd).filter(|v| finite(*v)).fold(0.0f64, f64::max).max(1e-3) * 1.05;
+        let lo = bands
+            .iter()
+            .flatten()
+            .map(|s| s.mean - s.sd)
+            .filter(|v| finite(*v))
+            .fold(0.0f64, f64::min);
+        let hi = bands
+            .iter()
+            .flatten()
+            .map(|s| s.mean + s.sd)
+            .filter(|v| finite(*v))
+            .fold(0.0f64, f64::max)
+            .max(1e-3)
+            * 1.05;
         let mut chart = ChartBuilder::on(area)
             .caption(title, ("sans-serif", 18))
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(50)
             .build_cartesian_2d(0u32..x_max, lo..hi)?;
-        chart.configure_mesh().x_desc("generation").y_desc("fitness").draw()?;
+        chart
+            .configure_mesh()
+            .x_desc("generation")
+            .y_desc("fitness")
+            .draw()?;
         for (k, (sweep, band)) in sweeps.iter().zip(&bands).enumerate() {
             let colour = COLOURS[k % COLOURS.len()];
-            let points: Vec<(u32, Spread)> = band.iter().enumerate().map(|(g, s)| (g as u32, *s)).filter(|(_, s)| finite(s.mean) && finite(s.sd)).collect();
-            let mut outline: Vec<(u32, f64)> = points.iter().map(|(g, s)| (*g, s.mean + s.sd)).collect();
+            let points: Vec<(u32, Spread)> = band
+                .iter()
+                .enumerate()
+                .map(|(g, s)| (g as u32, *s))
+                .filter(|(_, s)| finite(s.mean) && finite(s.sd))
+                .collect();
+            let mut outline: Vec<(u32, f64)> =
+                points.iter().map(|(g, s)| (*g, s.mean + s.sd)).collect();
             outline.extend(points.iter().rev().map(|(g, s)| (*g, s.mean - s.sd)));
             if outline.len() >= 3 {
-                chart.draw_series(std::iter::once(Polygon::new(outline, colour.mix(0.2).filled())))?;
+                chart.draw_series(std::iter::once(Polygon::new(
+                    outline,
+                    colour.mix(0.2).filled(),
+                )))?;
             }
             // The trial-count rises of every seed, as ticks along the bottom in the sweep's colour.
             for run in &sweep.runs {
                 for &g in &run.rises {
-                    chart.draw_series(LineSeries::new([(g, lo), (g, lo + (hi - lo) * 0.06)], colour.stroke_width(2)))?;
+                    chart.draw_series(LineSeries::new(
+                        [(g, lo), (g, lo + (hi - lo) * 0.06)],
+                        colour.stroke_width(2),
+                    ))?;
                 }
             }
             let label = format!("{} ({} seeds)", sweep.label, sweep.runs.len());
             chart
-                .draw_series(LineSeries::new(points.iter().map(|(g, s)| (*g, s.mean)), colour.stroke_width(2)))?
+                .draw_series(LineSeries::new(
+                    points.iter().map(|(g, s)| (*g, s.mean)),
+                    colour.stroke_width(2),
+                ))?
                 .label(label)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()
@@ -395,11 +545,17 @@ mod tests {
 
     #[test]
     fn the_median_counts_seeds_that_never_passed_as_the_latest() {
-        assert_eq!(passing(&[Some(30), Some(10), Some(20)]).median(), Some(20.0));
+        assert_eq!(
+            passing(&[Some(30), Some(10), Some(20)]).median(),
+            Some(20.0)
+        );
         assert_eq!(passing(&[Some(30), None, Some(10)]).median(), Some(30.0));
         assert_eq!(passing(&[Some(30), None, None]).median(), None);
         assert_eq!(passing(&[Some(10), Some(20)]).median(), Some(15.0));
-        assert_eq!(passing(&[Some(30), None, Some(10)]).describe(), "30 (10–30; 2/3 seeds)");
+        assert_eq!(
+            passing(&[Some(30), None, Some(10)]).describe(),
+            "30 (10–30; 2/3 seeds)"
+        );
         assert_eq!(passing(&[Some(3), Some(1), Some(2)]).describe(), "2 (1–3)");
         assert_eq!(passing(&[None, None]).describe(), "not reached");
     }

@@ -23,11 +23,23 @@ pub struct RescoreArgs {
 
 pub fn run(args: RescoreArgs) -> anyhow::Result<ExitCode> {
     let formula = FitnessFormula::parse(&args.formula)?;
-    let history = read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
-    anyhow::ensure!(!history.is_empty(), "{} has no finished generation yet", args.run_dir.display());
+    let history =
+        read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(
+        !history.is_empty(),
+        "{} has no finished generation yet",
+        args.run_dir.display()
+    );
     if !args.json {
         say!("formula: {formula}");
-        say!("{:>10} {:>12} {:>12} {:>12} {:>12}", "generation", "recorded", "best", "mean", "worst");
+        say!(
+            "{:>10} {:>12} {:>12} {:>12} {:>12}",
+            "generation",
+            "recorded",
+            "best",
+            "mean",
+            "worst"
+        );
     }
     for record in &history {
         let scores = record.rescore(&formula);
@@ -45,7 +57,14 @@ pub fn run(args: RescoreArgs) -> anyhow::Result<ExitCode> {
             });
             say!("{line}");
         } else {
-            say!("{:>10} {:>12.6} {:>12.6} {:>12.6} {:>12.6}", record.generation, record.best_fitness, best, mean, worst);
+            say!(
+                "{:>10} {:>12.6} {:>12.6} {:>12.6} {:>12.6}",
+                record.generation,
+                record.best_fitness,
+                best,
+                mean,
+                worst
+            );
         }
     }
     Ok(ExitCode::SUCCESS)

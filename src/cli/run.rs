@@ -57,7 +57,10 @@ impl Overrides {
 
 /// The experiment a preset name or file and the overrides make, and the folder its relative
 /// paths are resolved against.
-pub fn requested_experiment(name_or_file: &str, overrides: &Overrides) -> anyhow::Result<(Experiment, PathBuf)> {
+pub fn requested_experiment(
+    name_or_file: &str,
+    overrides: &Overrides,
+) -> anyhow::Result<(Experiment, PathBuf)> {
     let (mut experiment, dir) = super::presets::resolve(name_or_file)?;
     overrides.apply(&mut experiment);
     // The formula first: the likeliest mistake, found before teaching spends any time.
@@ -66,7 +69,12 @@ pub fn requested_experiment(name_or_file: &str, overrides: &Overrides) -> anyhow
 }
 
 /// A new run in `run_dir`, taught first when the experiment asks for teaching and names no file.
-pub async fn create_run(experiment: Experiment, experiment_dir: &Path, run_dir: &Path, options: RunOptions) -> anyhow::Result<Run> {
+pub async fn create_run(
+    experiment: Experiment,
+    experiment_dir: &Path,
+    run_dir: &Path,
+    options: RunOptions,
+) -> anyhow::Result<Run> {
     let teaching = super::teach::teaching_for(&experiment, experiment_dir).await?;
     Ok(Run::create(experiment, teaching, run_dir, options)?)
 }
@@ -74,7 +82,10 @@ pub async fn create_run(experiment: Experiment, experiment_dir: &Path, run_dir: 
 pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
     let run = if args.resume {
-        let dir = args.run_dir.clone().expect("clap requires --run-dir with --resume");
+        let dir = args
+            .run_dir
+            .clone()
+            .expect("clap requires --run-dir with --resume");
         let (run, report) = open_run(None, &dir, true, options)?;
         if let Some(report) = &report {
             log_resume(report);
@@ -82,14 +93,24 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         run
     } else {
         let (experiment, experiment_dir) = requested_experiment(&args.experiment, &args.overrides)?;
-        let run_dir = args.run_dir.clone().unwrap_or_else(|| default_run_dir(&experiment.name));
+        let run_dir = args
+            .run_dir
+            .clone()
+            .unwrap_or_else(|| default_run_dir(&experiment.name));
         create_run(experiment, &experiment_dir, &run_dir, options).await?
     };
-    let workers = args.workers.unwrap_or_else(super::worker::default_threads).max(1);
+    let workers = args
+        .workers
+        .unwrap_or_else(super::worker::default_threads)
+        .max(1);
     let dir = run.run_dir().to_owned();
     let name = run.experiment().name.clone();
     match run_locally(run, workers, &args.service).await? {
-        Ended::Stopped { signal, generations, code } => {
+        Ended::Stopped {
+            signal,
+            generations,
+            code,
+        } => {
             say!("{signal}: stopped after {generations} generations; continue with:");
             say!("  kinevo run --resume --run-dir {}", dir.display());
             Ok(code)
@@ -99,7 +120,10 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             summarise(&name, &dir, &history);
             say!("run directory: {}", dir.display());
             say!("  history.jsonl   one JSON line per generation (every component of every trial)");
-            say!("  checkpoints/    continue with: kinevo run --resume --run-dir {}", dir.display());
+            say!(
+                "  checkpoints/    continue with: kinevo run --resume --run-dir {}",
+                dir.display()
+            );
             Ok(ExitCode::SUCCESS)
         }
     }
@@ -110,7 +134,11 @@ pub enum Ended {
     /// Every generation ran; the whole history.
     Finished { history: Vec<GenerationRecord> },
     /// A signal stopped it; a checkpoint was written (`code` says whether that worked).
-    Stopped { signal: &'static str, generations: usize, code: ExitCode },
+    Stopped {
+        signal: &'static str,
+        generations: usize,
+        code: ExitCode,
+    },
 }
 
 /// Runs `run` to its end with `workers` worker threads on loopback, or until SIGINT/SIGTERM.
@@ -122,7 +150,10 @@ pub async fn run_locally(run: Run, workers: usize, service: &ServiceArgs) -> any
         .await
         .context("cannot open a loopback port for the local master")?;
     service.serve_metrics(&master.handle)?;
-    tracing::info!("{name}: {generations} generations, {workers} workers, run directory {}", dir.display());
+    tracing::info!(
+        "{name}: {generations} generations, {workers} workers, run directory {}",
+        dir.display()
+    );
 
     let (stop_tx, _) = tokio::sync::broadcast::channel::<()>(1);
     let mut handles = Vec::new();
@@ -135,9 +166,12 @@ pub async fn run_locally(run: Run, workers: usize, service: &ServiceArgs) -> any
             security: Default::default(),
         };
         let mut stop = stop_tx.subscribe();
-        handles.push(tokio::spawn(kinevo_worker::run_worker(config, async move {
-            let _ = stop.recv().await;
-        })));
+        handles.push(tokio::spawn(kinevo_worker::run_worker(
+            config,
+            async move {
+                let _ = stop.recv().await;
+            },
+        )));
     }
     let progress = tokio::spawn(report_progress(master.handle.clone(), generations));
     let handle = master.handle.clone();
@@ -189,20 +223,33 @@ impl Drop for AbortOnDrop {
 /// The last generation, its best individual and the fitness plot of a finished run.
 pub fn summarise(name: &str, dir: &Path, history: &[GenerationRecord]) {
     let Some(last) = history.last() else { return };
-    say!("{name}: {} generations, best fitness {:.4} (mean {:.4})", history.len(), last.best_fitness, last.mean_fitness);
+    say!(
+        "{name}: {} generations, best fitness {:.4} (mean {:.4})",
+        history.len(),
+        last.best_fitness,
+        last.mean_fitness
+    );
     if let Some((candidate, best)) = last.best_candidate() {
         let means: Vec<String> = last
             .component_names
             .iter()
             .enumerate()
             .map(|(k, c)| {
-                let mean = best.trials.iter().map(|t| t.components[k]).sum::<f64>() / best.trials.len().max(1) as f64;
+                let mean = best.trials.iter().map(|t| t.components[k]).sum::<f64>()
+                    / best.trials.len().max(1) as f64;
                 format!("{c} {mean:.3}")
             })
             .collect();
-        say!("best individual: generation {}, candidate {candidate} (id {})", last.generation, best.id);
+        say!(
+            "best individual: generation {}, candidate {candidate} (id {})",
+            last.generation,
+            best.id
+        );
         say!("  mean components: {}", means.join(", "));
-        say!("  replay it with:  kinevo replay --run-dir {} --individual best", dir.display());
+        say!(
+            "  replay it with:  kinevo replay --run-dir {} --individual best",
+            dir.display()
+        );
     }
     let plot = dir.join("fitness.svg");
     match super::plot::draw_history(history, &plot) {

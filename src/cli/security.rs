@@ -26,7 +26,10 @@ impl ClientArgs {
         let tls_ca = self
             .tls_ca
             .as_ref()
-            .map(|f| std::fs::read(f).with_context(|| format!("cannot read the CA certificate {}", f.display())))
+            .map(|f| {
+                std::fs::read(f)
+                    .with_context(|| format!("cannot read the CA certificate {}", f.display()))
+            })
             .transpose()?;
         Ok(ClientSecurity {
             tls_ca,
@@ -56,7 +59,9 @@ impl ServerArgs {
         let (Some(cert), Some(key)) = (&self.tls_cert, &self.tls_key) else {
             return Ok(None);
         };
-        let read = |f: &PathBuf, what: &str| std::fs::read(f).with_context(|| format!("cannot read the TLS {what} {}", f.display()));
+        let read = |f: &PathBuf, what: &str| {
+            std::fs::read(f).with_context(|| format!("cannot read the TLS {what} {}", f.display()))
+        };
         Ok(Some(TlsIdentity {
             cert_pem: read(cert, "certificate")?,
             key_pem: read(key, "key")?,

@@ -30,15 +30,29 @@ pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
         .await
         .with_context(|| format!("cannot reach the master at {}", args.master))?;
     let mut client = MonitorClient::with_interceptor(channel, security.interceptor());
-    let refused = |s: tonic::Status| anyhow::anyhow!("the master at {} refused: {}", args.master, s.message());
-    let status = client.get_status(pb::GetStatusRequest {}).await.map_err(refused)?.into_inner();
+    let refused = |s: tonic::Status| {
+        anyhow::anyhow!("the master at {} refused: {}", args.master, s.message())
+    };
+    let status = client
+        .get_status(pb::GetStatusRequest {})
+        .await
+        .map_err(refused)?
+        .into_inner();
     if !args.watch {
         print_status(&status, args.json);
         return Ok(ExitCode::SUCCESS);
     }
     if !args.json {
         print_status(&status, false);
-        say!("{:>10} {:>7} {:>10} {:>10} {:>10} {:>9}", "generation", "trials", "best", "mean", "worst", "wall s");
+        say!(
+            "{:>10} {:>7} {:>10} {:>10} {:>10} {:>9}",
+            "generation",
+            "trials",
+            "best",
+            "mean",
+            "worst",
+            "wall s"
+        );
     }
     let mut stream = client
         .watch_generations(pb::WatchGenerationsRequest { from: 0 })
@@ -47,8 +61,11 @@ pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
         .into_inner();
     while let Some(record) = stream.message().await? {
         if args.json {
-            let means: serde_json::Map<String, serde_json::Value> =
-                record.component_means.iter().map(|c| (c.name.clone(), c.mean.into())).collect();
+            let means: serde_json::Map<String, serde_json::Value> = record
+                .component_means
+                .iter()
+                .map(|c| (c.name.clone(), c.mean.into()))
+                .collect();
             let line = serde_json::json!({
                 "generation": record.generation,
                 "trials_per_individual": record.trials_per_individual,
@@ -64,7 +81,12 @@ pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
         } else {
             say!(
                 "{:>10} {:>7} {:>10.4} {:>10.4} {:>10.4} {:>9.1}",
-                record.generation, record.trials_per_individual, record.best_fitness, record.mean_fitness, record.worst_fitness, record.wall_time_s
+                record.generation,
+                record.trials_per_individual,
+                record.best_fitness,
+                record.mean_fitness,
+                record.worst_fitness,
+                record.wall_time_s
             );
         }
     }
@@ -72,7 +94,11 @@ pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn print_status(s: &pb::GetStatusResponse, json: bool) {
-    let state = if s.state == pb::RunState::Finished as i32 { "finished" } else { "running" };
+    let state = if s.state == pb::RunState::Finished as i32 {
+        "finished"
+    } else {
+        "running"
+    };
     if json {
         let line = serde_json::json!({
             "run": s.run_name,
@@ -97,9 +123,23 @@ fn print_status(s: &pb::GetStatusResponse, json: bool) {
     say!("experiment     {}", s.experiment_hash);
     say!("generation     {} of {}", s.generation, s.generations);
     say!("trials         {} per individual", s.trials_per_individual);
-    say!("fitness        best {}  mean {}  worst {}", f(s.best_fitness), f(s.mean_fitness), f(s.worst_fitness));
-    say!("throughput     {:.1} evaluations/s, {} workers", s.evaluations_per_second, s.connected_workers);
-    say!("jobs           {} done, {} leased, {} waiting", s.jobs_done, s.jobs_leased, s.jobs_waiting);
+    say!(
+        "fitness        best {}  mean {}  worst {}",
+        f(s.best_fitness),
+        f(s.mean_fitness),
+        f(s.worst_fitness)
+    );
+    say!(
+        "throughput     {:.1} evaluations/s, {} workers",
+        s.evaluations_per_second,
+        s.connected_workers
+    );
+    say!(
+        "jobs           {} done, {} leased, {} waiting",
+        s.jobs_done,
+        s.jobs_leased,
+        s.jobs_waiting
+    );
     if !s.storage_error.is_empty() {
         say!("STORAGE        {}", s.storage_error);
     }

@@ -10,7 +10,9 @@ use kinevo_master::open_run;
 use kinevo_master::run::{has_started, stored_experiment};
 
 use super::master::{ServiceArgs, log_resume};
-use super::run::{Ended, Overrides, create_run, requested_experiment, run_locally, stop_on_signal, summarise};
+use super::run::{
+    Ended, Overrides, create_run, requested_experiment, run_locally, stop_on_signal, summarise,
+};
 use crate::output::say;
 
 #[derive(Debug, clap::Args)]
@@ -46,10 +48,15 @@ fn parse_seeds(text: &str) -> Result<Seeds, String> {
             Some((a, b)) => (a.trim(), b.trim()),
             None => (part, part),
         };
-        let number = |s: &str| s.parse::<u64>().map_err(|_| format!("{part:?} is not a seed or a range of seeds such as 1..5"));
+        let number = |s: &str| {
+            s.parse::<u64>()
+                .map_err(|_| format!("{part:?} is not a seed or a range of seeds such as 1..5"))
+        };
         let (first, last) = (number(first)?, number(last)?);
         if first > last {
-            return Err(format!("{part:?} is an empty range: write the smaller seed first"));
+            return Err(format!(
+                "{part:?} is an empty range: write the smaller seed first"
+            ));
         }
         if last - first >= 10_000 {
             return Err(format!("{part:?} holds more than 10,000 seeds"));
@@ -70,7 +77,10 @@ pub fn seed_dir(sweep: &Path, seed: u64) -> PathBuf {
 
 pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
-    let workers = args.workers.unwrap_or_else(super::worker::default_threads).max(1);
+    let workers = args
+        .workers
+        .unwrap_or_else(super::worker::default_threads)
+        .max(1);
     // Every seed's experiment is checked before the first one runs: a typo costs nothing.
     let mut planned = Vec::new();
     for &seed in &args.seeds.0 {
@@ -98,21 +108,38 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
         let run = if has_started(&dir) {
             let (run, report) = open_run(None, &dir, true, options.clone())?;
             if run.is_finished() {
-                say!("seed {seed} ({}/{total}): finished earlier ({generations} generations), skipped", k + 1);
+                say!(
+                    "seed {seed} ({}/{total}): finished earlier ({generations} generations), skipped",
+                    k + 1
+                );
                 continue;
             }
             if let Some(report) = &report {
                 log_resume(report);
             }
-            say!("seed {seed} ({}/{total}): resuming {}", k + 1, dir.display());
+            say!(
+                "seed {seed} ({}/{total}): resuming {}",
+                k + 1,
+                dir.display()
+            );
             run
         } else {
-            say!("seed {seed} ({}/{total}): starting {}", k + 1, dir.display());
+            say!(
+                "seed {seed} ({}/{total}): starting {}",
+                k + 1,
+                dir.display()
+            );
             create_run(experiment, &experiment_dir, &dir, options.clone()).await?
         };
         match run_locally(run, workers, &args.service).await? {
-            Ended::Stopped { signal, generations, code } => {
-                say!("{signal}: seed {seed} stopped after {generations} generations; continue the sweep with the same command");
+            Ended::Stopped {
+                signal,
+                generations,
+                code,
+            } => {
+                say!(
+                    "{signal}: seed {seed} stopped after {generations} generations; continue the sweep with the same command"
+                );
                 return Ok(code);
             }
             Ended::Finished { history } => {
@@ -121,8 +148,14 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    say!("sweep finished: {total} seeds in {}", args.run_dir.display());
-    say!("  summarise it with: kinevo report {}", args.run_dir.display());
+    say!(
+        "sweep finished: {total} seeds in {}",
+        args.run_dir.display()
+    );
+    say!(
+        "  summarise it with: kinevo report {}",
+        args.run_dir.display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -147,11 +180,17 @@ fn first_difference(stored: &str, requested: &str) -> Option<String> {
 
 /// Every `seed-K` run directory in a sweep's folder, by seed.
 pub fn seed_dirs(sweep: &Path) -> anyhow::Result<Vec<(u64, PathBuf)>> {
-    let entries = std::fs::read_dir(sweep).with_context(|| format!("cannot read {}", sweep.display()))?;
+    let entries =
+        std::fs::read_dir(sweep).with_context(|| format!("cannot read {}", sweep.display()))?;
     let mut dirs: Vec<(u64, PathBuf)> = entries
         .filter_map(|e| {
             let e = e.ok()?;
-            let seed = e.file_name().to_str()?.strip_prefix("seed-")?.parse().ok()?;
+            let seed = e
+                .file_name()
+                .to_str()?
+                .strip_prefix("seed-")?
+                .parse()
+                .ok()?;
             Some((seed, e.path()))
         })
         .collect();
@@ -169,13 +208,20 @@ mod tests {
         assert_eq!(parse_seeds("1-3").unwrap().0, vec![1, 2, 3]);
         assert_eq!(parse_seeds("7").unwrap().0, vec![7]);
         assert_eq!(parse_seeds("1,2,7, 2..3").unwrap().0, vec![1, 2, 7, 3]);
-        assert!(parse_seeds("5..1").unwrap_err().contains("smaller seed first"));
+        assert!(
+            parse_seeds("5..1")
+                .unwrap_err()
+                .contains("smaller seed first")
+        );
         assert!(parse_seeds("one").unwrap_err().contains("not a seed"));
     }
 
     #[test]
     fn the_first_differing_line_is_named() {
         assert_eq!(first_difference("a\nb\n", "a\nb\n"), None);
-        assert_eq!(first_difference("a\nseed = 1\n", "a\nseed = 2\n").unwrap(), "it has `seed = 1` where this sweep has `seed = 2`");
+        assert_eq!(
+            first_difference("a\nseed = 1\n", "a\nseed = 2\n").unwrap(),
+            "it has `seed = 1` where this sweep has `seed = 2`"
+        );
     }
 }

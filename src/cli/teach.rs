@@ -27,14 +27,18 @@ pub struct TeachArgs {
 pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
     let (experiment, _) = super::presets::resolve(&args.experiment)?;
     let file = teach_now(experiment.clone()).await?;
-    file.save(&args.out).with_context(|| format!("cannot write {}", args.out.display()))?;
+    file.save(&args.out)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
     say!("teaching file: {}", args.out.display());
     if args.evaluate > 0 {
         let n = args.evaluate;
         let weights = file.kinesthetic_weights.clone();
         let (taught, zero) = tokio::task::spawn_blocking(move || {
             let zero = vec![0.0; weights.len()];
-            (evaluate_network(&experiment, &weights, n), evaluate_network(&experiment, &zero, n))
+            (
+                evaluate_network(&experiment, &weights, n),
+                evaluate_network(&experiment, &zero, n),
+            )
         })
         .await
         .context("evaluation panicked")?;
@@ -48,26 +52,50 @@ pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
 pub async fn teach_now(experiment: Experiment) -> anyhow::Result<TeachingFile> {
     let name = experiment.name.clone();
     let started = Instant::now();
-    let Taught { file, demonstrations, failed } = tokio::task::spawn_blocking(move || {
+    let Taught {
+        file,
+        demonstrations,
+        failed,
+    } = tokio::task::spawn_blocking(move || {
         teach(&experiment, |p| match p {
-            TeachingProgress::Demonstration { index, fitted, of, succeeded } => {
+            TeachingProgress::Demonstration {
+                index,
+                fitted,
+                of,
+                succeeded,
+            } => {
                 if succeeded {
-                    tracing::info!("demonstration {} succeeded ({fitted}/{of} to fit)", index + 1);
+                    tracing::info!(
+                        "demonstration {} succeeded ({fitted}/{of} to fit)",
+                        index + 1
+                    );
                 } else {
                     tracing::info!("demonstration {} did not do the task; left out", index + 1);
                 }
             }
             TeachingProgress::Fitting { jacobian } => {
-                tracing::info!("Levenberg–Marquardt: Jacobian {} × {}", jacobian[0], jacobian[1]);
+                tracing::info!(
+                    "Levenberg–Marquardt: Jacobian {} × {}",
+                    jacobian[0],
+                    jacobian[1]
+                );
             }
-            TeachingProgress::Iteration { iteration, mse, lambda } => {
+            TeachingProgress::Iteration {
+                iteration,
+                mse,
+                lambda,
+            } => {
                 tracing::info!("iteration {iteration}: MSE {mse:.3e}, λ {lambda:.0e}");
             }
         })
     })
     .await
     .context("teaching panicked")??;
-    say!("demonstrations ({} fitted; {failed} failed and were left out): {}", demonstrations.trials, demonstrations.line());
+    say!(
+        "demonstrations ({} fitted; {failed} failed and were left out): {}",
+        demonstrations.trials,
+        demonstrations.line()
+    );
     let [rows, cols] = file.jacobian_shape;
     say!(
         "{name}: taught from {} pairs, Jacobian {rows} × {cols}, {} iterations, MSE {:.3e} → {:.3e}, {:.1} s",
@@ -82,9 +110,15 @@ pub async fn teach_now(experiment: Experiment) -> anyhow::Result<TeachingFile> {
 
 /// The teaching a run needs: the experiment's teaching file if it names one, none in pure mode,
 /// otherwise taught now (the run keeps it as RUN_DIR/teaching.json).
-pub async fn teaching_for(experiment: &Experiment, experiment_dir: &Path) -> anyhow::Result<Option<TeachingFile>> {
+pub async fn teaching_for(
+    experiment: &Experiment,
+    experiment_dir: &Path,
+) -> anyhow::Result<Option<TeachingFile>> {
     if experiment.evolution.mode == Mode::Pure || experiment.teaching.file.is_some() {
-        return Ok(kinevo_master::run::load_teaching(experiment, experiment_dir)?);
+        return Ok(kinevo_master::run::load_teaching(
+            experiment,
+            experiment_dir,
+        )?);
     }
     tracing::info!("{} names no teaching file: teaching first", experiment.name);
     Ok(Some(teach_now(experiment.clone()).await?))

@@ -43,13 +43,29 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
         security: args.security.security()?,
     };
     // A bad address or a TLS URL without a CA is a usage error: say so before anything else.
-    config.security.endpoint(&config.master).map_err(anyhow::Error::msg)?;
-    tracing::info!("worker {} with {} threads, master {}", config.worker_id, config.threads, config.master);
+    config
+        .security
+        .endpoint(&config.master)
+        .map_err(anyhow::Error::msg)?;
+    tracing::info!(
+        "worker {} with {} threads, master {}",
+        config.worker_id,
+        config.threads,
+        config.master
+    );
     let summary = run_worker(config, async {
         let signal = super::master::terminate().await;
-        tracing::info!("{signal}: stopping; finishing the job in hand (up to {} s)", kinevo_worker::FINISH_GRACE.as_secs());
+        tracing::info!(
+            "{signal}: stopping; finishing the job in hand (up to {} s)",
+            kinevo_worker::FINISH_GRACE.as_secs()
+        );
     })
     .await?;
-    tracing::info!("{} jobs, {} trials; {}", summary.jobs, summary.trials, summary.reason);
+    tracing::info!(
+        "{} jobs, {} trials; {}",
+        summary.jobs,
+        summary.trials,
+        summary.reason
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -11,11 +11,11 @@ use std::future::Future;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use kinevo_proto::auth::{AttachToken, ClientSecurity};
 use kinevo_proto::v1::{self as pb, work_queue_client::WorkQueueClient};
 use kinevo_sim::network::Network;
 use kinevo_sim::trial::{TrialOutcome, run_trial};
 use kinevo_sim::{Experiment, NetworkShape};
-use kinevo_proto::auth::{AttachToken, ClientSecurity};
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 
@@ -43,8 +43,15 @@ type Client = WorkQueueClient<InterceptedService<Channel, AttachToken>>;
 pub enum WorkerError {
     #[error("{0}")]
     Address(String),
-    #[error("the master at {master} has not answered for {:.0?} ({why}); giving up", waited)]
-    Unreachable { master: String, waited: Duration, why: String },
+    #[error(
+        "the master at {master} has not answered for {:.0?} ({why}); giving up",
+        waited
+    )]
+    Unreachable {
+        master: String,
+        waited: Duration,
+        why: String,
+    },
     #[error("the master sent an experiment this worker cannot read: {0}")]
     Experiment(String),
     #[error("the master refused this worker: {0}")]
@@ -84,10 +91,18 @@ fn explain(error: &(dyn std::error::Error + 'static), master: &str) -> String {
 
 /// [`explain`] for a call's status: its message, then its transport error's causes.
 fn explain_status(status: &Status, master: &str) -> String {
-    explain_chain(status.message().to_owned(), std::error::Error::source(status), master)
+    explain_chain(
+        status.message().to_owned(),
+        std::error::Error::source(status),
+        master,
+    )
 }
 
-fn explain_chain(head: String, mut source: Option<&(dyn std::error::Error + 'static)>, master: &str) -> String {
+fn explain_chain(
+    head: String,
+    mut source: Option<&(dyn std::error::Error + 'static)>,
+    master: &str,
+) -> String {
     let mut chain = head;
     while let Some(cause) = source {
         let text = cause.to_string();
@@ -98,15 +113,31 @@ fn explain_chain(head: String, mut source: Option<&(dyn std::error::Error + 'sta
     }
     let plaintext = master.starts_with("http://");
     let hint = if chain.contains("NotValidForName") || chain.contains("not valid for name") {
-        Some("the master's certificate is not issued for this name: pass --tls-domain with a name it is issued for")
-    } else if ["UnknownIssuer", "unknown issuer", "BadSignature"].iter().any(|s| chain.contains(s)) {
-        Some("the master's certificate is not signed by the --tls-ca given: pass the CA that signed it")
-    } else if !plaintext && (chain.contains("InvalidContentType") || chain.contains("corrupt message")) {
+        Some(
+            "the master's certificate is not issued for this name: pass --tls-domain with a name it is issued for",
+        )
+    } else if ["UnknownIssuer", "unknown issuer", "BadSignature"]
+        .iter()
+        .any(|s| chain.contains(s))
+    {
+        Some(
+            "the master's certificate is not signed by the --tls-ca given: pass the CA that signed it",
+        )
+    } else if !plaintext
+        && (chain.contains("InvalidContentType") || chain.contains("corrupt message"))
+    {
         Some("the master does not serve TLS: use an http:// address without --tls-ca")
     } else if plaintext
-        && ["connection reset", "broken pipe", "connection closed", "h2 protocol error", "frame with invalid size", "end of file"]
-            .iter()
-            .any(|s| chain.to_ascii_lowercase().contains(s))
+        && [
+            "connection reset",
+            "broken pipe",
+            "connection closed",
+            "h2 protocol error",
+            "frame with invalid size",
+            "end of file",
+        ]
+        .iter()
+        .any(|s| chain.to_ascii_lowercase().contains(s))
     {
         Some("if the master serves TLS, use an https:// address and --tls-ca")
     } else {
@@ -119,11 +150,21 @@ fn explain_chain(head: String, mut source: Option<&(dyn std::error::Error + 'sta
 }
 
 fn is_transient(status: &Status) -> bool {
-    matches!(status.code(), Code::Unavailable | Code::Unknown | Code::Cancelled | Code::DeadlineExceeded | Code::Internal)
+    matches!(
+        status.code(),
+        Code::Unavailable
+            | Code::Unknown
+            | Code::Cancelled
+            | Code::DeadlineExceeded
+            | Code::Internal
+    )
 }
 
 /// Runs the worker loop until the master says stop or `shutdown` resolves.
-pub async fn run_worker(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Result<WorkerSummary, WorkerError> {
+pub async fn run_worker(
+    config: WorkerConfig,
+    shutdown: impl Future<Output = ()>,
+) -> Result<WorkerSummary, WorkerError> {
     let endpoint = config
         .security
         .endpoint(&config.master)
@@ -144,7 +185,9 @@ pub async fn run_worker(config: WorkerConfig, shutdown: impl Future<Output = ()>
     enum Round {
         Stepped(Option<String>),
         /// Told to stop; whether the step in progress ended within the grace.
-        Stopped { in_time: bool },
+        Stopped {
+            in_time: bool,
+        },
     }
     loop {
         let jobs_before = worker.summary.jobs;
@@ -165,10 +208,12 @@ pub async fn run_worker(config: WorkerConfig, shutdown: impl Future<Output = ()>
             Round::Stepped(None) => continue,
             Round::Stepped(Some(reason)) => worker.summary.reason = reason,
             Round::Stopped { in_time: false } => {
-                worker.summary.reason = "shutdown requested; the job in hand is left to its lease".into();
+                worker.summary.reason =
+                    "shutdown requested; the job in hand is left to its lease".into();
             }
             Round::Stopped { in_time: true } if worker.summary.jobs > jobs_before => {
-                worker.summary.reason = "shutdown requested; the job in hand was finished and reported".into();
+                worker.summary.reason =
+                    "shutdown requested; the job in hand was finished and reported".into();
             }
             Round::Stopped { in_time: true } => worker.summary.reason = "shutdown requested".into(),
         }
@@ -254,7 +299,10 @@ impl Worker {
                 if self.away_since.is_some() {
                     tracing::info!("reached the master at {}", self.config.master);
                 }
-                self.client = Some(WorkQueueClient::with_interceptor(channel, self.config.security.interceptor()));
+                self.client = Some(WorkQueueClient::with_interceptor(
+                    channel,
+                    self.config.security.interceptor(),
+                ));
                 Ok(())
             }
             Err(e) => {
@@ -278,12 +326,19 @@ impl Worker {
                 why: why.to_owned(),
             });
         }
-        if self.last_complaint.is_none_or(|t| now - t > Duration::from_secs(60)) {
-            tracing::warn!("master at {} not reachable ({why}); retrying", self.config.master);
+        if self
+            .last_complaint
+            .is_none_or(|t| now - t > Duration::from_secs(60))
+        {
+            tracing::warn!(
+                "master at {} not reachable ({why}); retrying",
+                self.config.master
+            );
             self.last_complaint = Some(now);
         }
         self.client = None;
-        let backoff = Duration::from_millis(200) * 2u32.saturating_pow((waited.as_secs() as u32).min(5));
+        let backoff =
+            Duration::from_millis(200) * 2u32.saturating_pow((waited.as_secs() as u32).min(5));
         tokio::time::sleep(backoff.min(Duration::from_secs(5))).await;
         Ok(())
     }
@@ -299,7 +354,8 @@ impl Worker {
             // A lease lost to expiry, a stale job: nothing to do but carry on.
             Code::FailedPrecondition | Code::NotFound => Ok(None),
             _ if is_transient(&status) => {
-                self.away(&explain_status(&status, &self.config.master)).await?;
+                self.away(&explain_status(&status, &self.config.master))
+                    .await?;
                 self.current = None;
                 Ok(None)
             }
@@ -326,18 +382,32 @@ impl Worker {
                     kinesthetic: reply.kinesthetic_weights,
                 }),
             );
-            tracing::info!("running experiment {}", &reply.experiment_hash[..12.min(reply.experiment_hash.len())]);
+            tracing::info!(
+                "running experiment {}",
+                &reply.experiment_hash[..12.min(reply.experiment_hash.len())]
+            );
         }
         self.current = Some(reply.experiment_hash.clone());
         Ok(reply.experiment_hash)
     }
 
     /// Runs the job's trials on the worker's threads, renewing the lease while they run.
-    async fn simulate(&self, client: &mut Client, definition: Arc<Definition>, job: &pb::Job) -> Vec<pb::TrialResult> {
+    async fn simulate(
+        &self,
+        client: &mut Client,
+        definition: Arc<Definition>,
+        job: &pb::Job,
+    ) -> Vec<pb::TrialResult> {
         let threads = self.config.threads.max(1);
         let genes = job.genes.clone();
-        let seeds: Vec<(u32, u64)> = job.trials.iter().map(|t| (t.index, t.placement_seed)).collect();
-        let work = tokio::task::spawn_blocking(move || simulate_trials(&definition, &genes, &seeds, threads));
+        let seeds: Vec<(u32, u64)> = job
+            .trials
+            .iter()
+            .map(|t| (t.index, t.placement_seed))
+            .collect();
+        let work = tokio::task::spawn_blocking(move || {
+            simulate_trials(&definition, &genes, &seeds, threads)
+        });
         tokio::pin!(work);
         let renew_every = Duration::from_millis((job.lease_ms / 3).max(100));
         loop {
@@ -373,10 +443,21 @@ fn failed_trial(index: u32, why: &str) -> pb::TrialResult {
 }
 
 /// The trials of one job on `threads` threads; results in trial order.
-fn simulate_trials(definition: &Definition, genes: &[u8], trials: &[(u32, u64)], threads: usize) -> Vec<pb::TrialResult> {
-    let network = match Network::from_genes(definition.shape, definition.kinesthetic.clone(), genes) {
+fn simulate_trials(
+    definition: &Definition,
+    genes: &[u8],
+    trials: &[(u32, u64)],
+    threads: usize,
+) -> Vec<pb::TrialResult> {
+    let network = match Network::from_genes(definition.shape, definition.kinesthetic.clone(), genes)
+    {
         Ok(n) => n,
-        Err(e) => return trials.iter().map(|&(i, _)| failed_trial(i, &e.to_string())).collect(),
+        Err(e) => {
+            return trials
+                .iter()
+                .map(|&(i, _)| failed_trial(i, &e.to_string()))
+                .collect();
+        }
     };
     let mut results: Vec<Option<TrialOutcome>> = vec![None; trials.len()];
     std::thread::scope(|scope| {
@@ -387,7 +468,12 @@ fn simulate_trials(definition: &Definition, genes: &[u8], trials: &[(u32, u64)],
                     let mut network = network;
                     (k..trials.len())
                         .step_by(threads)
-                        .map(|i| (i, run_trial(&definition.experiment, &mut network, trials[i].1)))
+                        .map(|i| {
+                            (
+                                i,
+                                run_trial(&definition.experiment, &mut network, trials[i].1),
+                            )
+                        })
                         .collect::<Vec<_>>()
                 })
             })

@@ -19,7 +19,9 @@ async fn a_worker_stopped_mid_job_reports_that_job_and_leases_no_other() {
         keep_checkpoints: 2,
     };
     let run = Run::create(experiment, None, dir.path(), options).unwrap();
-    let master = RunningMaster::start(run, "127.0.0.1:0".parse().unwrap()).await.unwrap();
+    let master = RunningMaster::start(run, "127.0.0.1:0".parse().unwrap())
+        .await
+        .unwrap();
     let handle = master.handle.clone();
     let config = WorkerConfig {
         master: master.url(),
@@ -40,8 +42,15 @@ async fn a_worker_stopped_mid_job_reports_that_job_and_leases_no_other() {
     };
     let summary = run_worker(config, stop).await.unwrap();
     assert_eq!(summary.jobs, 1, "{summary:?}");
-    assert!(summary.reason.contains("finished and reported"), "{summary:?}");
+    assert!(
+        summary.reason.contains("finished and reported"),
+        "{summary:?}"
+    );
     let status = master.handle.lock().status(Instant::now());
-    assert_eq!(status.jobs, (1, 0, 3), "the job was reported and no other leased");
+    assert_eq!(
+        status.jobs,
+        (1, 0, 3),
+        "the job was reported and no other leased"
+    );
     master.stop().await.unwrap();
 }

@@ -17,7 +17,10 @@ pub(super) fn generation_record(s: &GenerationSummary) -> pb::GenerationRecord {
             .component_names
             .iter()
             .zip(&r.component_means)
-            .map(|(name, &mean)| pb::ComponentMean { name: name.clone(), mean })
+            .map(|(name, &mean)| pb::ComponentMean {
+                name: name.clone(),
+                mean,
+            })
             .collect(),
         mutation_rate: r.mutation_rate,
         wall_time_s: s.wall_time_s,
@@ -26,7 +29,11 @@ pub(super) fn generation_record(s: &GenerationSummary) -> pb::GenerationRecord {
 }
 
 pub(super) fn status(s: RunStatus) -> pb::GetStatusResponse {
-    let state = if s.finished { pb::RunState::Finished } else { pb::RunState::Running };
+    let state = if s.finished {
+        pb::RunState::Finished
+    } else {
+        pb::RunState::Running
+    };
     pb::GetStatusResponse {
         run_name: s.run_name,
         experiment_hash: s.experiment_hash,
@@ -56,7 +63,10 @@ pub(super) fn individual(v: IndividualView) -> pb::Individual {
         weights: v.genes.iter().copied().map(gene_weight).collect(),
         genes: v.genes,
         fitness: v.fitness,
-        component_names: kinevo_sim::Component::names().iter().map(|n| n.to_string()).collect(),
+        component_names: kinevo_sim::Component::names()
+            .iter()
+            .map(|n| n.to_string())
+            .collect(),
         trials: v
             .trials
             .into_iter()
@@ -77,7 +87,13 @@ pub(super) fn reported_trials(trials: Vec<pb::TrialResult>) -> Vec<ReportedTrial
         .map(|t| ReportedTrial {
             index: t.index,
             components: t.components,
-            failure: t.failed.then(|| if t.failure.is_empty() { "failed".to_owned() } else { t.failure }),
+            failure: t.failed.then(|| {
+                if t.failure.is_empty() {
+                    "failed".to_owned()
+                } else {
+                    t.failure
+                }
+            }),
         })
         .collect()
 }

@@ -23,17 +23,21 @@ const MAX_ACCEPT_BACKOFF: Duration = Duration::from_secs(1);
 /// process' descriptor limit allows (Linux: `/proc/self/limits`), so that a full table makes new
 /// clients wait in the listen backlog rather than fail the master's own file operations.
 pub(crate) fn connection_limit(configured: usize) -> usize {
-    let soft = std::fs::read_to_string("/proc/self/limits").ok().and_then(|limits| {
-        limits
-            .lines()
-            .find(|l| l.starts_with("Max open files"))
-            .and_then(|l| l.split_whitespace().nth(3))
-            .and_then(|v| v.parse::<usize>().ok())
-    });
+    let soft = std::fs::read_to_string("/proc/self/limits")
+        .ok()
+        .and_then(|limits| {
+            limits
+                .lines()
+                .find(|l| l.starts_with("Max open files"))
+                .and_then(|l| l.split_whitespace().nth(3))
+                .and_then(|v| v.parse::<usize>().ok())
+        });
     match soft {
         // A quarter of the descriptors, 16 to 64, stay free for the run directory, the metrics
         // endpoint and the logs.
-        Some(soft) => configured.min(soft.saturating_sub((soft / 4).clamp(16, 64))).max(1),
+        Some(soft) => configured
+            .min(soft.saturating_sub((soft / 4).clamp(16, 64)))
+            .max(1),
         None => configured.max(1),
     }
 }
@@ -96,11 +100,18 @@ pub(crate) struct GuardedStream {
 }
 
 impl AsyncRead for GuardedStream {
-    fn poll_read(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<io::Result<()>> {
         if let Some(deadline) = self.silent_until.as_mut()
             && deadline.as_mut().poll(cx).is_ready()
         {
-            return Poll::Ready(Err(io::Error::new(io::ErrorKind::TimedOut, "the client sent nothing")));
+            return Poll::Ready(Err(io::Error::new(
+                io::ErrorKind::TimedOut,
+                "the client sent nothing",
+            )));
         }
         let before = buf.filled().len();
         let read = Pin::new(&mut self.inner).poll_read(cx, buf);
@@ -112,7 +123,11 @@ impl AsyncRead for GuardedStream {
 }
 
 impl AsyncWrite for GuardedStream {
-    fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<io::Result<usize>> {
         Pin::new(&mut self.inner).poll_write(cx, buf)
     }
 

@@ -12,10 +12,10 @@ use std::future::Future;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+use kinevo_proto::auth::{RequireToken, Token};
 use kinevo_proto::v1::{monitor_server::MonitorServer, work_queue_server::WorkQueueServer};
 use tokio::net::TcpListener;
 use tokio::sync::{broadcast, watch};
-use kinevo_proto::auth::{RequireToken, Token};
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Identity, ServerTlsConfig};
 
@@ -114,7 +114,10 @@ impl MasterHandle {
     pub fn lock(&self) -> MutexGuard<'_, Run> {
         // A panic while holding the lock would be a bug; the run's state is still consistent
         // (every mutation is committed last), so keep serving rather than poison every call.
-        self.shared.run.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.shared
+            .run
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     /// Applies a report-like call and announces a generation it finished.
@@ -167,22 +170,32 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), tonic::transport::Error> {
     let (health_reporter, health) = tonic_health::server::health_reporter();
-    health_reporter.set_serving::<WorkQueueServer<WorkQueueService>>().await;
-    health_reporter.set_serving::<MonitorServer<MonitorService>>().await;
+    health_reporter
+        .set_serving::<WorkQueueServer<WorkQueueService>>()
+        .await;
+    health_reporter
+        .set_serving::<MonitorServer<MonitorService>>()
+        .await;
     let reflection = || {
         tonic_reflection::server::Builder::configure()
             .register_encoded_file_descriptor_set(kinevo_proto::FILE_DESCRIPTOR_SET)
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
     };
-    let reflection_v1 = reflection().build_v1().expect("kinevo's own descriptors are valid");
-    let reflection_v1alpha = reflection().build_v1alpha().expect("kinevo's own descriptors are valid");
+    let reflection_v1 = reflection()
+        .build_v1()
+        .expect("kinevo's own descriptors are valid");
+    let reflection_v1alpha = reflection()
+        .build_v1alpha()
+        .expect("kinevo's own descriptors are valid");
     let auth = RequireToken(config.token.clone());
     let work_queue = InterceptedService::new(
-        WorkQueueServer::new(WorkQueueService::new(handle.clone())).max_decoding_message_size(MAX_REQUEST_BYTES),
+        WorkQueueServer::new(WorkQueueService::new(handle.clone()))
+            .max_decoding_message_size(MAX_REQUEST_BYTES),
         auth.clone(),
     );
     let monitor = InterceptedService::new(
-        MonitorServer::new(MonitorService::new(handle, config.stalled_stream)).max_decoding_message_size(MAX_REQUEST_BYTES),
+        MonitorServer::new(MonitorService::new(handle, config.stalled_stream))
+            .max_decoding_message_size(MAX_REQUEST_BYTES),
         auth,
     );
     let mut server = tonic::transport::Server::builder();
@@ -199,7 +212,11 @@ pub async fn serve(
         .add_service(work_queue)
         .add_service(monitor)
         .serve_with_incoming_shutdown(
-            incoming::incoming(listener, incoming::connection_limit(config.max_connections), config.handshake_timeout),
+            incoming::incoming(
+                listener,
+                incoming::connection_limit(config.max_connections),
+                config.handshake_timeout,
+            ),
             shutdown,
         )
         .await

@@ -21,7 +21,10 @@ pub struct MonitorService {
 impl MonitorService {
     /// A watcher that takes no message for `stalled_stream` is cut off.
     pub fn new(handle: MasterHandle, stalled_stream: Duration) -> Self {
-        MonitorService { handle, stalled_stream }
+        MonitorService {
+            handle,
+            stalled_stream,
+        }
     }
 }
 
@@ -29,7 +32,10 @@ type RecordStream = Pin<Box<dyn Stream<Item = Result<pb::GenerationRecord, Statu
 
 #[tonic::async_trait]
 impl Monitor for MonitorService {
-    async fn get_status(&self, _: Request<pb::GetStatusRequest>) -> Result<Response<pb::GetStatusResponse>, Status> {
+    async fn get_status(
+        &self,
+        _: Request<pb::GetStatusRequest>,
+    ) -> Result<Response<pb::GetStatusResponse>, Status> {
         let status = self.handle.lock().status(MasterHandle::now());
         Ok(Response::new(convert::status(status)))
     }
@@ -111,7 +117,10 @@ impl Monitor for MonitorService {
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 
-    async fn get_individual(&self, request: Request<pb::GetIndividualRequest>) -> Result<Response<pb::Individual>, Status> {
+    async fn get_individual(
+        &self,
+        request: Request<pb::GetIndividualRequest>,
+    ) -> Result<Response<pb::Individual>, Status> {
         let r = request.into_inner();
         let view = self.handle.lock().individual(r.generation, r.candidate)?;
         Ok(Response::new(convert::individual(view)))
@@ -128,7 +137,10 @@ async fn send_or_cut_off(
     match tx.send_timeout(message, stall).await {
         Ok(()) => true,
         Err(mpsc::error::SendTimeoutError::Timeout(_)) => {
-            tracing::warn!("a generation watcher read nothing for {} s: cut off", stall.as_secs());
+            tracing::warn!(
+                "a generation watcher read nothing for {} s: cut off",
+                stall.as_secs()
+            );
             false
         }
         Err(mpsc::error::SendTimeoutError::Closed(_)) => false,

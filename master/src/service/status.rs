@@ -16,9 +16,9 @@ impl From<RunError> for Status {
             | RunError::NonFinite { .. }
             | RunError::OutOfRange { .. }
             | RunError::WorkerIdTooLong { .. } => Code::InvalidArgument,
-            RunError::UnknownJob(_) | RunError::UnknownGeneration { .. } | RunError::UnknownCandidate { .. } => {
-                Code::NotFound
-            }
+            RunError::UnknownJob(_)
+            | RunError::UnknownGeneration { .. }
+            | RunError::UnknownCandidate { .. } => Code::NotFound,
             RunError::Io { .. }
             | RunError::Checkpoint(_)
             | RunError::Damaged { .. }

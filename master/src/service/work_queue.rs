@@ -19,7 +19,9 @@ impl WorkQueueService {
 }
 
 fn worker_id(identity: &Option<pb::WorkerIdentity>) -> &str {
-    identity.as_ref().map_or("anonymous", |w| w.worker_id.as_str())
+    identity
+        .as_ref()
+        .map_or("anonymous", |w| w.worker_id.as_str())
 }
 
 #[tonic::async_trait]
@@ -33,16 +35,23 @@ impl WorkQueue for WorkQueueService {
             experiment_hash: d.hash,
             experiment_toml: d.toml,
             kinesthetic_weights: d.kinesthetic_weights,
-            component_names: kinevo_sim::Component::names().iter().map(|n| n.to_string()).collect(),
+            component_names: kinevo_sim::Component::names()
+                .iter()
+                .map(|n| n.to_string())
+                .collect(),
         }))
     }
 
-    async fn lease(&self, request: Request<pb::LeaseRequest>) -> Result<Response<pb::LeaseResponse>, Status> {
+    async fn lease(
+        &self,
+        request: Request<pb::LeaseRequest>,
+    ) -> Result<Response<pb::LeaseResponse>, Status> {
         let r = request.into_inner();
-        let grant = self
-            .handle
-            .lock()
-            .lease(worker_id(&r.worker), &r.experiment_hash, MasterHandle::now())?;
+        let grant = self.handle.lock().lease(
+            worker_id(&r.worker),
+            &r.experiment_hash,
+            MasterHandle::now(),
+        )?;
         let outcome = match grant {
             LeaseGrant::Job(job) => pb::lease_response::Outcome::Job(pb::Job {
                 job_id: job.job_id.0,
@@ -65,10 +74,15 @@ impl WorkQueue for WorkQueueService {
             }),
             LeaseGrant::Stop(reason) => pb::lease_response::Outcome::Stop(pb::Stop { reason }),
         };
-        Ok(Response::new(pb::LeaseResponse { outcome: Some(outcome) }))
+        Ok(Response::new(pb::LeaseResponse {
+            outcome: Some(outcome),
+        }))
     }
 
-    async fn report(&self, request: Request<pb::ReportRequest>) -> Result<Response<pb::ReportResponse>, Status> {
+    async fn report(
+        &self,
+        request: Request<pb::ReportRequest>,
+    ) -> Result<Response<pb::ReportResponse>, Status> {
         let r = request.into_inner();
         let trials = convert::reported_trials(r.trials);
         let (outcome, finished) = self.handle.lock().report(
@@ -84,15 +98,22 @@ impl WorkQueue for WorkQueueService {
             ReportOutcome::Duplicate => pb::ReportOutcome::Duplicate,
             ReportOutcome::Stale => pb::ReportOutcome::Stale,
         };
-        Ok(Response::new(pb::ReportResponse { outcome: outcome as i32 }))
+        Ok(Response::new(pb::ReportResponse {
+            outcome: outcome as i32,
+        }))
     }
 
-    async fn renew(&self, request: Request<pb::RenewRequest>) -> Result<Response<pb::RenewResponse>, Status> {
+    async fn renew(
+        &self,
+        request: Request<pb::RenewRequest>,
+    ) -> Result<Response<pb::RenewResponse>, Status> {
         let r = request.into_inner();
-        let lease = self
-            .handle
-            .lock()
-            .renew(worker_id(&r.worker), &r.experiment_hash, JobId(r.job_id), MasterHandle::now())?;
+        let lease = self.handle.lock().renew(
+            worker_id(&r.worker),
+            &r.experiment_hash,
+            JobId(r.job_id),
+            MasterHandle::now(),
+        )?;
         Ok(Response::new(pb::RenewResponse {
             lease_ms: lease.as_millis() as u64,
         }))

@@ -32,7 +32,9 @@ pub fn options(lease: Duration) -> RunOptions {
 
 pub async fn start(experiment: Experiment, dir: &Path, lease: Duration) -> RunningMaster {
     let run = Run::create(experiment, None, dir, options(lease)).unwrap();
-    RunningMaster::start(run, "127.0.0.1:0".parse().unwrap()).await.unwrap()
+    RunningMaster::start(run, "127.0.0.1:0".parse().unwrap())
+        .await
+        .unwrap()
 }
 
 pub async fn client(master: &RunningMaster) -> WorkQueueClient<Channel> {
@@ -40,7 +42,11 @@ pub async fn client(master: &RunningMaster) -> WorkQueueClient<Channel> {
 }
 
 pub async fn channel(master: &RunningMaster) -> Channel {
-    Channel::from_shared(master.url()).unwrap().connect().await.unwrap()
+    Channel::from_shared(master.url())
+        .unwrap()
+        .connect()
+        .await
+        .unwrap()
 }
 
 pub fn identity(id: &str) -> Option<pb::WorkerIdentity> {
@@ -93,7 +99,9 @@ pub fn report_for(id: &str, hash: &str, job: &pb::Job) -> pb::ReportRequest {
 
 pub async fn hash(client: &mut WorkQueueClient<Channel>) -> String {
     client
-        .get_experiment(pb::GetExperimentRequest { worker: identity("t") })
+        .get_experiment(pb::GetExperimentRequest {
+            worker: identity("t"),
+        })
         .await
         .unwrap()
         .into_inner()
@@ -106,7 +114,12 @@ pub async fn stand_in_worker(url: String, id: String) -> usize {
     let Ok(mut client) = WorkQueueClient::connect(url).await else {
         return 0;
     };
-    let Ok(reply) = client.get_experiment(pb::GetExperimentRequest { worker: identity(&id) }).await else {
+    let Ok(reply) = client
+        .get_experiment(pb::GetExperimentRequest {
+            worker: identity(&id),
+        })
+        .await
+    else {
         return 0;
     };
     let hash = reply.into_inner().experiment_hash;
