@@ -3,7 +3,9 @@
 //! without simulating. The file holds only what the experiment and seed determine; wall times,
 //! which differ between runs, are kept apart (`timing.jsonl`).
 
-use std::path::Path;
+use std::fs;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -113,15 +115,85 @@ impl TrialRecord {
     }
 }
 
-/// Reads a run's `history.jsonl`.
-pub fn read_history_file(path: &Path) -> Result<Vec<GenerationRecord>, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    text.lines()
-        .enumerate()
-        .map(|(i, line)| {
-            serde_json::from_str(line)
-                .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))
-        })
-        .collect()
+/// Why a history file could not be read back.
+#[derive(Debug, thiserror::Error)]
+pub enum HistoryError {
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{} line {line}: {source}", path.display())]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        source: serde_json::Error,
+    },
+    #[error("{} line {line} holds generation {generation}", path.display())]
+    OutOfOrder {
+        path: PathBuf,
+        line: usize,
+        generation: u32,
+    },
+    #[error("{} holds {holds} generations but the checkpoint follows from {expected}", path.display())]
+    Short {
+        path: PathBuf,
+        holds: usize,
+        expected: usize,
+    },
+}
+
+/// Reads the generations of a history file in order — all of them, or exactly the first
+/// `generations` (a resume: a line after them, or a line cut short by a crash, is not part of
+/// the run) — and the bytes they take.
+pub fn read_history(
+    path: &Path,
+    generations: Option<usize>,
+) -> Result<(Vec<GenerationRecord>, u64), HistoryError> {
+    let read = |source| HistoryError::Read {
+        path: path.to_owned(),
+        source,
+    };
+    let mut reader = BufReader::new(fs::File::open(path).map_err(read)?);
+    let mut records = Vec::with_capacity(generations.unwrap_or(0));
+    let mut bytes = 0u64;
+    let mut line = String::new();
+    while generations.is_none_or(|n| records.len() < n) {
+        line.clear();
+        let n = reader.read_line(&mut line).map_err(read)?;
+        if n == 0 || (generations.is_some() && !line.ends_with('\n')) {
+            break;
+        }
+        let i = records.len();
+        let record: GenerationRecord =
+            serde_json::from_str(&line).map_err(|source| HistoryError::Parse {
+                path: path.to_owned(),
+                line: i + 1,
+                source,
+            })?;
+        if record.generation as usize != i {
+            return Err(HistoryError::OutOfOrder {
+                path: path.to_owned(),
+                line: i + 1,
+                generation: record.generation,
+            });
+        }
+        bytes += n as u64;
+        records.push(record);
+    }
+    if let Some(expected) = generations
+        && records.len() < expected
+    {
+        return Err(HistoryError::Short {
+            path: path.to_owned(),
+            holds: records.len(),
+            expected,
+        });
+    }
+    Ok((records, bytes))
+}
+
+/// Every generation of a run's `history.jsonl`.
+pub fn read_history_file(path: &Path) -> Result<Vec<GenerationRecord>, HistoryError> {
+    read_history(path, None).map(|(records, _)| records)
 }

@@ -85,6 +85,14 @@ pub enum RenewRefused {
     NeverLeased,
 }
 
+/// A generation's jobs by state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct JobCounts {
+    pub done: usize,
+    pub leased: usize,
+    pub waiting: usize,
+}
+
 /// One generation's jobs.
 #[derive(Debug)]
 pub struct JobBoard {
@@ -133,14 +141,28 @@ impl JobBoard {
         self.done == self.slots.len()
     }
 
-    /// (done, leased, waiting).
-    pub fn counts(&self) -> (usize, usize, usize) {
+    /// How many jobs are done, leased and waiting as of `now`: a lease that ran out counts as
+    /// waiting (it is handed out again on the next lease call).
+    pub fn counts_at(&self, now: Instant) -> JobCounts {
+        let expired = self
+            .deadlines
+            .iter()
+            .filter(|Reverse((deadline, lease, candidate))| {
+                *deadline <= now
+                    && matches!(&self.slots[*candidate as usize], Slot::Leased { lease: l, .. } if l == lease)
+            })
+            .count();
         let leased = self
             .slots
             .iter()
             .filter(|s| matches!(s, Slot::Leased { .. }))
-            .count();
-        (self.done, leased, self.slots.len() - self.done - leased)
+            .count()
+            - expired;
+        JobCounts {
+            done: self.done,
+            leased,
+            waiting: self.slots.len() - self.done - leased,
+        }
     }
 
     /// Leases that ran out so far in this generation.
@@ -352,7 +374,29 @@ mod tests {
         assert_eq!(b.expired_leases(), 1);
         assert_eq!(b.report(0, outcome()), Reported::Accepted);
         assert_eq!(b.report(0, outcome()), Reported::Duplicate);
-        assert_eq!(b.counts(), (1, 0, 0));
+        assert_eq!(
+            b.counts_at(t0 + LEASE),
+            JobCounts {
+                done: 1,
+                leased: 0,
+                waiting: 0
+            }
+        );
+    }
+
+    #[test]
+    fn a_lease_that_ran_out_counts_as_waiting_without_being_reclaimed() {
+        let t0 = Instant::now();
+        let mut b = JobBoard::new(0, 2, LEASE);
+        assert!(matches!(b.lease("w", t0), Leased::Job { .. }));
+        let counts = |leased, waiting| JobCounts {
+            done: 0,
+            leased,
+            waiting,
+        };
+        assert_eq!(b.counts_at(t0), counts(1, 1));
+        assert_eq!(b.counts_at(t0 + LEASE), counts(0, 2));
+        assert_eq!(b.expired_leases(), 0, "counting reclaims nothing");
     }
 
     #[test]

@@ -11,10 +11,8 @@ use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
 use crate::error::RunError;
-use crate::run::{
-    ResumeReport, Run, RunOptions, check_experiment, load_teaching, stored_experiment,
-    stored_teaching,
-};
+use crate::run::{ResumeReport, Run, RunOptions, check_experiment};
+use crate::run_dir::{load_teaching, stored_experiment, stored_teaching};
 use crate::service::{MasterHandle, ServiceConfig, serve};
 
 /// Opens the run in `run_dir`: a new one from `experiment_file`, or with `resume` the newest

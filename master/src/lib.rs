@@ -15,12 +15,16 @@ pub mod genotype;
 pub mod history;
 pub mod jobs;
 pub mod launch;
+pub mod liveness;
 pub mod mutation;
 pub mod run;
+pub mod run_dir;
 pub mod schedule;
 pub mod selection;
 pub mod service;
 pub mod telemetry;
+pub mod views;
+pub mod work;
 
 pub use error::RunError;
 pub use launch::{RunningMaster, open_run};

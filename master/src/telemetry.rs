@@ -111,9 +111,9 @@ fn sample(handle: &MasterHandle) {
     gauge!(TRIALS_PER_INDIVIDUAL).set(f64::from(status.trials_per_individual));
     gauge!(CONNECTED_WORKERS).set(status.connected_workers as f64);
     gauge!(EVALUATIONS_PER_SECOND).set(status.evaluations_per_second);
-    if let Some((best, mean, _)) = status.last {
-        gauge!(BEST_FITNESS).set(best);
-        gauge!(MEAN_FITNESS).set(mean);
+    if let Some(last) = status.last {
+        gauge!(BEST_FITNESS).set(last.best);
+        gauge!(MEAN_FITNESS).set(last.mean);
     }
 }
 

@@ -162,20 +162,21 @@ async fn a_checkpoint_taken_mid_generation_keeps_the_reported_jobs_and_resumes_i
         c.report(report_for("w", &hash, &job)).await.unwrap();
     }
     let _in_flight = lease().await;
-    let (path, done, jobs) = master.handle.lock().checkpoint_now().unwrap();
-    assert_eq!((done, jobs), (2, 2 * PARENTS));
+    let written = master.handle.lock().checkpoint_now().unwrap();
+    assert_eq!((written.jobs_done, written.jobs), (2, 2 * PARENTS));
     assert!(
-        path.ends_with("checkpoint-000002.kvck"),
+        written.path.ends_with("checkpoint-000002.kvck"),
         "{}",
-        path.display()
+        written.path.display()
     );
     master.stop().await.unwrap();
 
     let (master, report) = resume(dir.path()).await;
     assert_eq!((report.generation, report.jobs_done), (2, 2));
     let status = master.handle.lock().status(std::time::Instant::now());
+    let jobs = status.jobs;
     assert_eq!(
-        status.jobs,
+        (jobs.done, jobs.leased, jobs.waiting),
         (2, 0, 2 * PARENTS - 2),
         "the reported jobs are done, the one in flight waits"
     );

@@ -141,8 +141,10 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     let elapsed = started.elapsed();
     master.handle.finished().await;
     // Every job of every generation once in the history, with all its trials.
-    let history = kinevo_master::history::read_history_file(&dir.path().join("history.jsonl"))
-        .map_err(anyhow::Error::msg)?;
+    let history = kinevo_master::history::read_history_file(&kinevo_master::run_dir::history_path(
+        dir.path(),
+    ))
+    .map_err(anyhow::Error::msg)?;
     let history_lines = history.len();
     let in_history: usize = history.iter().map(|r| r.individuals.len()).sum();
     let whole = history.iter().all(|r| {

@@ -10,7 +10,7 @@ use anyhow::Context;
 use kinevo_master::evolution::individual_fitness;
 use kinevo_master::formula::FitnessFormula;
 use kinevo_master::history::read_history_file;
-use kinevo_master::run::{history_path, stored_experiment, stored_teaching};
+use kinevo_master::run_dir::{history_path, stored_experiment, stored_teaching};
 use kinevo_sim::experiment::Mode;
 use kinevo_sim::network::Network;
 use kinevo_sim::placement::held_out_placement_seed;
@@ -305,7 +305,7 @@ fn chosen_network(
             .unwrap_or_else(|| vec![0.0; shape.kinesthetic_weights()]))
     };
     let zero_genetic = vec![0.0; shape.genetic_weights()];
-    let history = read_history_file(&history_path(run_dir)).map_err(anyhow::Error::msg)?;
+    let history = read_history_file(&history_path(run_dir))?;
     let candidate = match pick {
         Pick::Zero => {
             let net = Network::new(shape, vec![0.0; shape.kinesthetic_weights()], zero_genetic)?;

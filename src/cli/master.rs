@@ -193,10 +193,12 @@ pub fn save_on_stop(handle: &kinevo_master::MasterHandle) -> ExitCode {
     }
     let generation = run.generation();
     match run.checkpoint_now() {
-        Ok((path, done, jobs)) => {
+        Ok(written) => {
             tracing::info!(
-                "checkpoint at generation {generation} with {done} of {jobs} jobs done: {}",
-                path.display()
+                "checkpoint at generation {generation} with {} of {} jobs done: {}",
+                written.jobs_done,
+                written.jobs,
+                written.path.display()
             );
             ExitCode::SUCCESS
         }

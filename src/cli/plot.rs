@@ -33,8 +33,7 @@ pub const COLOURS: [RGBColor; 8] = [
 ];
 
 pub fn run(args: PlotArgs) -> anyhow::Result<ExitCode> {
-    let history =
-        read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    let history = read_history_file(&kinevo_master::run_dir::history_path(&args.run_dir))?;
     anyhow::ensure!(
         !history.is_empty(),
         "{} has no finished generation yet",

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use kinevo_master::history::read_history_file;
-use kinevo_master::run::{stored_experiment, stored_teaching};
+use kinevo_master::run_dir::{history_path, stored_experiment, stored_teaching};
 use kinevo_sim::network::Network;
 use kinevo_sim::trial::run_trial_observed;
 use kinevo_sim::{Component, NetworkShape};
@@ -41,8 +41,7 @@ pub struct ReplayArgs {
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let experiment = stored_experiment(&args.run_dir)?;
     let teaching = stored_teaching(&args.run_dir, &experiment)?;
-    let history =
-        read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    let history = read_history_file(&history_path(&args.run_dir))?;
     let generation = match args.generation {
         Some(g) => g,
         None => history

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use kinevo_master::history::read_history_file;
-use kinevo_master::run::{history_path, stored_experiment, stored_timings};
+use kinevo_master::run_dir::{history_path, stored_experiment, stored_timings};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -243,7 +243,7 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
             );
         }
         name.get_or_insert_with(|| experiment.name.clone());
-        let history = read_history_file(&history_path(&run_dir)).map_err(anyhow::Error::msg)?;
+        let history = read_history_file(&history_path(&run_dir))?;
         let rises = history
             .windows(2)
             .filter(|w| w[1].trials_per_individual > w[0].trials_per_individual)

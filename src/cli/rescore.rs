@@ -23,8 +23,7 @@ pub struct RescoreArgs {
 
 pub fn run(args: RescoreArgs) -> anyhow::Result<ExitCode> {
     let formula = FitnessFormula::parse(&args.formula)?;
-    let history =
-        read_history_file(&args.run_dir.join("history.jsonl")).map_err(anyhow::Error::msg)?;
+    let history = read_history_file(&kinevo_master::run_dir::history_path(&args.run_dir))?;
     anyhow::ensure!(
         !history.is_empty(),
         "{} has no finished generation yet",

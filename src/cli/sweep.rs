@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use kinevo_master::open_run;
-use kinevo_master::run::{has_started, stored_experiment};
+use kinevo_master::run_dir::{has_started, stored_experiment};
 
 use super::master::{ServiceArgs, log_resume};
 use super::run::{

@@ -115,7 +115,7 @@ pub async fn teaching_for(
     experiment_dir: &Path,
 ) -> anyhow::Result<Option<TeachingFile>> {
     if experiment.evolution.mode == Mode::Pure || experiment.teaching.file.is_some() {
-        return Ok(kinevo_master::run::load_teaching(
+        return Ok(kinevo_master::run_dir::load_teaching(
             experiment,
             experiment_dir,
         )?);

@@ -33,7 +33,7 @@ async fn a_worker_stopped_mid_job_reports_that_job_and_leases_no_other() {
     // The stop comes the moment the worker holds its first job.
     let stop = async move {
         loop {
-            let (_, leased, _) = handle.lock().status(Instant::now()).jobs;
+            let leased = handle.lock().status(Instant::now()).jobs.leased;
             if leased > 0 {
                 return;
             }
@@ -47,8 +47,9 @@ async fn a_worker_stopped_mid_job_reports_that_job_and_leases_no_other() {
         "{summary:?}"
     );
     let status = master.handle.lock().status(Instant::now());
+    let jobs = status.jobs;
     assert_eq!(
-        status.jobs,
+        (jobs.done, jobs.leased, jobs.waiting),
         (1, 0, 3),
         "the job was reported and no other leased"
     );

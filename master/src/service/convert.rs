@@ -3,7 +3,8 @@
 use kinevo_proto::v1 as pb;
 
 use crate::genotype::gene_weight;
-use crate::run::{GenerationSummary, IndividualView, ReportedTrial, RunStatus};
+use crate::run::ReportedTrial;
+use crate::views::{GenerationSummary, IndividualView, RunStatus};
 
 pub(super) fn generation_record(s: &GenerationSummary) -> pb::GenerationRecord {
     let r = &s.record;
@@ -40,15 +41,15 @@ pub(super) fn status(s: RunStatus) -> pb::GetStatusResponse {
         generation: s.generation,
         generations: s.generations,
         trials_per_individual: s.trials_per_individual,
-        best_fitness: s.last.map(|l| l.0),
-        mean_fitness: s.last.map(|l| l.1),
-        worst_fitness: s.last.map(|l| l.2),
+        best_fitness: s.last.map(|l| l.best),
+        mean_fitness: s.last.map(|l| l.mean),
+        worst_fitness: s.last.map(|l| l.worst),
         evaluations_per_second: s.evaluations_per_second,
         connected_workers: s.connected_workers as u32,
         state: state as i32,
-        jobs_done: s.jobs.0 as u32,
-        jobs_leased: s.jobs.1 as u32,
-        jobs_waiting: s.jobs.2 as u32,
+        jobs_done: s.jobs.done as u32,
+        jobs_leased: s.jobs.leased as u32,
+        jobs_waiting: s.jobs.waiting as u32,
         storage_error: s.storage_error.unwrap_or_default(),
     }
 }
@@ -71,10 +72,10 @@ pub(super) fn individual(v: IndividualView) -> pb::Individual {
             .trials
             .into_iter()
             .enumerate()
-            .map(|(i, (components, failed))| pb::TrialComponents {
+            .map(|(i, t)| pb::TrialComponents {
                 index: i as u32,
-                components,
-                failed,
+                components: t.components,
+                failed: t.failed,
             })
             .collect(),
         selected: v.selected,

@@ -19,7 +19,8 @@ use tokio::sync::{broadcast, watch};
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Identity, ServerTlsConfig};
 
-use crate::run::{GenerationSummary, Run};
+use crate::run::Run;
+use crate::views::GenerationSummary;
 
 pub use monitor::MonitorService;
 pub use work_queue::WorkQueueService;

@@ -1,0 +1,177 @@
+//! Opening a run: a new one in an empty directory, or a started one from its newest valid
+//! checkpoint, which must belong to the same experiment and fit it.
+
+use std::path::Path;
+
+use kinevo_sim::teaching::TeachingFile;
+use kinevo_sim::{Experiment, NetworkShape};
+
+use super::{ExperimentDefinition, ResumeReport, Run, RunOptions};
+use crate::error::RunError;
+use crate::evolution::Evolution;
+use crate::formula::FitnessFormula;
+use crate::history::GenerationRecord;
+use crate::jobs::JobBoard;
+use crate::liveness::{Throughput, Workers};
+use crate::run_dir::{RunDirectory, stored_timings};
+
+/// Checks an experiment the way the master needs it: formula names and the teaching file.
+pub fn check_experiment(experiment: &Experiment) -> Result<FitnessFormula, RunError> {
+    FitnessFormula::parse(&experiment.fitness.formula).map_err(|source| RunError::Formula {
+        name: experiment.name.clone(),
+        source,
+    })
+}
+
+impl Run {
+    /// Starts a new run in `dir` (created if needed); refuses a directory that already holds one.
+    pub fn create(
+        experiment: Experiment,
+        teaching: Option<TeachingFile>,
+        dir: &Path,
+        options: RunOptions,
+    ) -> Result<Run, RunError> {
+        let formula = check_experiment(&experiment)?;
+        let dir = RunDirectory::create(
+            dir,
+            &experiment,
+            teaching.as_ref(),
+            options.keep_checkpoints,
+        )?;
+        let evolution = Evolution::new(&experiment);
+        let run = Self::assemble(
+            experiment,
+            teaching,
+            formula,
+            evolution,
+            dir,
+            options,
+            Vec::new(),
+            Vec::new(),
+        );
+        run.dir.checkpoints.write(&run.checkpoint())?;
+        Ok(run)
+    }
+
+    /// Continues the run in `dir` from its newest valid checkpoint. `experiment` must be the one
+    /// the run started with (by content hash).
+    pub fn resume(
+        experiment: Experiment,
+        teaching: Option<TeachingFile>,
+        dir: &Path,
+        options: RunOptions,
+    ) -> Result<(Run, ResumeReport), RunError> {
+        let formula = check_experiment(&experiment)?;
+        let mut files = RunDirectory::open(dir, options.keep_checkpoints)?;
+        let Some(restored) = files.checkpoints.newest_valid()? else {
+            return Err(RunError::NothingToResume {
+                dir: dir.to_owned(),
+            });
+        };
+        let weights = teaching
+            .as_ref()
+            .map(|t| t.kinesthetic_weights.clone())
+            .unwrap_or_default();
+        let hash = experiment.content_hash(&weights);
+        let ck = &restored.checkpoint;
+        if ck.experiment_hash != hash {
+            return Err(RunError::ExperimentMismatch {
+                dir: dir.to_owned(),
+                checkpoint: ck.experiment_hash.clone(),
+                experiment: hash,
+            });
+        }
+        let damaged = |message: String| RunError::Damaged {
+            dir: dir.to_owned(),
+            message,
+        };
+        let state = &ck.evolution;
+        let genes = NetworkShape::of(&experiment).genetic_weights();
+        if state.candidates.len() != 2 * experiment.evolution.parents
+            || state.candidates.iter().any(|c| c.genotype.len() != genes)
+            || state.generation != ck.history_len
+        {
+            return Err(damaged(format!(
+                "checkpoint {} does not fit the experiment",
+                restored.path.display()
+            )));
+        }
+        let evolution = Evolution::restore(&experiment, state);
+        // Every finished job must fit the generation before any file is touched.
+        let trials = evolution.trials_per_individual() as usize;
+        let mut finished = Vec::with_capacity(ck.finished_jobs.len());
+        for job in &ck.finished_jobs {
+            match job.outcomes() {
+                Some(o)
+                    if (job.candidate as usize) < evolution.candidates().len()
+                        && o.len() == trials =>
+                {
+                    finished.push((job.candidate, o));
+                }
+                _ => {
+                    return Err(damaged(format!(
+                        "checkpoint {} holds a finished job that does not fit the generation",
+                        restored.path.display()
+                    )));
+                }
+            }
+        }
+        let history = files
+            .restore_history(ck.history_len as usize)
+            .map_err(|e| damaged(e.to_string()))?;
+        let timings = stored_timings(dir, ck.history_len as usize);
+        files.rewrite_timings(&timings)?;
+        let report = ResumeReport {
+            checkpoint: restored.path.clone(),
+            generation: state.generation,
+            jobs_done: ck.finished_jobs.len(),
+            skipped: restored.skipped.iter().map(ToString::to_string).collect(),
+        };
+        let mut run = Self::assemble(
+            experiment, teaching, formula, evolution, files, options, history, timings,
+        );
+        for (candidate, outcomes) in finished {
+            run.board.restore(candidate, outcomes);
+        }
+        Ok((run, report))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn assemble(
+        experiment: Experiment,
+        teaching: Option<TeachingFile>,
+        formula: FitnessFormula,
+        evolution: Evolution,
+        dir: RunDirectory,
+        options: RunOptions,
+        history: Vec<GenerationRecord>,
+        timings: Vec<f64>,
+    ) -> Run {
+        let kinesthetic_weights = teaching.map(|t| t.kinesthetic_weights).unwrap_or_default();
+        let definition = ExperimentDefinition {
+            hash: experiment.content_hash(&kinesthetic_weights),
+            toml: experiment.to_toml(),
+            kinesthetic_weights,
+        };
+        let board = JobBoard::new(
+            evolution.generation(),
+            evolution.candidates().len(),
+            options.lease,
+        );
+        Run {
+            experiment,
+            definition,
+            formula,
+            evolution,
+            board,
+            dir,
+            workers: Workers::new(options.lease),
+            options,
+            history,
+            timings,
+            generation_started: None,
+            throughput: Throughput::default(),
+            commit_error: None,
+        }
+    }
+}

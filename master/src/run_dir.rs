@@ -1,0 +1,342 @@
+//! The run directory: what a run keeps on disk and how it is read back. `experiment.toml` (the
+//! resolved experiment), `teaching.json` (the kinesthetic weights), `history.jsonl` (one line
+//! per committed generation), `timing.jsonl` (their wall times), `checkpoints/` and `lock`.
+//!
+//! The history is only ever appended after its committed bytes, and only to the file the run
+//! opened: a file deleted, replaced or cut short under the run is a storage error.
+
+use std::fs::{self, OpenOptions};
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+
+use kinevo_sim::experiment::Mode;
+use kinevo_sim::teaching::TeachingFile;
+use kinevo_sim::{Experiment, NetworkShape};
+
+use crate::checkpoint::{CheckpointStore, write_atomically};
+use crate::error::RunError;
+use crate::history::{GenerationRecord, GenerationTiming, HistoryError, read_history};
+
+const EXPERIMENT_FILE: &str = "experiment.toml";
+const TEACHING_FILE: &str = "teaching.json";
+const HISTORY_FILE: &str = "history.jsonl";
+const TIMING_FILE: &str = "timing.jsonl";
+const CHECKPOINT_DIR: &str = "checkpoints";
+const LOCK_FILE: &str = "lock";
+
+/// The history of the run in `dir`.
+pub fn history_path(dir: &Path) -> PathBuf {
+    dir.join(HISTORY_FILE)
+}
+
+/// Whether the run in `dir` has started: it has written a checkpoint (its first is written as it
+/// is created), so it can be resumed.
+pub fn has_started(dir: &Path) -> bool {
+    checkpoint_store(dir, 1)
+        .list()
+        .is_ok_and(|list| !list.is_empty())
+}
+
+/// Each finished generation's wall time in seconds, as `timing.jsonl` in `dir` holds them (0 for
+/// a generation it lacks).
+pub fn stored_timings(dir: &Path, generations: usize) -> Vec<f64> {
+    let mut timings = vec![0.0; generations];
+    if let Ok(file) = fs::File::open(dir.join(TIMING_FILE)) {
+        for line in BufReader::new(file).lines().map_while(Result::ok) {
+            if let Ok(t) = serde_json::from_str::<GenerationTiming>(&line)
+                && (t.generation as usize) < generations
+            {
+                timings[t.generation as usize] = t.wall_time_s;
+            }
+        }
+    }
+    timings
+}
+
+/// Reads the resolved experiment stored in a run directory.
+pub fn stored_experiment(dir: &Path) -> Result<Experiment, RunError> {
+    Ok(Experiment::load(&dir.join(EXPERIMENT_FILE))?)
+}
+
+/// Reads the teaching file copied into a run directory, if the run has one.
+pub fn stored_teaching(
+    dir: &Path,
+    experiment: &Experiment,
+) -> Result<Option<TeachingFile>, RunError> {
+    let path = dir.join(TEACHING_FILE);
+    if experiment.evolution.mode == Mode::Pure || !path.exists() {
+        return Ok(None);
+    }
+    Ok(Some(TeachingFile::load(
+        &path,
+        &NetworkShape::of(experiment),
+    )?))
+}
+
+/// The kinesthetic weights a combined experiment uses: its teaching file, resolved against the
+/// folder of the experiment file. Empty in pure mode.
+pub fn load_teaching(
+    experiment: &Experiment,
+    experiment_dir: &Path,
+) -> Result<Option<TeachingFile>, RunError> {
+    if experiment.evolution.mode == Mode::Pure {
+        return Ok(None);
+    }
+    let Some(file) = &experiment.teaching.file else {
+        return Err(RunError::NoTeachingFile {
+            name: experiment.name.clone(),
+        });
+    };
+    let path = experiment_dir.join(file);
+    Ok(Some(TeachingFile::load(
+        &path,
+        &NetworkShape::of(experiment),
+    )?))
+}
+
+pub(crate) fn checkpoint_store(dir: &Path, keep: usize) -> CheckpointStore {
+    CheckpointStore::new(dir.join(CHECKPOINT_DIR), keep)
+}
+
+/// The files of a run in progress.
+#[derive(Debug)]
+pub(crate) struct RunDirectory {
+    pub(crate) root: PathBuf,
+    pub(crate) checkpoints: CheckpointStore,
+    /// Bytes of `history.jsonl` that belong to committed generations.
+    history_bytes: u64,
+    /// The file `history.jsonl` was when the run opened it (device, inode): a file deleted and
+    /// recreated, or replaced, under the run is not the run's history.
+    history_file: Option<(u64, u64)>,
+    /// Bytes of `timing.jsonl` written by this run.
+    timing_bytes: u64,
+    /// `RUN_DIR/lock`, held exclusively for the life of the run: two masters writing one
+    /// history would interleave and truncate each other's lines. The OS releases it when the
+    /// process ends, however it ends.
+    _lock: fs::File,
+}
+
+impl RunDirectory {
+    /// A new run directory for `experiment`: refused when it already holds a started run.
+    pub(crate) fn create(
+        dir: &Path,
+        experiment: &Experiment,
+        teaching: Option<&TeachingFile>,
+        keep_checkpoints: usize,
+    ) -> Result<RunDirectory, RunError> {
+        let checkpoints = checkpoint_store(dir, keep_checkpoints);
+        let started = || RunError::AlreadyStarted {
+            dir: dir.to_owned(),
+        };
+        if !checkpoints.list()?.is_empty() {
+            return Err(started());
+        }
+        fs::create_dir_all(dir).map_err(io(dir))?;
+        let lock = lock_run_directory(dir)?;
+        // A master that started in the meantime and already checkpointed owns the directory.
+        if !checkpoints.list()?.is_empty() {
+            return Err(started());
+        }
+        let experiment_path = dir.join(EXPERIMENT_FILE);
+        write_atomically(
+            &dir.join(".experiment.toml.tmp"),
+            &experiment_path,
+            experiment.to_toml().as_bytes(),
+        )
+        .map_err(io(&experiment_path))?;
+        if let Some(t) = teaching {
+            let path = dir.join(TEACHING_FILE);
+            let text = serde_json::to_string_pretty(t).expect("teaching files serialise");
+            write_atomically(&dir.join(".teaching.json.tmp"), &path, text.as_bytes())
+                .map_err(io(&path))?;
+        }
+        for name in [HISTORY_FILE, TIMING_FILE] {
+            let path = dir.join(name);
+            fs::write(&path, b"").map_err(io(&path))?;
+        }
+        Ok(Self::assemble(dir, checkpoints, lock))
+    }
+
+    /// The run directory of a started run, locked before anything is read (the holder may be
+    /// writing); refused when it holds no checkpoint.
+    pub(crate) fn open(dir: &Path, keep_checkpoints: usize) -> Result<RunDirectory, RunError> {
+        let checkpoints = checkpoint_store(dir, keep_checkpoints);
+        if checkpoints.list()?.is_empty() {
+            return Err(RunError::NothingToResume {
+                dir: dir.to_owned(),
+            });
+        }
+        let lock = lock_run_directory(dir)?;
+        Ok(Self::assemble(dir, checkpoints, lock))
+    }
+
+    fn assemble(dir: &Path, checkpoints: CheckpointStore, lock: fs::File) -> RunDirectory {
+        RunDirectory {
+            root: dir.to_owned(),
+            checkpoints,
+            history_bytes: 0,
+            history_file: identity(&dir.join(HISTORY_FILE)).ok(),
+            timing_bytes: 0,
+            _lock: lock,
+        }
+    }
+
+    /// The first `generations` generations of the history, and the history cut back to exactly
+    /// them (a crash between the history line and the checkpoint leaves one line too many; the
+    /// committed bytes stay as written).
+    pub(crate) fn restore_history(
+        &mut self,
+        generations: usize,
+    ) -> Result<Vec<GenerationRecord>, HistoryError> {
+        let path = self.root.join(HISTORY_FILE);
+        let (history, bytes) = read_history(&path, Some(generations))?;
+        let cut = || -> std::io::Result<()> {
+            let file = OpenOptions::new().write(true).open(&path)?;
+            file.set_len(bytes)?;
+            file.sync_all()
+        };
+        cut().map_err(|source| HistoryError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        self.history_bytes = bytes;
+        Ok(history)
+    }
+
+    /// Rewrites `timing.jsonl` with exactly these generations' wall times.
+    pub(crate) fn rewrite_timings(&mut self, timings: &[f64]) -> Result<(), RunError> {
+        let text: String = timings
+            .iter()
+            .enumerate()
+            .map(|(g, &t)| timing_line(g as u32, t))
+            .collect();
+        let path = self.root.join(TIMING_FILE);
+        write_atomically(&self.root.join(".timing.jsonl.tmp"), &path, text.as_bytes())
+            .map_err(io(&path))?;
+        self.timing_bytes = text.len() as u64;
+        Ok(())
+    }
+
+    /// Appends a committed generation's history line.
+    pub(crate) fn append_history(&mut self, line: &str) -> Result<(), RunError> {
+        append(
+            &self.root.join(HISTORY_FILE),
+            self.history_bytes,
+            line,
+            self.history_file,
+        )?;
+        self.history_bytes += line.len() as u64;
+        Ok(())
+    }
+
+    /// Appends a generation's wall time.
+    pub(crate) fn append_timing(
+        &mut self,
+        generation: u32,
+        wall_time_s: f64,
+    ) -> Result<(), RunError> {
+        let line = timing_line(generation, wall_time_s);
+        append(&self.root.join(TIMING_FILE), self.timing_bytes, &line, None)?;
+        self.timing_bytes += line.len() as u64;
+        Ok(())
+    }
+}
+
+fn timing_line(generation: u32, wall_time_s: f64) -> String {
+    serde_json::to_string(&GenerationTiming {
+        generation,
+        wall_time_s,
+    })
+    .expect("timings serialise")
+        + "\n"
+}
+
+pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
+    move |source| RunError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// The identity (device, inode) of the file at `path`.
+fn identity(path: &Path) -> Result<(u64, u64), RunError> {
+    use std::os::unix::fs::MetadataExt;
+    let m = fs::metadata(path).map_err(io(path))?;
+    Ok((m.dev(), m.ino()))
+}
+
+/// Appends one line after the committed bytes, cutting off whatever a failed attempt left.
+/// The file must still be the one the run wrote (`expected`, when given) and hold at least
+/// the committed bytes: a file deleted, replaced or cut short under the run is a storage
+/// error, never a place to write (extending a fresh file to `committed` would fill it with
+/// NUL bytes).
+fn append(
+    path: &Path,
+    committed: u64,
+    line: &str,
+    expected: Option<(u64, u64)>,
+) -> Result<(), RunError> {
+    use std::io::Seek;
+    use std::os::unix::fs::MetadataExt;
+    let changed = |what| RunError::ChangedUnderTheRun {
+        path: path.to_owned(),
+        what,
+    };
+    let mut file = match OpenOptions::new().write(true).open(path) {
+        Ok(file) => file,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(changed("was deleted"));
+        }
+        Err(e) => return Err(io(path)(e)),
+    };
+    let meta = file.metadata().map_err(io(path))?;
+    if expected.is_some_and(|id| id != (meta.dev(), meta.ino())) {
+        return Err(changed("was replaced by another file"));
+    }
+    if meta.len() < committed {
+        return Err(changed("was cut short"));
+    }
+    file.set_len(committed).map_err(io(path))?;
+    file.seek(std::io::SeekFrom::End(0)).map_err(io(path))?;
+    file.write_all(line.as_bytes()).map_err(io(path))?;
+    file.sync_all().map_err(io(path))
+}
+
+/// Takes `dir/lock` (the directory must exist) and writes who holds it; refuses with the holder's
+/// pid and host when another process has it.
+fn lock_run_directory(dir: &Path) -> Result<fs::File, RunError> {
+    let path = dir.join(LOCK_FILE);
+    // Created, then held through a read-only descriptor: a file open for writing would keep the
+    // file system from being remounted read-only (and flock needs no write access).
+    OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(io(&path))?;
+    let file = fs::File::open(&path).map_err(io(&path))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(fs::TryLockError::WouldBlock) => {
+            let holder = fs::read_to_string(&path).unwrap_or_default();
+            let holder = if holder.trim().is_empty() {
+                "a process that has not said who it is".to_owned()
+            } else {
+                holder.trim().to_owned()
+            };
+            return Err(RunError::Locked {
+                dir: dir.to_owned(),
+                holder,
+            });
+        }
+        Err(fs::TryLockError::Error(source)) => return Err(RunError::Io { path, source }),
+    }
+    let host = fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "an unnamed host".to_owned());
+    let who = format!("pid {} on {host}\n", std::process::id());
+    fs::write(&path, who).map_err(io(&path))?;
+    Ok(file)
+}
