@@ -23,6 +23,11 @@ pub enum RunError {
          = \"...\" (made by `kinevo teach`)"
     )]
     NoTeachingFile { name: String },
+    #[error("cannot teach {name:?}: {source}")]
+    Taught {
+        name: String,
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     #[error(
         "run directory {} already holds a run: pass --resume to continue it, or choose another --run-dir",
         dir.display()

@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use kinevo_sim::Experiment;
+use kinevo_sim::experiment::Mode;
+use kinevo_sim::teaching::TeachingFile;
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -15,49 +17,88 @@ use crate::run::{ResumeReport, Run, RunOptions, check_experiment};
 use crate::run_dir::{load_teaching, stored_experiment, stored_teaching};
 use crate::service::{MasterHandle, ServiceConfig, serve};
 
-/// Opens the run in `run_dir`: a new one from `experiment_file`, or with `resume` the newest
-/// valid checkpoint (of `experiment_file`, or of the copy in the run directory when none is
-/// given).
+/// How a run starts.
+// Made once per run: the size of the `New` variant costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Debug)]
+pub enum Start<'a> {
+    /// A new run of `experiment`, whose relative paths (its teaching file) are resolved against
+    /// `dir`, the folder of the experiment file.
+    New {
+        experiment: Experiment,
+        dir: &'a Path,
+    },
+    /// The started run in the run directory, from its newest valid checkpoint, with the
+    /// experiment file it started from or, when none is given, the directory's own copy.
+    Resume { experiment_file: Option<&'a Path> },
+}
+
+/// The teaching step of a new combined run that names no teaching file: demonstrations and
+/// Levenberg–Marquardt, or whatever the caller does instead. Its error ends the start.
+pub type Teach<'a> =
+    dyn FnMut(&Experiment) -> Result<TeachingFile, Box<dyn std::error::Error + Send + Sync>> + 'a;
+
+/// Opens the run in `run_dir` — the one way `kinevo master`, `kinevo run`, `kinevo sweep` and
+/// the benchmarks start a run. A new combined run uses its experiment's teaching file, or is
+/// taught by `teach` first when it names none; a pure run needs no teaching; a resumed run uses
+/// the teaching file it keeps.
 pub fn open_run(
-    experiment_file: Option<&Path>,
+    start: Start<'_>,
     run_dir: &Path,
-    resume: bool,
     options: RunOptions,
+    teach: &mut Teach<'_>,
 ) -> Result<(Run, Option<ResumeReport>), RunError> {
-    let (experiment, teaching) = match experiment_file {
-        Some(path) => {
-            let experiment = Experiment::load(path)?;
+    match start {
+        Start::New { experiment, dir } => {
             // The formula first: it is the likeliest mistake and needs no other file.
             check_experiment(&experiment)?;
-            let dir = path.parent().unwrap_or(Path::new("."));
-            let teaching = if resume {
-                // The run keeps its own copy of the teaching file: resume uses exactly that.
-                match stored_teaching(run_dir, &experiment)? {
-                    Some(t) => Some(t),
-                    None => load_teaching(&experiment, dir)?,
+            let teaching =
+                if experiment.evolution.mode == Mode::Pure || experiment.teaching.file.is_some() {
+                    load_teaching(&experiment, dir)?
+                } else {
+                    tracing::info!("{} names no teaching file: teaching first", experiment.name);
+                    Some(teach(&experiment).map_err(|source| RunError::Taught {
+                        name: experiment.name.clone(),
+                        source,
+                    })?)
+                };
+            Ok((Run::create(experiment, teaching, run_dir, options)?, None))
+        }
+        Start::Resume { experiment_file } => {
+            let (experiment, teaching) = match experiment_file {
+                Some(path) => {
+                    let experiment = Experiment::load(path)?;
+                    check_experiment(&experiment)?;
+                    let dir = path.parent().unwrap_or(Path::new("."));
+                    // The run keeps its own copy of the teaching file: resume uses exactly that.
+                    let teaching = match stored_teaching(run_dir, &experiment)? {
+                        Some(t) => Some(t),
+                        None => load_teaching(&experiment, dir)?,
+                    };
+                    (experiment, teaching)
                 }
-            } else {
-                load_teaching(&experiment, dir)?
+                None => {
+                    let experiment = stored_experiment(run_dir)?;
+                    let teaching = stored_teaching(run_dir, &experiment)?;
+                    (experiment, teaching)
+                }
             };
-            (experiment, teaching)
+            let (run, report) = Run::resume(experiment, teaching, run_dir, options)?;
+            Ok((run, Some(report)))
         }
-        None if resume => {
-            let experiment = stored_experiment(run_dir)?;
-            let teaching = stored_teaching(run_dir, &experiment)?;
-            (experiment, teaching)
-        }
-        None => {
-            return Err(RunError::NothingToResume {
-                dir: run_dir.to_owned(),
-            });
-        }
-    };
-    if resume {
-        let (run, report) = Run::resume(experiment, teaching, run_dir, options)?;
-        Ok((run, Some(report)))
-    } else {
-        Ok((Run::create(experiment, teaching, run_dir, options)?, None))
     }
+}
+
+/// For a caller that only starts runs needing no teaching step (pure runs, resumes, runs
+/// naming their teaching file): refuses to teach.
+pub fn no_teaching(
+    experiment: &Experiment,
+) -> Result<TeachingFile, Box<dyn std::error::Error + Send + Sync>> {
+    Err(format!(
+        "{} would need teaching first, which this command does not do",
+        experiment.name
+    )
+    .into())
 }
 
 /// A master serving on a port.

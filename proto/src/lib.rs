@@ -6,6 +6,13 @@
 
 pub mod auth;
 
+/// The response metadata key naming which of the master's refusals a status is, where a
+/// worker must act on it (the message is for people and may change).
+pub const ERROR_KIND_KEY: &str = "kinevo-error";
+/// `ERROR_KIND_KEY`'s value when the worker holds another experiment than the master runs: it
+/// fetches the experiment again (`GetExperiment`).
+pub const STALE_EXPERIMENT: &str = "stale-experiment";
+
 /// The generated `kinevo.v1` package.
 #[allow(missing_debug_implementations, clippy::all)]
 pub mod v1 {

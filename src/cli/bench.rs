@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use kinevo_master::{Run, RunOptions, RunningMaster};
+use kinevo_master::{RunOptions, RunningMaster};
 use kinevo_proto::v1::{self as pb, work_queue_client::WorkQueueClient};
 use kinevo_sim::{Component, Experiment};
 use tonic::transport::Channel;
@@ -113,7 +113,12 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
         lease: Duration::from_secs(60),
         keep_checkpoints: 2,
     };
-    let run = Run::create(experiment, None, dir.path(), options)?;
+    let start = kinevo_master::Start::New {
+        experiment,
+        dir: std::path::Path::new("."),
+    };
+    let (run, _) =
+        kinevo_master::open_run(start, dir.path(), options, &mut kinevo_master::no_teaching)?;
     let master = RunningMaster::start(run, "127.0.0.1:0".parse()?).await?;
     let url = master.url();
     eprintln!(

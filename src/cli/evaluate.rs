@@ -119,10 +119,7 @@ pub struct Evaluation {
 pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.placements > 0, "--placements must be at least 1");
     let pick = Pick::parse(&args.individual)?;
-    let threads = args
-        .threads
-        .unwrap_or_else(super::worker::default_threads)
-        .max(1);
+    let threads = args.threads.unwrap_or_else(super::default_threads).max(1);
     let e = evaluate_run(
         &args.run_dir,
         args.generation,

@@ -1,12 +1,15 @@
 //! `kinevo master`: the evolution master alone, serving workers over gRPC until the run ends.
 
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use kinevo_master::{RunOptions, RunningMaster, open_run};
+use kinevo_master::RunningMaster;
+
+use super::start::{Begin, Overrides, ServiceArgs, requested_experiment, save_on_stop, start};
+use super::terminate;
 
 #[derive(Debug, clap::Args)]
 pub struct MasterArgs {
@@ -15,7 +18,7 @@ pub struct MasterArgs {
     #[arg(long, short = 'e')]
     pub experiment: Option<String>,
     #[command(flatten)]
-    pub overrides: super::run::Overrides,
+    pub overrides: Overrides,
     /// Where the run lives: resolved experiment, checkpoints, history.
     #[arg(long)]
     pub run_dir: PathBuf,
@@ -31,69 +34,6 @@ pub struct MasterArgs {
     pub security: super::security::ServerArgs,
 }
 
-/// Settings of the service that do not change a run's results.
-#[derive(Debug, clap::Args)]
-pub struct ServiceArgs {
-    /// Seconds a worker may hold a job before it is handed to another.
-    #[arg(long, default_value_t = kinevo_master::run::DEFAULT_LEASE.as_secs())]
-    pub lease_secs: u64,
-    /// Checkpoints kept in RUN_DIR/checkpoints.
-    #[arg(long, default_value_t = 3)]
-    pub keep_checkpoints: usize,
-    /// Seconds to keep serving after the last generation, so workers hear that the run is over.
-    #[arg(long, default_value_t = 5)]
-    pub linger_secs: u64,
-    /// Serve Prometheus metrics over HTTP on this address (e.g. 0.0.0.0:9090; scrape /metrics).
-    #[arg(long, value_name = "ADDR")]
-    pub metrics: Option<SocketAddr>,
-    /// Connections the master holds at once (fewer if `ulimit -n` is lower); more clients wait.
-    #[arg(long, default_value_t = 4096)]
-    pub max_connections: usize,
-    /// Seconds a new connection may stay silent before it is closed.
-    #[arg(long, default_value_t = 10)]
-    pub handshake_timeout_secs: u64,
-}
-
-impl ServiceArgs {
-    /// Starts the metrics endpoint, when one was asked for.
-    pub fn serve_metrics(&self, handle: &kinevo_master::MasterHandle) -> anyhow::Result<()> {
-        if let Some(addr) = self.metrics {
-            kinevo_master::telemetry::serve_metrics(addr, handle.clone())
-                .map_err(|e| anyhow::anyhow!("{e}; pick a free port with --metrics"))?;
-            tracing::info!("metrics on http://{addr}/metrics");
-        }
-        Ok(())
-    }
-
-    /// The service settings these flags set, on top of `config`.
-    fn service_config(
-        &self,
-        config: kinevo_master::ServiceConfig,
-    ) -> anyhow::Result<kinevo_master::ServiceConfig> {
-        anyhow::ensure!(
-            self.max_connections > 0,
-            "--max-connections must be at least 1"
-        );
-        anyhow::ensure!(
-            self.handshake_timeout_secs > 0,
-            "--handshake-timeout-secs must be at least 1"
-        );
-        Ok(kinevo_master::ServiceConfig {
-            max_connections: self.max_connections,
-            handshake_timeout: Duration::from_secs(self.handshake_timeout_secs),
-            ..config
-        })
-    }
-
-    pub fn options(&self) -> anyhow::Result<RunOptions> {
-        anyhow::ensure!(self.lease_secs > 0, "--lease-secs must be at least 1");
-        Ok(RunOptions {
-            lease: Duration::from_secs(self.lease_secs),
-            keep_checkpoints: self.keep_checkpoints,
-        })
-    }
-}
-
 pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
     // Every file is read before the run directory is touched: a typo costs nothing.
@@ -102,39 +42,17 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
         tls: args.security.tls()?,
         ..Default::default()
     })?;
-    let (run, resumed) = match (&args.experiment, args.resume) {
+    let begin = match (&args.experiment, args.resume) {
         (Some(name_or_file), false) => {
-            let (experiment, dir) =
-                super::run::requested_experiment(name_or_file, &args.overrides)?;
-            (
-                super::run::create_run(experiment, &dir, &args.run_dir, options).await?,
-                None,
-            )
+            let (experiment, dir) = requested_experiment(name_or_file, &args.overrides)?;
+            Begin::New { experiment, dir }
         }
-        _ => open_run(
-            args.experiment.as_deref().map(Path::new),
-            &args.run_dir,
-            args.resume,
-            options,
-        )?,
+        (file, _) => Begin::Resume {
+            experiment_file: file.as_ref().map(PathBuf::from),
+        },
     };
-    if let Some(report) = &resumed {
-        log_resume(report);
-    }
+    let run = start(begin, &args.run_dir, options).await?;
     serve_until_done(run, args.listen, &args.service, config).await
-}
-
-/// Where a resumed run starts, and the damaged checkpoints passed over on the way.
-pub fn log_resume(report: &kinevo_master::run::ResumeReport) {
-    for skipped in &report.skipped {
-        tracing::warn!("skipped a damaged checkpoint: {skipped}");
-    }
-    tracing::info!(
-        "resuming at generation {} ({} of its jobs already done) from {}",
-        report.generation,
-        report.jobs_done,
-        report.checkpoint.display()
-    );
 }
 
 async fn serve_until_done(
@@ -181,55 +99,4 @@ async fn serve_until_done(
     }
     master.stop().await.context("gRPC server failed")?;
     Ok(ExitCode::SUCCESS)
-}
-
-/// On a stop signal: a checkpoint of the state now, with the jobs of the current generation
-/// already reported (jobs in flight are handed out again on resume). Exits non-zero only when
-/// that checkpoint cannot be written; the last good one is then still there.
-pub fn save_on_stop(handle: &kinevo_master::MasterHandle) -> ExitCode {
-    let mut run = handle.lock();
-    if run.is_finished() {
-        return ExitCode::SUCCESS;
-    }
-    let generation = run.generation();
-    match run.checkpoint_now() {
-        Ok(written) => {
-            tracing::info!(
-                "checkpoint at generation {generation} with {} of {} jobs done: {}",
-                written.jobs_done,
-                written.jobs,
-                written.path.display()
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            tracing::error!(
-                "cannot write a checkpoint on stop: {e}; the last good checkpoint is kept"
-            );
-            ExitCode::FAILURE
-        }
-    }
-}
-
-/// Resolves on SIGINT or SIGTERM (SLURM and Kubernetes stop jobs with the latter).
-pub async fn terminate() -> &'static str {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => tokio::select! {
-                _ = term.recv() => "SIGTERM",
-                _ = tokio::signal::ctrl_c() => "SIGINT",
-            },
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
-                "SIGINT"
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = tokio::signal::ctrl_c().await;
-        "interrupt"
-    }
 }

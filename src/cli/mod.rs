@@ -10,6 +10,7 @@ mod report;
 mod rescore;
 mod run;
 mod security;
+mod start;
 mod stats;
 mod sweep;
 mod teach;
@@ -76,4 +77,32 @@ pub async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Rescore(args) => rescore::run(args),
         Command::Bench(args) => bench::bench(args).await,
     }
+}
+
+/// Resolves on SIGINT or SIGTERM (SLURM and Kubernetes stop jobs with the latter).
+pub async fn terminate() -> &'static str {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => tokio::select! {
+                _ = term.recv() => "SIGTERM",
+                _ = tokio::signal::ctrl_c() => "SIGINT",
+            },
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+                "SIGINT"
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+        "interrupt"
+    }
+}
+
+/// Threads a command uses by default: every core.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }

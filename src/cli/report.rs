@@ -180,10 +180,7 @@ pub fn first_passing(best: &[f64], threshold: f64) -> Option<u32> {
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
-    let threads = args
-        .threads
-        .unwrap_or_else(super::worker::default_threads)
-        .max(1);
+    let threads = args.threads.unwrap_or_else(super::default_threads).max(1);
     let mut sweeps = Vec::new();
     for dir in &args.dirs {
         sweeps.push(load_sweep(dir, args.placements, threads)?);

@@ -7,10 +7,10 @@ use std::time::Duration;
 
 use anyhow::Context;
 use kinevo_master::history::GenerationRecord;
-use kinevo_master::{Run, RunOptions, RunningMaster, open_run};
-use kinevo_sim::Experiment;
+use kinevo_master::{Run, RunningMaster};
 
-use super::master::{ServiceArgs, log_resume, save_on_stop, terminate};
+use super::start::{Begin, Overrides, ServiceArgs, requested_experiment, save_on_stop, start};
+use super::terminate;
 use crate::output::say;
 
 #[derive(Debug, clap::Args)]
@@ -33,52 +33,6 @@ pub struct RunArgs {
     pub service: ServiceArgs,
 }
 
-/// What the command line changes in an experiment before it starts.
-#[derive(Clone, Debug, Default, clap::Args)]
-pub struct Overrides {
-    /// Generations to run (default: the experiment's).
-    #[arg(long, short = 'g')]
-    pub generations: Option<u32>,
-    /// Seed of the run (default: the experiment's): evolution, placements and teaching.
-    #[arg(long)]
-    pub seed: Option<u64>,
-}
-
-impl Overrides {
-    pub fn apply(&self, experiment: &mut Experiment) {
-        if let Some(g) = self.generations {
-            experiment.evolution.generations = g;
-        }
-        if let Some(s) = self.seed {
-            experiment.seed = s;
-        }
-    }
-}
-
-/// The experiment a preset name or file and the overrides make, and the folder its relative
-/// paths are resolved against.
-pub fn requested_experiment(
-    name_or_file: &str,
-    overrides: &Overrides,
-) -> anyhow::Result<(Experiment, PathBuf)> {
-    let (mut experiment, dir) = super::presets::resolve(name_or_file)?;
-    overrides.apply(&mut experiment);
-    // The formula first: the likeliest mistake, found before teaching spends any time.
-    kinevo_master::run::check_experiment(&experiment)?;
-    Ok((experiment, dir))
-}
-
-/// A new run in `run_dir`, taught first when the experiment asks for teaching and names no file.
-pub async fn create_run(
-    experiment: Experiment,
-    experiment_dir: &Path,
-    run_dir: &Path,
-    options: RunOptions,
-) -> anyhow::Result<Run> {
-    let teaching = super::teach::teaching_for(&experiment, experiment_dir).await?;
-    Ok(Run::create(experiment, teaching, run_dir, options)?)
-}
-
 pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
     let run = if args.resume {
@@ -86,23 +40,23 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             .run_dir
             .clone()
             .expect("clap requires --run-dir with --resume");
-        let (run, report) = open_run(None, &dir, true, options)?;
-        if let Some(report) = &report {
-            log_resume(report);
-        }
-        run
+        start(
+            Begin::Resume {
+                experiment_file: None,
+            },
+            &dir,
+            options,
+        )
+        .await?
     } else {
-        let (experiment, experiment_dir) = requested_experiment(&args.experiment, &args.overrides)?;
+        let (experiment, dir) = requested_experiment(&args.experiment, &args.overrides)?;
         let run_dir = args
             .run_dir
             .clone()
             .unwrap_or_else(|| default_run_dir(&experiment.name));
-        create_run(experiment, &experiment_dir, &run_dir, options).await?
+        start(Begin::New { experiment, dir }, &run_dir, options).await?
     };
-    let workers = args
-        .workers
-        .unwrap_or_else(super::worker::default_threads)
-        .max(1);
+    let workers = args.workers.unwrap_or_else(super::default_threads).max(1);
     let dir = run.run_dir().to_owned();
     let name = run.experiment().name.clone();
     match run_locally(run, workers, &args.service).await? {

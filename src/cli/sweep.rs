@@ -6,13 +6,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
-use kinevo_master::open_run;
 use kinevo_master::run_dir::{has_started, stored_experiment};
 
-use super::master::{ServiceArgs, log_resume};
-use super::run::{
-    Ended, Overrides, create_run, requested_experiment, run_locally, stop_on_signal, summarise,
-};
+use super::run::{Ended, run_locally, stop_on_signal, summarise};
+use super::start::{Begin, Overrides, ServiceArgs, requested_experiment, start};
 use crate::output::say;
 
 #[derive(Debug, clap::Args)]
@@ -77,10 +74,7 @@ pub fn seed_dir(sweep: &Path, seed: u64) -> PathBuf {
 
 pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
-    let workers = args
-        .workers
-        .unwrap_or_else(super::worker::default_threads)
-        .max(1);
+    let workers = args.workers.unwrap_or_else(super::default_threads).max(1);
     // Every seed's experiment is checked before the first one runs: a typo costs nothing.
     let mut planned = Vec::new();
     for &seed in &args.seeds.0 {
@@ -106,16 +100,20 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
         let name = experiment.name.clone();
         let generations = experiment.evolution.generations;
         let run = if has_started(&dir) {
-            let (run, report) = open_run(None, &dir, true, options.clone())?;
+            let run = start(
+                Begin::Resume {
+                    experiment_file: None,
+                },
+                &dir,
+                options.clone(),
+            )
+            .await?;
             if run.is_finished() {
                 say!(
                     "seed {seed} ({}/{total}): finished earlier ({generations} generations), skipped",
                     k + 1
                 );
                 continue;
-            }
-            if let Some(report) = &report {
-                log_resume(report);
             }
             say!(
                 "seed {seed} ({}/{total}): resuming {}",
@@ -129,7 +127,11 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
                 k + 1,
                 dir.display()
             );
-            create_run(experiment, &experiment_dir, &dir, options.clone()).await?
+            let begin = Begin::New {
+                experiment,
+                dir: experiment_dir,
+            };
+            start(begin, &dir, options.clone()).await?
         };
         match run_locally(run, workers, &args.service).await? {
             Ended::Stopped {

@@ -1,13 +1,12 @@
 //! `kinevo teach`: the kinesthetic phase alone, and teaching on demand for combined runs.
 
 use crate::output::say;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
 use kinevo_sim::Experiment;
-use kinevo_sim::experiment::Mode;
 use kinevo_sim::teaching::{Taught, TeachingFile, TeachingProgress, evaluate_network, teach};
 
 #[derive(Debug, clap::Args)]
@@ -48,49 +47,52 @@ pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Teaches on blocking threads, logging progress; prints the figures a researcher checks.
+/// Teaches on a blocking thread (see [`teach_blocking`]).
 pub async fn teach_now(experiment: Experiment) -> anyhow::Result<TeachingFile> {
+    tokio::task::spawn_blocking(move || teach_blocking(&experiment))
+        .await
+        .context("teaching panicked")?
+}
+
+/// Teaches, logging progress; prints the figures a researcher checks.
+pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<TeachingFile> {
     let name = experiment.name.clone();
     let started = Instant::now();
     let Taught {
         file,
         demonstrations,
         failed,
-    } = tokio::task::spawn_blocking(move || {
-        teach(&experiment, |p| match p {
-            TeachingProgress::Demonstration {
-                index,
-                fitted,
-                of,
-                succeeded,
-            } => {
-                if succeeded {
-                    tracing::info!(
-                        "demonstration {} succeeded ({fitted}/{of} to fit)",
-                        index + 1
-                    );
-                } else {
-                    tracing::info!("demonstration {} did not do the task; left out", index + 1);
-                }
-            }
-            TeachingProgress::Fitting { jacobian } => {
+    } = teach(experiment, |p| match p {
+        TeachingProgress::Demonstration {
+            index,
+            fitted,
+            of,
+            succeeded,
+        } => {
+            if succeeded {
                 tracing::info!(
-                    "Levenberg–Marquardt: Jacobian {} × {}",
-                    jacobian[0],
-                    jacobian[1]
+                    "demonstration {} succeeded ({fitted}/{of} to fit)",
+                    index + 1
                 );
+            } else {
+                tracing::info!("demonstration {} did not do the task; left out", index + 1);
             }
-            TeachingProgress::Iteration {
-                iteration,
-                mse,
-                lambda,
-            } => {
-                tracing::info!("iteration {iteration}: MSE {mse:.3e}, λ {lambda:.0e}");
-            }
-        })
-    })
-    .await
-    .context("teaching panicked")??;
+        }
+        TeachingProgress::Fitting { jacobian } => {
+            tracing::info!(
+                "Levenberg–Marquardt: Jacobian {} × {}",
+                jacobian[0],
+                jacobian[1]
+            );
+        }
+        TeachingProgress::Iteration {
+            iteration,
+            mse,
+            lambda,
+        } => {
+            tracing::info!("iteration {iteration}: MSE {mse:.3e}, λ {lambda:.0e}");
+        }
+    })?;
     say!(
         "demonstrations ({} fitted; {failed} failed and were left out): {}",
         demonstrations.trials,
@@ -106,20 +108,4 @@ pub async fn teach_now(experiment: Experiment) -> anyhow::Result<TeachingFile> {
         started.elapsed().as_secs_f64()
     );
     Ok(file)
-}
-
-/// The teaching a run needs: the experiment's teaching file if it names one, none in pure mode,
-/// otherwise taught now (the run keeps it as RUN_DIR/teaching.json).
-pub async fn teaching_for(
-    experiment: &Experiment,
-    experiment_dir: &Path,
-) -> anyhow::Result<Option<TeachingFile>> {
-    if experiment.evolution.mode == Mode::Pure || experiment.teaching.file.is_some() {
-        return Ok(kinevo_master::run_dir::load_teaching(
-            experiment,
-            experiment_dir,
-        )?);
-    }
-    tracing::info!("{} names no teaching file: teaching first", experiment.name);
-    Ok(Some(teach_now(experiment.clone()).await?))
 }

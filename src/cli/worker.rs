@@ -23,10 +23,6 @@ pub struct WorkerArgs {
     pub security: super::security::ClientArgs,
 }
 
-pub fn default_threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
 pub fn default_id() -> String {
     let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|h| h.trim().to_owned())
@@ -37,7 +33,7 @@ pub fn default_id() -> String {
 pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
     let config = WorkerConfig {
         master: args.master,
-        threads: args.threads.unwrap_or_else(default_threads).max(1),
+        threads: args.threads.unwrap_or_else(super::default_threads).max(1),
         worker_id: args.id.unwrap_or_else(default_id),
         give_up_after: args.give_up_after.map(Duration::from_secs),
         security: args.security.security()?,
@@ -54,7 +50,7 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
         config.master
     );
     let summary = run_worker(config, async {
-        let signal = super::master::terminate().await;
+        let signal = super::terminate().await;
         tracing::info!(
             "{signal}: stopping; finishing the job in hand (up to {} s)",
             kinevo_worker::FINISH_GRACE.as_secs()

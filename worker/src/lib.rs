@@ -346,7 +346,12 @@ impl Worker {
     async fn failed(&mut self, status: Status) -> Result<Option<String>, WorkerError> {
         match status.code() {
             // The master runs another experiment (or restarted with one): fetch it again.
-            Code::FailedPrecondition if status.message().contains("fetch the experiment") => {
+            Code::FailedPrecondition
+                if status
+                    .metadata()
+                    .get(kinevo_proto::ERROR_KIND_KEY)
+                    .is_some_and(|v| v == kinevo_proto::STALE_EXPERIMENT) =>
+            {
                 tracing::info!("experiment changed on the master; fetching it again");
                 self.current = None;
                 Ok(None)

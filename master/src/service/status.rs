@@ -30,8 +30,16 @@ impl From<RunError> for Status {
             | RunError::AlreadyStarted { .. }
             | RunError::Locked { .. }
             | RunError::NothingToResume { .. }
-            | RunError::ExperimentMismatch { .. } => Code::FailedPrecondition,
+            | RunError::ExperimentMismatch { .. }
+            | RunError::Taught { .. } => Code::FailedPrecondition,
         };
-        Status::new(code, error.to_string())
+        let mut status = Status::new(code, error.to_string());
+        if matches!(error, RunError::StaleExperiment { .. }) {
+            status.metadata_mut().insert(
+                kinevo_proto::ERROR_KIND_KEY,
+                tonic::metadata::MetadataValue::from_static(kinevo_proto::STALE_EXPERIMENT),
+            );
+        }
+        status
     }
 }
