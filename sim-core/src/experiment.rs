@@ -110,14 +110,55 @@ pub enum MoveStart {
     Lift,
 }
 
+/// What a task brings where an experiment leaves it unsaid (thesis §4.4–§4.7): the one table
+/// of task defaults, read by the trial, by [`Experiment::resolve`] and by teaching.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TaskDefaults {
+    /// Control steps per trial (and per demonstration).
+    pub steps: u32,
+    /// Grasp: the table is off for this many final steps to test the hold.
+    pub table_off_steps: Option<u32>,
+    /// Move: the step at which the table goes off, and the one at which it comes back.
+    pub table_off_between: Option<(u32, u32)>,
+    /// Demonstrations of kinesthetic teaching.
+    pub demonstrations: u32,
+    /// Anticipation τ of teaching.
+    pub anticipation: u32,
+}
+
+impl TaskKind {
+    /// This task's defaults.
+    pub const fn defaults(self) -> TaskDefaults {
+        match self {
+            TaskKind::Reach => TaskDefaults {
+                steps: 300,
+                table_off_steps: None,
+                table_off_between: None,
+                demonstrations: 4,
+                anticipation: 50,
+            },
+            TaskKind::Grasp => TaskDefaults {
+                steps: 320,
+                table_off_steps: Some(20),
+                table_off_between: None,
+                demonstrations: 10,
+                anticipation: 50,
+            },
+            TaskKind::Move => TaskDefaults {
+                steps: 370,
+                table_off_steps: None,
+                table_off_between: Some((200, 220)),
+                demonstrations: 16,
+                anticipation: 40,
+            },
+        }
+    }
+}
+
 impl TaskConfig {
     /// Control steps per trial.
     pub fn steps(&self) -> u32 {
-        self.steps.unwrap_or(match self.kind {
-            TaskKind::Reach => 300,
-            TaskKind::Grasp => 320,
-            TaskKind::Move => 370,
-        })
+        self.steps.unwrap_or(self.kind.defaults().steps)
     }
 
     /// The table-off window of a run of `steps` control steps, `(off_at, on_at)`: the table goes
@@ -127,21 +168,28 @@ impl TaskConfig {
         match self.kind {
             TaskKind::Reach => (steps, steps),
             TaskKind::Grasp => (
-                steps - self.table_off_steps.unwrap_or(TABLE_OFF_STEPS).min(steps),
+                steps
+                    - self
+                        .table_off_steps
+                        .or(self.kind.defaults().table_off_steps)
+                        .unwrap_or(0)
+                        .min(steps),
                 steps,
             ),
-            TaskKind::Move => (
-                self.table_off_at.unwrap_or(TABLE_OFF_AT),
-                self.table_on_at.unwrap_or(TABLE_ON_AT),
-            ),
+            TaskKind::Move => {
+                let (off, on) = self
+                    .kind
+                    .defaults()
+                    .table_off_between
+                    .unwrap_or((steps, steps));
+                (
+                    self.table_off_at.unwrap_or(off),
+                    self.table_on_at.unwrap_or(on),
+                )
+            }
         }
     }
 }
-
-/// Defaults of the table windows (thesis §4.6.2, §4.7.2).
-const TABLE_OFF_STEPS: u32 = 20;
-const TABLE_OFF_AT: u32 = 200;
-const TABLE_ON_AT: u32 = 220;
 
 /// The physical scene (SPEC §4, ICUB.md, PHYSICS.md). Lengths in metres, masses in kg, angles in
 /// degrees, gains in N·m/rad and N·m·s/rad. Defaults are the settings PHYSICS.md measured to hold
@@ -464,11 +512,8 @@ impl Default for TeachingConfig {
 
 impl TeachingConfig {
     pub fn demonstrations(&self, kind: TaskKind) -> u32 {
-        self.demonstrations.unwrap_or(match kind {
-            TaskKind::Reach => 4,
-            TaskKind::Grasp => 10,
-            TaskKind::Move => 16,
-        })
+        self.demonstrations
+            .unwrap_or(kind.defaults().demonstrations)
     }
 
     /// Steps per demonstration: by default those of a trial of the task.
@@ -477,10 +522,7 @@ impl TeachingConfig {
     }
 
     pub fn anticipation(&self, kind: TaskKind) -> u32 {
-        self.anticipation.unwrap_or(match kind {
-            TaskKind::Reach | TaskKind::Grasp => 50,
-            TaskKind::Move => 40,
-        })
+        self.anticipation.unwrap_or(kind.defaults().anticipation)
     }
 }
 
@@ -587,16 +629,14 @@ impl Experiment {
     /// The same experiment with every task default written out, as stored in a run directory.
     pub fn resolve(mut self) -> Self {
         let t = &mut self.task;
+        let d = t.kind.defaults();
         t.steps = Some(t.steps());
-        match t.kind {
-            TaskKind::Reach => {}
-            TaskKind::Grasp => {
-                t.table_off_steps.get_or_insert(TABLE_OFF_STEPS);
-            }
-            TaskKind::Move => {
-                t.table_off_at.get_or_insert(TABLE_OFF_AT);
-                t.table_on_at.get_or_insert(TABLE_ON_AT);
-            }
+        if let Some(off) = d.table_off_steps {
+            t.table_off_steps.get_or_insert(off);
+        }
+        if let Some((off, on)) = d.table_off_between {
+            t.table_off_at.get_or_insert(off);
+            t.table_on_at.get_or_insert(on);
         }
         self
     }
