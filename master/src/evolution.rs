@@ -33,6 +33,7 @@ pub struct TrialSpec {
     pub placement_seed: u64,
 }
 
+use crate::formula::individual_fitness;
 pub use kinevo_sim::trial::TrialOutcome;
 
 /// The portable state of the ChaCha generator: seed, stream and position.
@@ -275,32 +276,6 @@ impl Evolution {
             failed_trials,
             individuals,
         }
-    }
-}
-
-/// The mean over trials of the formula's score. A failed trial scores 0, and so does a trial
-/// the formula gives no finite number for (a formula such as `1/(dist-0.3)` at dist = 0.3: the
-/// corners of the component cube were checked when it was parsed, its inside cannot be): a
-/// history never holds a non-finite fitness.
-pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> f64 {
-    if trials.is_empty() {
-        return 0.0;
-    }
-    let score = |t: &TrialOutcome| {
-        let v = if t.failure.is_some() {
-            0.0
-        } else {
-            formula.evaluate(&t.components)
-        };
-        if v.is_finite() { v } else { 0.0 }
-    };
-    let n = trials.len() as f64;
-    let mean = trials.iter().map(score).sum::<f64>() / n;
-    if mean.is_finite() {
-        mean
-    } else {
-        // Finite scores whose sum overflows (1e308 + 1e308): divide before summing.
-        trials.iter().map(|t| score(t) / n).sum()
     }
 }
 

@@ -12,6 +12,7 @@
 //!
 //! A formula is compiled once to a small stack program, so scoring a trial allocates nothing.
 
+use kinevo_sim::trial::TrialOutcome;
 use kinevo_sim::{Component, FitnessComponents};
 
 /// Why a formula was refused; `position` is a 1-based character column.
@@ -95,7 +96,7 @@ impl FitnessFormula {
     /// Refuses a formula that is infinite or NaN where its components are 0 or 1 (every corner
     /// of the unit cube they live in): `1/0`, `dist/touch`, `1e308*1e308*dist`. A formula that is
     /// non-finite only inside the cube (`1/(dist-0.3)`) passes; its trial then scores 0 (see
-    /// [`crate::evolution::individual_fitness`]).
+    /// [`individual_fitness`]).
     fn check_finite_at_the_corners(&self) -> Result<(), FormulaError> {
         let used = self.components();
         // At most 2^9 corners: nine components exist.
@@ -391,6 +392,32 @@ fn max_stack_depth(program: &[Op]) -> usize {
         max = max.max(depth);
     }
     max
+}
+
+/// The mean over trials of the formula's score. A failed trial scores 0, and so does a trial
+/// the formula gives no finite number for (a formula such as `1/(dist-0.3)` at dist = 0.3: the
+/// corners of the component cube were checked when it was parsed, its inside cannot be): a
+/// history never holds a non-finite fitness.
+pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> f64 {
+    if trials.is_empty() {
+        return 0.0;
+    }
+    let score = |t: &TrialOutcome| {
+        let v = if t.failure.is_some() {
+            0.0
+        } else {
+            formula.evaluate(&t.components)
+        };
+        if v.is_finite() { v } else { 0.0 }
+    };
+    let n = trials.len() as f64;
+    let mean = trials.iter().map(score).sum::<f64>() / n;
+    if mean.is_finite() {
+        mean
+    } else {
+        // Finite scores whose sum overflows (1e308 + 1e308): divide before summing.
+        trials.iter().map(|t| score(t) / n).sum()
+    }
 }
 
 #[cfg(test)]

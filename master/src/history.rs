@@ -11,8 +11,9 @@ use serde::{Deserialize, Serialize};
 
 use kinevo_sim::FitnessComponents;
 
-use crate::evolution::{TrialOutcome, individual_fitness};
-use crate::formula::FitnessFormula;
+use kinevo_sim::trial::TrialOutcome;
+
+use crate::formula::{FitnessFormula, individual_fitness};
 use crate::mutation::Origin;
 
 /// One finished generation.
@@ -56,6 +57,13 @@ pub struct TrialRecord {
     pub components: Vec<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failure: Option<String>,
+}
+
+/// A finished generation and how long it took.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GenerationSummary {
+    pub record: GenerationRecord,
+    pub wall_time_s: f64,
 }
 
 /// How long a generation took, kept beside the history.

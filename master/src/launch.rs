@@ -16,6 +16,7 @@ use crate::error::RunError;
 use crate::run::{ResumeReport, Run, RunOptions, check_experiment};
 use crate::run_dir::{load_teaching, stored_experiment, stored_teaching};
 use crate::service::{MasterHandle, ServiceConfig, serve};
+use crate::telemetry::{self, MetricsError, RunGauges};
 
 /// How a run starts.
 // Made once per run: the size of the `New` variant costs nothing.
@@ -99,6 +100,40 @@ pub fn no_teaching(
         experiment.name
     )
     .into())
+}
+
+/// How often the metrics' gauges are refreshed from the run.
+const SAMPLE_PERIOD: Duration = Duration::from_secs(1);
+
+/// Serves `/metrics` on `addr` and keeps the gauges of `handle`'s run fresh until the run is
+/// finished or the server closes. Must be called inside the tokio runtime.
+pub fn serve_metrics(addr: SocketAddr, handle: MasterHandle) -> Result<(), MetricsError> {
+    telemetry::install_exporter(addr)?;
+    let sample = |handle: &MasterHandle| {
+        let s = handle.lock().status(std::time::Instant::now());
+        telemetry::set_run_gauges(RunGauges {
+            generation: s.generation,
+            generations: s.generations,
+            trials_per_individual: s.trials_per_individual,
+            connected_workers: s.connected_workers,
+            evaluations_per_second: s.evaluations_per_second,
+            last: s.last.map(|l| (l.best, l.mean)),
+        });
+    };
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(SAMPLE_PERIOD);
+        loop {
+            tokio::select! {
+                _ = tick.tick() => sample(&handle),
+                () = handle.done_streaming() => {
+                    // One last sample, so a final scrape shows the finished run.
+                    sample(&handle);
+                    break;
+                }
+            }
+        }
+    });
+    Ok(())
 }
 
 /// A master serving on a port.

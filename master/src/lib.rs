@@ -27,6 +27,6 @@ pub mod views;
 pub mod work;
 
 pub use error::RunError;
-pub use launch::{RunningMaster, Start, no_teaching, open_run};
+pub use launch::{RunningMaster, Start, no_teaching, open_run, serve_metrics};
 pub use run::{Run, RunOptions};
 pub use service::{MasterHandle, ServiceConfig, TlsIdentity, serve};

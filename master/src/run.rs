@@ -17,12 +17,11 @@ use crate::checkpoint::{Checkpoint, FinishedJob};
 use crate::error::RunError;
 use crate::evolution::{Candidate, Evolution};
 use crate::formula::FitnessFormula;
-use crate::history::GenerationRecord;
+use crate::history::{GenerationRecord, GenerationSummary};
 use crate::jobs::{JobBoard, JobId, Leased, RenewRefused, Reported};
 use crate::liveness::{Throughput, Workers};
 use crate::run_dir::RunDirectory;
 use crate::telemetry;
-use crate::views::GenerationSummary;
 use crate::work::validate_trials;
 
 mod open;

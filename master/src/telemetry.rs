@@ -1,15 +1,14 @@
 //! Prometheus metrics of a master: the one list of series it exports, and the calls that feed
 //! them. Events (leases, reports, expiries) are counted where they happen, through the `metrics`
 //! facade, which costs nothing while no exporter is installed; the run's gauges (generation,
-//! fitness, connected workers) are sampled from [`Run::status`](crate::Run::status) once a second.
+//! fitness, connected workers) are set from the run's status once a second (`launch::serve_metrics`).
+//! Nothing here knows the run: the counters are called from below, the gauges fed from above.
 
 use std::net::SocketAddr;
 use std::time::Duration;
 
 use metrics::{counter, describe_counter, describe_gauge, describe_histogram, gauge, histogram};
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder};
-
-use crate::service::MasterHandle;
 
 pub const EVALUATIONS: &str = "kinevo_evaluations_total";
 pub const TRIALS: &str = "kinevo_trials_total";
@@ -33,13 +32,18 @@ const EVALUATION_BUCKETS: [f64; 12] = [
     0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 25.0, 60.0, 120.0, 300.0,
 ];
 
-/// How often the gauges are refreshed from the run.
-const SAMPLE_PERIOD: Duration = Duration::from_secs(1);
+/// Why metrics cannot be served.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot serve metrics on {addr}: {source}")]
+pub struct MetricsError {
+    pub addr: SocketAddr,
+    pub source: metrics_exporter_prometheus::BuildError,
+}
 
-/// Serves `/metrics` on `addr` and keeps the gauges of `handle`'s run fresh until the run is
-/// finished or the server closes. Must be called inside the tokio runtime; fails when `addr`
-/// cannot be bound or an exporter is already installed in this process.
-pub fn serve_metrics(addr: SocketAddr, handle: MasterHandle) -> Result<(), String> {
+/// Installs the Prometheus exporter, serving `/metrics` on `addr`, and describes every series.
+/// Must be called inside the tokio runtime; fails when `addr` cannot be bound or an exporter is
+/// already installed in this process.
+pub(crate) fn install_exporter(addr: SocketAddr) -> Result<(), MetricsError> {
     PrometheusBuilder::new()
         .with_http_listener(addr)
         .set_buckets_for_metric(
@@ -47,21 +51,8 @@ pub fn serve_metrics(addr: SocketAddr, handle: MasterHandle) -> Result<(), Strin
             &EVALUATION_BUCKETS,
         )
         .and_then(PrometheusBuilder::install)
-        .map_err(|e| format!("cannot serve metrics on {addr}: {e}"))?;
+        .map_err(|source| MetricsError { addr, source })?;
     describe();
-    tokio::spawn(async move {
-        let mut tick = tokio::time::interval(SAMPLE_PERIOD);
-        loop {
-            tokio::select! {
-                _ = tick.tick() => sample(&handle),
-                () = handle.done_streaming() => {
-                    // One last sample, so a final scrape shows the finished run.
-                    sample(&handle);
-                    break;
-                }
-            }
-        }
-    });
     Ok(())
 }
 
@@ -104,16 +95,27 @@ fn describe() {
     );
 }
 
-fn sample(handle: &MasterHandle) {
-    let status = handle.lock().status(std::time::Instant::now());
-    gauge!(GENERATION).set(f64::from(status.generation));
-    gauge!(GENERATIONS).set(f64::from(status.generations));
-    gauge!(TRIALS_PER_INDIVIDUAL).set(f64::from(status.trials_per_individual));
-    gauge!(CONNECTED_WORKERS).set(status.connected_workers as f64);
-    gauge!(EVALUATIONS_PER_SECOND).set(status.evaluations_per_second);
-    if let Some(last) = status.last {
-        gauge!(BEST_FITNESS).set(last.best);
-        gauge!(MEAN_FITNESS).set(last.mean);
+/// The run's gauges at one moment.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RunGauges {
+    pub generation: u32,
+    pub generations: u32,
+    pub trials_per_individual: u32,
+    pub connected_workers: usize,
+    pub evaluations_per_second: f64,
+    /// Best and mean fitness of the last finished generation, once there is one.
+    pub last: Option<(f64, f64)>,
+}
+
+pub(crate) fn set_run_gauges(g: RunGauges) {
+    gauge!(GENERATION).set(f64::from(g.generation));
+    gauge!(GENERATIONS).set(f64::from(g.generations));
+    gauge!(TRIALS_PER_INDIVIDUAL).set(f64::from(g.trials_per_individual));
+    gauge!(CONNECTED_WORKERS).set(g.connected_workers as f64);
+    gauge!(EVALUATIONS_PER_SECOND).set(g.evaluations_per_second);
+    if let Some((best, mean)) = g.last {
+        gauge!(BEST_FITNESS).set(best);
+        gauge!(MEAN_FITNESS).set(mean);
     }
 }
 

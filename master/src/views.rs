@@ -4,16 +4,9 @@
 use std::time::Instant;
 
 use crate::error::RunError;
-use crate::history::GenerationRecord;
+pub use crate::history::GenerationSummary;
 use crate::jobs::JobCounts;
 use crate::run::Run;
-
-/// A finished generation and how long it took.
-#[derive(Clone, Debug, PartialEq)]
-pub struct GenerationSummary {
-    pub record: GenerationRecord,
-    pub wall_time_s: f64,
-}
 
 /// The last finished generation's fitness figures.
 #[derive(Clone, Copy, Debug, PartialEq)]

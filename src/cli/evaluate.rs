@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::Context;
-use kinevo_master::evolution::individual_fitness;
 use kinevo_master::formula::FitnessFormula;
+use kinevo_master::formula::individual_fitness;
 use kinevo_master::history::read_history_file;
 use kinevo_master::run_dir::{history_path, stored_experiment, stored_teaching};
 use kinevo_sim::experiment::Mode;
