@@ -1,7 +1,7 @@
 //! The fitness formula: an arithmetic expression over component names, written as in the thesis
 //! (`0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ`).
 //!
-//! Grammar (precedence climbing; `*` and `/` bind tighter than `+` and `-`):
+//! Grammar (parsed by recursive descent; `*` and `/` bind tighter than `+` and `-`):
 //!
 //! ```text
 //! expr    := term (("+" | "-") term)*

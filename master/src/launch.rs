@@ -1,5 +1,6 @@
-//! Starting a master: open (or resume) the run in its directory, bind the port, serve. Shared
-//! by `kinevo master`, `kinevo run` and the benchmarks, so they all take the same path.
+//! Starting a master: open the run in its directory (new, taught first when it must be, or
+//! resumed), bind the port, serve the services and the metrics. `kinevo master`, `kinevo run`,
+//! `kinevo sweep` and the benchmarks all take this path.
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};

@@ -25,6 +25,7 @@ pub const BEST_FITNESS: &str = "kinevo_best_fitness";
 pub const MEAN_FITNESS: &str = "kinevo_mean_fitness";
 pub const EVALUATIONS_PER_SECOND: &str = "kinevo_evaluations_per_second";
 pub const EVALUATION_SECONDS: &str = "kinevo_evaluation_seconds";
+pub const SIMULATION_SECONDS: &str = "kinevo_simulation_seconds";
 
 /// Evaluation latency buckets, in seconds: a trial takes tens of milliseconds, a job of 64
 /// trials on a busy worker tens of seconds.
@@ -50,6 +51,12 @@ pub(crate) fn install_exporter(addr: SocketAddr) -> Result<(), MetricsError> {
             Matcher::Full(EVALUATION_SECONDS.into()),
             &EVALUATION_BUCKETS,
         )
+        .and_then(|b| {
+            b.set_buckets_for_metric(
+                Matcher::Full(SIMULATION_SECONDS.into()),
+                &EVALUATION_BUCKETS,
+            )
+        })
         .and_then(PrometheusBuilder::install)
         .map_err(|source| MetricsError { addr, source })?;
     describe();
@@ -92,6 +99,10 @@ fn describe() {
     describe_histogram!(
         EVALUATION_SECONDS,
         "Seconds from a job's lease to its accepted report"
+    );
+    describe_histogram!(
+        SIMULATION_SECONDS,
+        "Seconds a worker says it simulated an accepted job (its elapsed_s)"
     );
 }
 
@@ -139,6 +150,12 @@ pub(crate) fn evaluation(trials: usize, since_lease: Option<Duration>) {
     counter!(TRIALS).increment(trials as u64);
     if let Some(d) = since_lease {
         histogram!(EVALUATION_SECONDS).record(d.as_secs_f64());
+    }
+}
+
+pub(crate) fn simulated(seconds: f64) {
+    if seconds.is_finite() && seconds >= 0.0 {
+        histogram!(SIMULATION_SECONDS).record(seconds);
     }
 }
 

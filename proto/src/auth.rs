@@ -130,6 +130,20 @@ impl Interceptor for RequireToken {
     }
 }
 
+/// Why a client cannot make an endpoint for a master's address.
+#[derive(Debug, thiserror::Error)]
+pub enum EndpointError {
+    #[error("invalid master address {url:?}: use http://HOST:PORT (https:// with --tls-ca)")]
+    InvalidAddress { url: String },
+    #[error("TLS settings for {url}: {source}")]
+    Tls {
+        url: String,
+        source: tonic::transport::Error,
+    },
+    #[error("{url} uses TLS: give the CA that signed its certificate with --tls-ca FILE")]
+    NoCa { url: String },
+}
+
 /// How a client (worker, `kinevo stats`) reaches a master that may use TLS and a token.
 #[derive(Clone, Debug, Default)]
 pub struct ClientSecurity {
@@ -142,12 +156,12 @@ pub struct ClientSecurity {
 
 impl ClientSecurity {
     /// An endpoint for `url` (`http://…`, or `https://…` with a CA).
-    pub fn endpoint(&self, url: &str) -> Result<tonic::transport::Endpoint, String> {
+    pub fn endpoint(&self, url: &str) -> Result<tonic::transport::Endpoint, EndpointError> {
         let mut endpoint =
             tonic::transport::Endpoint::from_shared(url.to_owned()).map_err(|_| {
-                format!(
-                    "invalid master address {url:?}: use http://HOST:PORT (https:// with --tls-ca)"
-                )
+                EndpointError::InvalidAddress {
+                    url: url.to_owned(),
+                }
             })?;
         match (&self.tls_ca, url.starts_with("https://")) {
             (Some(ca), _) => {
@@ -158,12 +172,15 @@ impl ClientSecurity {
                 }
                 endpoint = endpoint
                     .tls_config(tls)
-                    .map_err(|e| format!("TLS settings for {url}: {e}"))?;
+                    .map_err(|source| EndpointError::Tls {
+                        url: url.to_owned(),
+                        source,
+                    })?;
             }
             (None, true) => {
-                return Err(format!(
-                    "{url} uses TLS: give the CA that signed its certificate with --tls-ca FILE"
-                ));
+                return Err(EndpointError::NoCa {
+                    url: url.to_owned(),
+                });
             }
             (None, false) => {}
         }

@@ -1,10 +1,12 @@
 //! Everything that happens inside one trial of kinevo, synchronous and deterministic.
 //!
-//! Today this crate holds the plain-data half that every other crate shares: the experiment
-//! schema ([`experiment`]), the fitness component list ([`components`]), the network shape
-//! derived from an experiment ([`network`]), how trial placements are seeded ([`placement`])
-//! and the teaching file format ([`teaching`]). None of these modules touch the physics engine,
-//! so the master can size genotypes and check formulas without linking a simulator.
+//! The experiment schema ([`experiment`]), the fitness component list ([`components`]) and how
+//! each is measured ([`fitness`]), the network and its shape ([`network`]), how trial
+//! placements are seeded ([`placement`]), the simulated scene in rapier3d ([`scene`],
+//! [`kinematics`], [`sensors`]), one trial ([`trial`]), and kinesthetic teaching: the teacher's
+//! demonstrations ([`demonstration`]), Levenberg–Marquardt ([`training`]) and the teaching file
+//! ([`teaching`]). The master uses the plain-data half (schema, components, shape, placements)
+//! and never steps the physics.
 //!
 //! sim-core knows nothing of tokio, gRPC or protobuf.
 

@@ -73,31 +73,6 @@ impl NetworkShape {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::experiment::tests::minimal;
-
-    #[test]
-    fn thesis_jacobian_widths() {
-        let mut e = minimal("reach", "combined");
-        assert_eq!(NetworkShape::of(&e).kinesthetic_weights(), 265);
-        e.task.kind = TaskKind::Grasp;
-        let shape = NetworkShape::of(&e);
-        assert_eq!(shape.kinesthetic_weights(), 274);
-        assert_eq!(shape.genetic_weights(), 23 * 8 + 8 * 10);
-    }
-
-    #[test]
-    fn pure_mode_has_only_a_genetic_group_with_the_output_biases() {
-        let mut e = minimal("grasp", "pure");
-        e.network.genetic_hidden = 14;
-        let shape = NetworkShape::of(&e);
-        assert_eq!(shape.kinesthetic_weights(), 0);
-        assert_eq!(shape.genetic_weights(), 23 * 14 + 15 * 10);
-    }
-}
-
 /// The smallest and largest weight a gene encodes: `w = -5 + 10·g/255`.
 pub const GENE_WEIGHT_MIN: f64 = -5.0;
 pub const GENE_WEIGHT_MAX: f64 = 5.0;
@@ -249,9 +224,28 @@ fn hidden_layer(weights: &[f64], inputs_len: usize, inputs: &[f64], hidden: &mut
 }
 
 #[cfg(test)]
-mod forward_tests {
+mod tests {
     use super::*;
     use crate::experiment::tests::minimal;
+
+    #[test]
+    fn thesis_jacobian_widths() {
+        let mut e = minimal("reach", "combined");
+        assert_eq!(NetworkShape::of(&e).kinesthetic_weights(), 265);
+        e.task.kind = TaskKind::Grasp;
+        let shape = NetworkShape::of(&e);
+        assert_eq!(shape.kinesthetic_weights(), 274);
+        assert_eq!(shape.genetic_weights(), 23 * 8 + 8 * 10);
+    }
+
+    #[test]
+    fn pure_mode_has_only_a_genetic_group_with_the_output_biases() {
+        let mut e = minimal("grasp", "pure");
+        e.network.genetic_hidden = 14;
+        let shape = NetworkShape::of(&e);
+        assert_eq!(shape.kinesthetic_weights(), 0);
+        assert_eq!(shape.genetic_weights(), 23 * 14 + 15 * 10);
+    }
 
     #[test]
     fn genes_map_to_plus_minus_five() {

@@ -647,10 +647,6 @@ impl Scene {
         vec3(self.world.bodies[self.ball].translation())
     }
 
-    pub fn ball_velocity(&self) -> Vector3<f64> {
-        vec3(self.world.bodies[self.ball].linvel())
-    }
-
     /// Switches the table's collider on or off.
     pub fn set_table(&mut self, on: bool) {
         let groups = if on {
@@ -729,7 +725,6 @@ impl Scene {
     /// weight.
     pub fn ball_support_force(&self) -> f64 {
         let dt = f64::from(self.world.integration_parameters.dt);
-        let robot = self.world.colliders[self.palm[0]].parent();
         self.world
             .narrow_phase
             .contact_pairs_with(self.ball_collider)
@@ -741,7 +736,6 @@ impl Scene {
                     p.collider1
                 };
                 self.world.colliders[other].collision_groups().memberships != ROBOT
-                    || robot.is_none()
             })
             .map(|p| f64::from(p.total_impulse_magnitude()) / dt)
             .sum()

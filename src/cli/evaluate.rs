@@ -353,7 +353,7 @@ fn chosen_network(
             .context("the generation has no candidates")?,
     };
     let ind = &record.individuals[index];
-    let genes = hex_decode(&ind.genes).context("the history holds malformed genes")?;
+    let genes = hex::decode(&ind.genes).context("the history holds malformed genes")?;
     let net = Network::from_genes(shape, taught()?, &genes)?;
     let description = format!(
         "generation {g}, candidate {index} (id {}), recorded fitness {:.4}",
@@ -392,14 +392,6 @@ fn simulate(
     });
     results.sort_by_key(|(k, _)| *k);
     results.into_iter().map(|(_, o)| o).collect()
-}
-
-/// Genes from the history's hex text, two digits each.
-pub fn hex_decode(s: &str) -> Option<Vec<u8>> {
-    (0..s.len())
-        .step_by(2)
-        .map(|i| s.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok()))
-        .collect()
 }
 
 #[cfg(test)]

@@ -12,7 +12,6 @@ use kinevo_sim::network::Network;
 use kinevo_sim::trial::run_trial_observed;
 use kinevo_sim::{Component, NetworkShape};
 
-use crate::cli::evaluate::hex_decode;
 use crate::cli::plot::{TrialPaths, draw_paths};
 use crate::output::say;
 
@@ -75,7 +74,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         c
     };
     let individual = &record.individuals[candidate];
-    let genes = hex_decode(&individual.genes).context("the history holds malformed genes")?;
+    let genes = hex::decode(&individual.genes).context("the history holds malformed genes")?;
     let shape = NetworkShape::of(&experiment);
     let kinesthetic = teaching
         .map(|t| t.kinesthetic_weights)

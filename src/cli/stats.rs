@@ -24,8 +24,7 @@ pub struct StatsArgs {
 pub async fn run(args: StatsArgs) -> anyhow::Result<ExitCode> {
     let security = args.security.security()?;
     let channel = security
-        .endpoint(&args.master)
-        .map_err(anyhow::Error::msg)?
+        .endpoint(&args.master)?
         .connect()
         .await
         .with_context(|| format!("cannot reach the master at {}", args.master))?;

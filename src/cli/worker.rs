@@ -39,10 +39,7 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
         security: args.security.security()?,
     };
     // A bad address or a TLS URL without a CA is a usage error: say so before anything else.
-    config
-        .security
-        .endpoint(&config.master)
-        .map_err(anyhow::Error::msg)?;
+    config.security.endpoint(&config.master)?;
     tracing::info!(
         "worker {} with {} threads, master {}",
         config.worker_id,

@@ -41,8 +41,8 @@ type Client = WorkQueueClient<InterceptedService<Channel, AttachToken>>;
 /// Why a worker stopped with an error.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkerError {
-    #[error("{0}")]
-    Address(String),
+    #[error(transparent)]
+    Address(#[from] kinevo_proto::auth::EndpointError),
     #[error(
         "the master at {master} has not answered for {:.0?} ({why}); giving up",
         waited
@@ -52,8 +52,6 @@ pub enum WorkerError {
         waited: Duration,
         why: String,
     },
-    #[error("the master sent an experiment this worker cannot read: {0}")]
-    Experiment(String),
     #[error("the master refused this worker: {0}")]
     Refused(String),
 }
@@ -375,6 +373,14 @@ impl Worker {
             })
             .await?
             .into_inner();
+        let ours = kinevo_sim::Component::names();
+        if reply.component_names != ours {
+            // Another build: its reports would be read in the wrong order.
+            return Err(Status::invalid_argument(format!(
+                "the master scores components {:?}, this worker measures {:?}: run one kinevo build on master and workers",
+                reply.component_names, ours
+            )));
+        }
         if !self.cache.contains_key(&reply.experiment_hash) {
             let experiment = Experiment::from_toml_str(&reply.experiment_toml)
                 .map_err(|e| Status::invalid_argument(e.to_string()))?;

@@ -121,7 +121,8 @@ impl MasterHandle {
             .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
-    /// Applies a report-like call and announces a generation it finished.
+    /// Announces a generation a report finished to `WatchGenerations` and, when it was the
+    /// last, that the run is over.
     pub(crate) fn announce(&self, finished: Option<GenerationSummary>) {
         if let Some(summary) = finished {
             // No subscribers is fine: nobody is watching.

@@ -28,8 +28,19 @@ fn worker_id(identity: &Option<pb::WorkerIdentity>) -> &str {
 impl WorkQueue for WorkQueueService {
     async fn get_experiment(
         &self,
-        _request: Request<pb::GetExperimentRequest>,
+        request: Request<pb::GetExperimentRequest>,
     ) -> Result<Response<pb::GetExperimentResponse>, Status> {
+        if let Some(w) = &request.get_ref().worker
+            && w.build != env!("CARGO_PKG_VERSION")
+        {
+            // Results are reproducible bit for bit only with one build everywhere.
+            tracing::warn!(
+                "worker {} runs kinevo {:?}, this master {}: use one build on every node",
+                w.worker_id,
+                w.build,
+                env!("CARGO_PKG_VERSION")
+            );
+        }
         let d = self.handle.lock().definition().clone();
         Ok(Response::new(pb::GetExperimentResponse {
             experiment_hash: d.hash,
@@ -84,6 +95,7 @@ impl WorkQueue for WorkQueueService {
         request: Request<pb::ReportRequest>,
     ) -> Result<Response<pb::ReportResponse>, Status> {
         let r = request.into_inner();
+        let simulated = r.elapsed_s;
         let trials = convert::reported_trials(r.trials);
         let (outcome, finished) = self.handle.lock().report(
             worker_id(&r.worker),
@@ -94,7 +106,10 @@ impl WorkQueue for WorkQueueService {
         )?;
         self.handle.announce(finished);
         let outcome = match outcome {
-            ReportOutcome::Accepted => pb::ReportOutcome::Accepted,
+            ReportOutcome::Accepted => {
+                crate::telemetry::simulated(simulated);
+                pb::ReportOutcome::Accepted
+            }
             ReportOutcome::Duplicate => pb::ReportOutcome::Duplicate,
             ReportOutcome::Stale => pb::ReportOutcome::Stale,
         };
