@@ -25,6 +25,8 @@ use crate::telemetry;
 use crate::work::validate_trials;
 
 mod open;
+#[cfg(test)]
+mod tests;
 pub use crate::work::{JobSpec, LeaseGrant, ReportOutcome, ReportedTrial};
 pub use open::check_experiment;
 

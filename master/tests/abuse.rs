@@ -47,7 +47,8 @@ fn the_job(reply: pb::LeaseResponse) -> pb::Job {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+// One thread: the master's clock is paused and advanced past the abandoned lease, not waited for.
+#[tokio::test]
 async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
     let clean = tempfile::tempdir().unwrap();
     let expected = run_to_end(start_master(clean.path()).await).await;
@@ -62,9 +63,10 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
     };
 
     // Idle connections that never speak HTTP/2 hold nothing up.
-    let idle: Vec<_> = (0..200)
-        .map(|_| std::net::TcpStream::connect(master.addr).unwrap())
-        .collect();
+    let mut idle = Vec::new();
+    for _ in 0..200 {
+        idle.push(tokio::net::TcpStream::connect(master.addr).await.unwrap());
+    }
 
     // A watcher that opens the stream and never reads.
     // A small flow-control window, so that its buffers fill after a few generations.
@@ -141,7 +143,9 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
 
     // A worker that leases and never reports: its job comes back after the lease.
     let abandoned = the_job(c.lease(lease("vanishing")).await.unwrap().into_inner());
-    tokio::time::sleep(LEASE * 2).await;
+    tokio::time::pause();
+    tokio::time::advance(LEASE * 2).await;
+    tokio::time::resume();
     // It went to the back of the queue: the rescuer finishes the generation and meets it.
     let mut rescued = false;
     for _ in 0..2 * PARENTS {

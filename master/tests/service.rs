@@ -32,6 +32,13 @@ async fn lease(
     .into_inner()
 }
 
+/// Moves the master's clock past every lease without waiting for it.
+async fn past_the_lease() {
+    tokio::time::pause();
+    tokio::time::advance(LEASE + Duration::from_secs(1)).await;
+    tokio::time::resume();
+}
+
 #[tokio::test]
 async fn lease_report_round_trip() {
     let dir = tempfile::tempdir().unwrap();
@@ -110,7 +117,7 @@ async fn lease_report_round_trip() {
 #[tokio::test]
 async fn an_expired_lease_is_requeued_and_its_late_report_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let master = start(experiment(1, 3), dir.path(), Duration::from_millis(300)).await;
+    let master = start(experiment(1, 3), dir.path(), LEASE).await;
     let mut c = client(&master).await;
     let hash = hash(&mut c).await;
 
@@ -122,7 +129,7 @@ async fn an_expired_lease_is_requeued_and_its_late_report_changes_nothing() {
         Some(pb::lease_response::Outcome::Wait(_))
     ));
 
-    tokio::time::sleep(Duration::from_millis(400)).await;
+    past_the_lease().await;
     let again = job(lease(&mut c, "fast", &hash).await);
     assert_eq!(
         again.job_id, slow.job_id,

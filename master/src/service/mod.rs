@@ -159,8 +159,10 @@ impl MasterHandle {
         }
     }
 
+    /// The clock every call of a worker or watcher is judged by: the runtime's, so a test can
+    /// pause and advance it (`tokio::time::advance`) instead of sleeping past a lease.
     pub(crate) fn now() -> Instant {
-        Instant::now()
+        tokio::time::Instant::now().into_std()
     }
 }
 

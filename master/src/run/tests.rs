@@ -1,0 +1,242 @@
+//! The lease → report → commit transaction with the clock in the test's hand: every call gets
+//! its `now`, so a lease runs out by moving `now` past it, never by sleeping.
+
+use std::time::{Duration, Instant};
+
+use kinevo_sim::{Component, Experiment};
+
+use super::*;
+
+const LEASE: Duration = Duration::from_secs(30);
+
+/// A pure-mode grasp experiment: `parents` parents (twice as many jobs per generation).
+fn experiment(parents: usize, generations: u32) -> Experiment {
+    Experiment::from_toml_str(&format!(
+        "name = \"transaction\"\nseed = 7\n[task]\nkind = \"grasp\"\n\
+         [evolution]\nmode = \"pure\"\nparents = {parents}\ngenerations = {generations}\n\
+         [evolution.trials]\ninitial = 2\nincrement = 2\nthresholds = [0.55, 0.6]\n\
+         [fitness]\nformula = \"0.5*dist + 0.5*touch\"\n"
+    ))
+    .unwrap()
+}
+
+fn new_run(dir: &Path, parents: usize, generations: u32) -> (Run, String) {
+    let options = RunOptions {
+        lease: LEASE,
+        keep_checkpoints: 3,
+    };
+    let run = Run::create(experiment(parents, generations), None, dir, options).unwrap();
+    let hash = run.definition().hash.clone();
+    (run, hash)
+}
+
+fn job(grant: LeaseGrant) -> JobSpec {
+    match grant {
+        LeaseGrant::Job(job) => job,
+        other => panic!("expected a job, got {other:?}"),
+    }
+}
+
+/// Every trial of `job` with every component at `value`.
+fn trials(job: &JobSpec, value: f64) -> Vec<ReportedTrial> {
+    job.trials
+        .iter()
+        .map(|t| ReportedTrial {
+            index: t.index,
+            components: vec![value; Component::COUNT],
+            failure: None,
+        })
+        .collect()
+}
+
+fn history_lines(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("history.jsonl"))
+        .unwrap()
+        .lines()
+        .count()
+}
+
+#[test]
+fn an_expired_lease_goes_back_to_the_queue_and_its_late_report_is_stale() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 1, 3);
+    let t0 = Instant::now();
+
+    let slow = job(run.lease("slow", &hash, t0).unwrap());
+    let other = job(run.lease("fast", &hash, t0).unwrap());
+    let (outcome, finished) = run
+        .report("fast", &hash, other.job_id, trials(&other, 0.5), t0)
+        .unwrap();
+    assert_eq!((outcome, finished), (ReportOutcome::Accepted, None));
+    assert!(
+        matches!(
+            run.lease("fast", &hash, t0 + LEASE / 2).unwrap(),
+            LeaseGrant::Wait(_)
+        ),
+        "the slow worker's lease still runs"
+    );
+
+    let later = t0 + LEASE + Duration::from_millis(1);
+    let again = job(run.lease("fast", &hash, later).unwrap());
+    assert_eq!(
+        again.job_id, slow.job_id,
+        "the expired job is handed out again"
+    );
+    assert_eq!(again.genes, slow.genes);
+    let (outcome, finished) = run
+        .report("fast", &hash, again.job_id, trials(&again, 0.5), later)
+        .unwrap();
+    assert_eq!(outcome, ReportOutcome::Accepted);
+    assert_eq!(finished.unwrap().record.generation, 0);
+    assert_eq!(history_lines(dir.path()), 1);
+    let history = std::fs::read(dir.path().join("history.jsonl")).unwrap();
+
+    // Even a late report with other numbers cannot change a finished generation.
+    let (outcome, finished) = run
+        .report("slow", &hash, slow.job_id, trials(&slow, 0.99), later)
+        .unwrap();
+    assert_eq!((outcome, finished), (ReportOutcome::Stale, None));
+    assert_eq!(
+        std::fs::read(dir.path().join("history.jsonl")).unwrap(),
+        history
+    );
+}
+
+#[test]
+fn a_renewed_lease_outlives_its_first_deadline() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 1, 3);
+    let t0 = Instant::now();
+    let held = job(run.lease("w", &hash, t0).unwrap());
+    let renewed = run
+        .renew("w", &hash, held.job_id, t0 + LEASE * 9 / 10)
+        .unwrap();
+    assert_eq!(renewed, LEASE);
+
+    // Past the first deadline, but within the renewed one: the job is not handed out again.
+    let past_first = t0 + LEASE * 3 / 2;
+    let other = job(run.lease("other", &hash, past_first).unwrap());
+    assert_ne!(other.job_id, held.job_id);
+    assert!(matches!(
+        run.lease("other", &hash, past_first).unwrap(),
+        LeaseGrant::Wait(_)
+    ));
+    let (outcome, _) = run
+        .report("w", &hash, held.job_id, trials(&held, 0.5), past_first)
+        .unwrap();
+    assert_eq!(outcome, ReportOutcome::Accepted);
+}
+
+#[test]
+fn renewal_is_refused_for_jobs_the_worker_does_not_hold() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 2, 3);
+    let t0 = Instant::now();
+    let a = job(run.lease("a", &hash, t0).unwrap());
+
+    let err = run.renew("b", &hash, a.job_id, t0).unwrap_err();
+    assert!(
+        matches!(&err, RunError::LeaseLost { holder, .. } if holder == "a"),
+        "{err}"
+    );
+    let never = JobId::new(0, 3);
+    let err = run.renew("a", &hash, never, t0).unwrap_err();
+    assert!(matches!(err, RunError::NeverLeased { .. }), "{err}");
+    let err = run.renew("a", &hash, JobId::new(1, 0), t0).unwrap_err();
+    assert!(matches!(err, RunError::UnknownJob(_)), "{err}");
+
+    run.report("a", &hash, a.job_id, trials(&a, 0.5), t0)
+        .unwrap();
+    let err = run.renew("a", &hash, a.job_id, t0).unwrap_err();
+    assert!(matches!(err, RunError::AlreadyReported { .. }), "{err}");
+}
+
+#[test]
+fn a_report_for_a_job_never_leased_or_of_a_future_generation_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 2, 3);
+    let t0 = Instant::now();
+    let a = job(run.lease("a", &hash, t0).unwrap());
+
+    let never = JobId::new(0, 3);
+    let err = run
+        .report("a", &hash, never, trials(&a, 0.5), t0)
+        .unwrap_err();
+    assert!(matches!(err, RunError::NeverLeased { .. }), "{err}");
+    let future = JobId::new(1, a.candidate);
+    let err = run
+        .report("a", &hash, future, trials(&a, 0.5), t0)
+        .unwrap_err();
+    assert!(matches!(err, RunError::UnknownJob(_)), "{err}");
+    let err = run.lease("a", "another experiment", t0).unwrap_err();
+    assert!(matches!(err, RunError::StaleExperiment { .. }), "{err}");
+    assert_eq!(run.status(t0).jobs.done, 0, "nothing refused counted");
+}
+
+#[test]
+fn reading_the_status_reclaims_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 1, 3);
+    let t0 = Instant::now();
+    job(run.lease("w", &hash, t0).unwrap());
+
+    let expired = t0 + LEASE * 2;
+    let status = run.status(expired);
+    assert_eq!(
+        (status.jobs.done, status.jobs.leased, status.jobs.waiting),
+        (0, 0, 2),
+        "a lease that ran out is shown as waiting"
+    );
+    assert_eq!(
+        run.board.expired_leases(),
+        0,
+        "but it is not taken back by reading"
+    );
+    job(run.lease("w", &hash, expired).unwrap());
+    assert_eq!(
+        run.board.expired_leases(),
+        1,
+        "the next lease takes it back"
+    );
+}
+
+#[test]
+fn a_complete_board_commits_one_generation_and_the_last_one_stops_the_workers() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 1, 2);
+    let mut now = Instant::now();
+    for generation in 0..2 {
+        assert_eq!(run.generation(), generation);
+        for candidate in 0..2 {
+            let j = job(run.lease("w", &hash, now).unwrap());
+            assert_eq!((j.generation, j.candidate), (generation, candidate));
+            now += Duration::from_secs(1);
+            let (_, finished) = run
+                .report("w", &hash, j.job_id, trials(&j, 0.25), now)
+                .unwrap();
+            assert_eq!(
+                finished.map(|f| f.record.generation),
+                (candidate == 1).then_some(generation),
+                "only the last job of a generation commits it"
+            );
+        }
+        assert_eq!(history_lines(dir.path()), generation as usize + 1);
+        assert_eq!(run.history().len(), generation as usize + 1);
+    }
+    assert!(run.is_finished());
+    assert!(matches!(
+        run.lease("w", &hash, now).unwrap(),
+        LeaseGrant::Stop(reason) if reason.contains("2 generations")
+    ));
+    let err = run
+        .report("w", &hash, JobId::new(2, 0), Vec::new(), now)
+        .unwrap_err();
+    assert!(matches!(err, RunError::UnknownJob(_)), "{err}");
+
+    // What was committed is what a resume finds.
+    drop(run);
+    let (resumed, report) =
+        Run::resume(experiment(1, 2), None, dir.path(), RunOptions::default()).unwrap();
+    assert_eq!((report.generation, report.jobs_done), (2, 0));
+    assert!(resumed.is_finished());
+}
