@@ -32,12 +32,12 @@ mkdir -p "$sweeps" "$results"
 
 # The generations this machine ran (EXPERIMENTS.md says why each is shorter than the thesis').
 declare -A generations=(
-  [grasp-pure]=600
+  [grasp-pure]=80
   [grasp-combined]=100
-  [grasp-combined-small]=120
-  [grasp-combined-force]=120
-  [move-combined]=200
-  [move-combined-mixed]=200
+  [grasp-combined-small]=50
+  [grasp-combined-force]=50
+  [move-combined]=40
+  [move-combined-mixed]=40
 )
 presets=(reach-taught grasp-pure grasp-combined grasp-combined-small grasp-combined-force move-combined move-combined-mixed)
 
@@ -61,8 +61,8 @@ done
 report() {
   local name=$1
   shift
-  "$KINEVO" report "$@" --out "$results/$name.png" --csv "$results/$name.csv" > "$results/$name.txt"
-  "$KINEVO" report "$@" --json > "$results/$name.json"
+  "$KINEVO" report "$@" --out "$results/$name.png" --csv "$results/$name.csv" \
+    --json-file "$results/$name.json" > "$results/$name.txt"
   cat "$results/$name.txt"
 }
 report grasp "$sweeps/grasp-pure" "$sweeps/grasp-combined" "$sweeps/grasp-combined-small" "$sweeps/grasp-combined-force"

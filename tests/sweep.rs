@@ -262,11 +262,18 @@ fn the_report_gives_the_generations_at_which_hand_made_histories_pass_each_thres
     assert!((final_best - (0.72 + 0.66 + 0.3) / 3.0).abs() < 1e-12);
     assert_eq!(s["seeds"][0]["trial_rises"], serde_json::json!([3]));
 
+    let saved = work.path().join("report.json");
     let table = ok(kinevo()
-        .args(["report", "--placements", "0"])
+        .args(["report", "--placements", "0", "--json-file"])
+        .arg(&saved)
         .arg(&sweep_dir)
         .output()
         .unwrap());
+    assert_eq!(
+        std::fs::read_to_string(&saved).unwrap().trim_end(),
+        out.trim_end(),
+        "--json-file saves what --json prints"
+    );
     assert!(table.contains("best ≥ 0.5: 3 (2–4)"), "{table}");
     assert!(table.contains("best ≥ 0.6: 4 (3–6)"), "{table}");
     assert!(table.contains("best ≥ 0.7: not reached"), "{table}");

@@ -31,6 +31,10 @@ pub struct ReportArgs {
     /// seed and generation: trial count, best, mean and worst fitness, each component's mean).
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
+    /// Also write the JSON object of `--json` to FILE, so that one pass (one held-out evaluation)
+    /// gives both the table and the JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json_file: Option<PathBuf>,
     /// Fitness thresholds whose first passing the table gives.
     #[arg(long, value_delimiter = ',', default_value = "0.5,0.6,0.7")]
     pub thresholds: Vec<f64>,
@@ -192,11 +196,14 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
         std::fs::write(path, summary_csv(&sweeps))
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
+    let json =
+        || serde_json::to_string(&to_json(&sweeps, &args.thresholds)).expect("reports serialise");
+    if let Some(path) = &args.json_file {
+        std::fs::write(path, json() + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     if args.json {
-        say!(
-            "{}",
-            serde_json::to_string(&to_json(&sweeps, &args.thresholds)).expect("reports serialise")
-        );
+        say!("{}", json());
     } else {
         print_table(&sweeps, &args.thresholds);
         if let Some(out) = &args.out {
