@@ -190,30 +190,37 @@ impl Run {
         self.workers.remembered()
     }
 
-    /// Hands out the next job, or says to wait or stop.
+    /// Hands out the next job, or says to wait or stop. Also returns the generation record when
+    /// this call stored a generation whose commit had failed before.
     pub fn lease(
         &mut self,
         worker: &str,
         experiment_hash: &str,
         now: Instant,
-    ) -> Result<LeaseGrant, RunError> {
+    ) -> Result<(LeaseGrant, Option<GenerationSummary>), RunError> {
         self.check_hash(experiment_hash)?;
         self.workers.saw(worker, now)?;
-        if self.board.is_complete() && !self.is_finished() {
+        let finished = if self.board.is_complete() && !self.is_finished() {
             // A generation whose commit failed earlier: try again before anything else.
-            self.commit(now);
-        }
+            self.commit(now)
+        } else {
+            None
+        };
+        Ok((self.grant(worker, now), finished))
+    }
+
+    fn grant(&mut self, worker: &str, now: Instant) -> LeaseGrant {
         if self.is_finished() {
-            return Ok(LeaseGrant::Stop(format!(
+            return LeaseGrant::Stop(format!(
                 "run finished: {} generations",
                 self.evolution.generations()
-            )));
+            ));
         }
         match self.board.lease(worker, now) {
             Leased::Job { candidate, lease } => {
                 self.generation_started.get_or_insert(now);
                 let generation = self.evolution.generation();
-                Ok(LeaseGrant::Job(JobSpec {
+                LeaseGrant::Job(JobSpec {
                     job_id: JobId::new(generation, candidate),
                     generation,
                     candidate,
@@ -223,11 +230,11 @@ impl Run {
                         .clone(),
                     trials: self.evolution.trials(),
                     lease,
-                }))
+                })
             }
-            Leased::Wait(d) => Ok(LeaseGrant::Wait(d)),
+            Leased::Wait(d) => LeaseGrant::Wait(d),
             // Complete but not committed: the disk refused; come back later.
-            Leased::Drained => Ok(LeaseGrant::Wait(Duration::from_secs(1))),
+            Leased::Drained => LeaseGrant::Wait(Duration::from_secs(1)),
         }
     }
 
@@ -319,7 +326,7 @@ impl Run {
             evolution: next.state(),
             finished_jobs: Vec::new(),
         };
-        let written = self.dir.append_history(&line).and_then(|()| {
+        let written = self.dir.write_history(&line).and_then(|()| {
             self.dir
                 .checkpoints
                 .write(&checkpoint)
@@ -336,6 +343,7 @@ impl Run {
             return None;
         }
         self.commit_error = None;
+        self.dir.history_committed(&line);
         let wall_time_s = self
             .generation_started
             .take()

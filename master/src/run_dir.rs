@@ -217,16 +217,22 @@ impl RunDirectory {
         Ok(())
     }
 
-    /// Appends a committed generation's history line.
-    pub(crate) fn append_history(&mut self, line: &str) -> Result<(), RunError> {
+    /// Writes a finished generation's history line after the committed ones, cutting whatever
+    /// an earlier, failed commit left there. It counts as committed only once its checkpoint is
+    /// stored too ([`Self::history_committed`]): a commit retried after the checkpoint failed
+    /// then rewrites the same line in the same place instead of adding it twice.
+    pub(crate) fn write_history(&mut self, line: &str) -> Result<(), RunError> {
         append(
             &self.root.join(HISTORY_FILE),
             self.history_bytes,
             line,
             self.history_file,
-        )?;
+        )
+    }
+
+    /// The line [`Self::write_history`] wrote is part of the run now.
+    pub(crate) fn history_committed(&mut self, line: &str) {
         self.history_bytes += line.len() as u64;
-        Ok(())
     }
 
     /// Appends a generation's wall time.

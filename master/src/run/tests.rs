@@ -62,22 +62,22 @@ fn an_expired_lease_goes_back_to_the_queue_and_its_late_report_is_stale() {
     let (mut run, hash) = new_run(dir.path(), 1, 3);
     let t0 = Instant::now();
 
-    let slow = job(run.lease("slow", &hash, t0).unwrap());
-    let other = job(run.lease("fast", &hash, t0).unwrap());
+    let slow = job(run.lease("slow", &hash, t0).unwrap().0);
+    let other = job(run.lease("fast", &hash, t0).unwrap().0);
     let (outcome, finished) = run
         .report("fast", &hash, other.job_id, trials(&other, 0.5), t0)
         .unwrap();
     assert_eq!((outcome, finished), (ReportOutcome::Accepted, None));
     assert!(
         matches!(
-            run.lease("fast", &hash, t0 + LEASE / 2).unwrap(),
+            run.lease("fast", &hash, t0 + LEASE / 2).unwrap().0,
             LeaseGrant::Wait(_)
         ),
         "the slow worker's lease still runs"
     );
 
     let later = t0 + LEASE + Duration::from_millis(1);
-    let again = job(run.lease("fast", &hash, later).unwrap());
+    let again = job(run.lease("fast", &hash, later).unwrap().0);
     assert_eq!(
         again.job_id, slow.job_id,
         "the expired job is handed out again"
@@ -107,7 +107,7 @@ fn a_renewed_lease_outlives_its_first_deadline() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 1, 3);
     let t0 = Instant::now();
-    let held = job(run.lease("w", &hash, t0).unwrap());
+    let held = job(run.lease("w", &hash, t0).unwrap().0);
     let renewed = run
         .renew("w", &hash, held.job_id, t0 + LEASE * 9 / 10)
         .unwrap();
@@ -115,10 +115,10 @@ fn a_renewed_lease_outlives_its_first_deadline() {
 
     // Past the first deadline, but within the renewed one: the job is not handed out again.
     let past_first = t0 + LEASE * 3 / 2;
-    let other = job(run.lease("other", &hash, past_first).unwrap());
+    let other = job(run.lease("other", &hash, past_first).unwrap().0);
     assert_ne!(other.job_id, held.job_id);
     assert!(matches!(
-        run.lease("other", &hash, past_first).unwrap(),
+        run.lease("other", &hash, past_first).unwrap().0,
         LeaseGrant::Wait(_)
     ));
     let (outcome, _) = run
@@ -132,7 +132,7 @@ fn renewal_is_refused_for_jobs_the_worker_does_not_hold() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 2, 3);
     let t0 = Instant::now();
-    let a = job(run.lease("a", &hash, t0).unwrap());
+    let a = job(run.lease("a", &hash, t0).unwrap().0);
 
     let err = run.renew("b", &hash, a.job_id, t0).unwrap_err();
     assert!(
@@ -156,7 +156,7 @@ fn a_report_for_a_job_never_leased_or_of_a_future_generation_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 2, 3);
     let t0 = Instant::now();
-    let a = job(run.lease("a", &hash, t0).unwrap());
+    let a = job(run.lease("a", &hash, t0).unwrap().0);
 
     let never = JobId::new(0, 3);
     let err = run
@@ -178,7 +178,7 @@ fn reading_the_status_reclaims_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 1, 3);
     let t0 = Instant::now();
-    job(run.lease("w", &hash, t0).unwrap());
+    job(run.lease("w", &hash, t0).unwrap().0);
 
     let expired = t0 + LEASE * 2;
     let status = run.status(expired);
@@ -192,7 +192,7 @@ fn reading_the_status_reclaims_nothing() {
         0,
         "but it is not taken back by reading"
     );
-    job(run.lease("w", &hash, expired).unwrap());
+    job(run.lease("w", &hash, expired).unwrap().0);
     assert_eq!(
         run.board.expired_leases(),
         1,
@@ -208,7 +208,7 @@ fn a_complete_board_commits_one_generation_and_the_last_one_stops_the_workers() 
     for generation in 0..2 {
         assert_eq!(run.generation(), generation);
         for candidate in 0..2 {
-            let j = job(run.lease("w", &hash, now).unwrap());
+            let j = job(run.lease("w", &hash, now).unwrap().0);
             assert_eq!((j.generation, j.candidate), (generation, candidate));
             now += Duration::from_secs(1);
             let (_, finished) = run
@@ -225,7 +225,7 @@ fn a_complete_board_commits_one_generation_and_the_last_one_stops_the_workers() 
     }
     assert!(run.is_finished());
     assert!(matches!(
-        run.lease("w", &hash, now).unwrap(),
+        run.lease("w", &hash, now).unwrap().0,
         LeaseGrant::Stop(reason) if reason.contains("2 generations")
     ));
     let err = run
@@ -239,4 +239,47 @@ fn a_complete_board_commits_one_generation_and_the_last_one_stops_the_workers() 
         Run::resume(experiment(1, 2), None, dir.path(), RunOptions::default()).unwrap();
     assert_eq!((report.generation, report.jobs_done), (2, 0));
     assert!(resumed.is_finished());
+}
+
+#[test]
+fn a_commit_retried_after_its_checkpoint_failed_writes_its_history_line_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 1, 3);
+    let now = Instant::now();
+    let checkpoints = dir.path().join("checkpoints");
+    let aside = dir.path().join("checkpoints-aside");
+
+    let a = job(run.lease("w", &hash, now).unwrap().0);
+    let b = job(run.lease("w", &hash, now).unwrap().0);
+    run.report("w", &hash, a.job_id, trials(&a, 0.5), now)
+        .unwrap();
+    // The history can be written, the checkpoint cannot: its folder is a plain file.
+    std::fs::rename(&checkpoints, &aside).unwrap();
+    std::fs::write(&checkpoints, b"not a folder").unwrap();
+    let (_, finished) = run
+        .report("w", &hash, b.job_id, trials(&b, 0.5), now)
+        .unwrap();
+    assert!(
+        finished.is_none(),
+        "nothing is committed without its checkpoint"
+    );
+    assert!(run.status(now).storage_error.is_some());
+    assert_eq!(run.generation(), 0);
+    assert!(matches!(
+        run.lease("w", &hash, now).unwrap(),
+        (LeaseGrant::Wait(_), None)
+    ));
+
+    // The disk recovers: the next call stores the generation, once, and says so.
+    std::fs::remove_file(&checkpoints).unwrap();
+    std::fs::rename(&aside, &checkpoints).unwrap();
+    let (grant, finished) = run.lease("w", &hash, now).unwrap();
+    assert_eq!(finished.map(|f| f.record.generation), Some(0));
+    assert_eq!(job(grant).generation, 1);
+    assert_eq!(history_lines(dir.path()), 1);
+    assert!(run.status(now).storage_error.is_none());
+    drop(run);
+    let (resumed, _) =
+        Run::resume(experiment(1, 3), None, dir.path(), RunOptions::default()).unwrap();
+    assert_eq!(resumed.history().len(), 1);
 }

@@ -58,11 +58,12 @@ impl WorkQueue for WorkQueueService {
         request: Request<pb::LeaseRequest>,
     ) -> Result<Response<pb::LeaseResponse>, Status> {
         let r = request.into_inner();
-        let grant = self.handle.lock().lease(
+        let (grant, finished) = self.handle.lock().lease(
             worker_id(&r.worker),
             &r.experiment_hash,
             MasterHandle::now(),
         )?;
+        self.handle.announce(finished);
         let outcome = match grant {
             LeaseGrant::Job(job) => pb::lease_response::Outcome::Job(pb::Job {
                 job_id: job.job_id.0,
