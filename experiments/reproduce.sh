@@ -17,6 +17,7 @@
 # as a job array instead (deploy/slurm/sweep.sbatch) and then only the report part below
 # (KINEVO_REPORT_ONLY=1).
 set -euo pipefail
+shopt -s nullglob
 cd "$(dirname "$0")/.."
 
 if [ -z "${KINEVO:-}" ]; then
@@ -56,6 +57,20 @@ for dir in "$sweeps"/reach-taught/seed-*; do
     "$KINEVO" evaluate --run-dir "$dir" --individual "$network" --placements 100 --json > "$results/reach-taught-$network-seed$seed.json"
   done
 done
+
+# Grasping: what the taught network does before any evolution (the combined runs' starting
+# point; small and force share its teaching, which depends on the task and the seed only).
+for dir in "$sweeps"/grasp-combined/seed-*; do
+  seed=${dir##*/seed-}
+  "$KINEVO" evaluate --run-dir "$dir" --individual taught --placements 100 --json > "$results/grasp-taught-seed$seed.json"
+done
+
+# Where the ball went: the last generation's elite of every run replayed (EXPERIMENTS.md's
+# explanations of where kinevo and the thesis differ).
+for p in "${presets[@]}"; do
+  [ "$p" = reach-taught ] && continue
+  python3 experiments/diagnose.py "$KINEVO" "$sweeps/$p"/seed-*
+done > "$results/replays.txt"
 
 # The figures, the tables (text and JSON) and the per-generation summaries they are drawn from.
 report() {

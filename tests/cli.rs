@@ -64,6 +64,39 @@ fn a_bad_experiment_file_stops_the_master_with_one_clear_line() {
     assert_one_clear_line(&master_with(&zero).0, "evolution.trials.initial");
 }
 
+/// Neither a new run nor a resume: one line that names both ways, and a started run directory
+/// is left as it is (it used to be resumed silently).
+#[test]
+fn a_master_given_no_experiment_and_no_resume_says_what_to_give() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let started = kinevo()
+        .args(["run", "--workers", "1", "--experiment"])
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(dir.path().join("run"))
+        .output()
+        .unwrap();
+    assert!(started.status.success(), "{started:?}");
+    let history = std::fs::read(dir.path().join("run/history.jsonl")).unwrap();
+    for run_dir in [dir.path().join("empty"), dir.path().join("run")] {
+        let out = kinevo()
+            .args(["master", "--listen", "127.0.0.1:0", "--run-dir"])
+            .arg(&run_dir)
+            .output()
+            .unwrap();
+        assert_one_clear_line(
+            &out,
+            "give --experiment NAME|FILE for a new run, or --resume",
+        );
+    }
+    assert_eq!(
+        std::fs::read(dir.path().join("run/history.jsonl")).unwrap(),
+        history
+    );
+}
+
 /// A formula that is infinite or NaN where its components are 0 or 1 would put a non-finite
 /// fitness in the history, which JSON cannot hold: refused before anything is written.
 #[test]

@@ -85,12 +85,14 @@ fn a_sweep_killed_mid_seed_is_finished_by_the_same_command_with_the_histories_of
         lines(&broken.join("seed-2")) < 3,
         "the kill came after the whole sweep"
     );
+    let seed_1_at_kill = lines(&broken.join("seed-1"));
 
     let out = ok(sweep(&experiment, &broken).output().unwrap());
-    assert!(
-        out.contains("resuming") || out.contains("finished earlier"),
-        "{out}"
-    );
+    if seed_1_at_kill < 3 {
+        assert!(out.contains("seed 1 (1/2): resuming"), "{out}");
+    } else {
+        assert!(out.contains("seed 1 (1/2): finished earlier"), "{out}");
+    }
     for seed in ["seed-1", "seed-2"] {
         assert_eq!(lines(&unbroken.join(seed)), 3);
         assert!(
@@ -135,7 +137,7 @@ fn a_sweep_killed_mid_seed_is_finished_by_the_same_command_with_the_histories_of
     );
 
     // The held-out evaluation is the same on one thread or two, and on other placements than
-    // evolution's (its recorded fitness is not reproduced).
+    // evolution's (the fitness recorded on those is not what it scores here).
     let evaluate = |threads: &str| {
         ok(kinevo()
             .args([
@@ -160,6 +162,18 @@ fn a_sweep_killed_mid_seed_is_finished_by_the_same_command_with_the_histories_of
         "{e}"
     );
     assert!(e["held"].as_u64().unwrap() <= 6);
+    let recorded: serde_json::Value = serde_json::from_slice(
+        history(&unbroken.join("seed-1"))
+            .split(|&b| b == b'\n')
+            .nth(2)
+            .unwrap(),
+    )
+    .unwrap();
+    assert_ne!(
+        e["fitness"]["mean"].as_f64().unwrap().to_bits(),
+        recorded["best_fitness"].as_f64().unwrap().to_bits(),
+        "{e}"
+    );
     let text = ok(kinevo()
         .args(["evaluate", "--placements", "6", "--run-dir"])
         .arg(unbroken.join("seed-1"))
@@ -230,6 +244,13 @@ fn the_report_gives_the_generations_at_which_hand_made_histories_pass_each_thres
             .collect();
         std::fs::write(dir.join("history.jsonl"), history).unwrap();
     }
+    // As while the sweep runs: a seed whose line is half written, a seed not begun.
+    let mut first = std::fs::OpenOptions::new()
+        .append(true)
+        .open(sweep_dir.join("seed-1/history.jsonl"))
+        .unwrap();
+    std::io::Write::write_all(&mut first, br#"{"generation":6,"trials_per_"#).unwrap();
+    std::fs::create_dir(sweep_dir.join("seed-4")).unwrap();
     let csv = work.path().join("summary.csv");
     let out = ok(kinevo()
         .args(["report", "--json", "--placements", "0", "--csv"])
@@ -276,5 +297,8 @@ fn the_report_gives_the_generations_at_which_hand_made_histories_pass_each_thres
     );
     assert!(table.contains("best ≥ 0.5: 3 (2–4)"), "{table}");
     assert!(table.contains("best ≥ 0.6: 4 (3–6)"), "{table}");
-    assert!(table.contains("best ≥ 0.7: not reached"), "{table}");
+    assert!(
+        table.contains("best ≥ 0.7: not reached (1/3 seeds did, at 6)\n"),
+        "{table}"
+    );
 }

@@ -152,8 +152,9 @@ pub enum HistoryError {
 }
 
 /// Reads the generations of a history file in order — all of them, or exactly the first
-/// `generations` (a resume: a line after them, or a line cut short by a crash, is not part of
-/// the run) — and the bytes they take.
+/// `generations` (a resume: a line after them is not part of the run) — and the bytes they
+/// take. A last line without its newline is being written (a running master) or was cut short
+/// by a crash: it is not read.
 pub fn read_history(
     path: &Path,
     generations: Option<usize>,
@@ -169,7 +170,7 @@ pub fn read_history(
     while generations.is_none_or(|n| records.len() < n) {
         line.clear();
         let n = reader.read_line(&mut line).map_err(read)?;
-        if n == 0 || (generations.is_some() && !line.ends_with('\n')) {
+        if n == 0 || !line.ends_with('\n') {
             break;
         }
         let i = records.len();

@@ -31,8 +31,11 @@ pub enum Start<'a> {
         dir: &'a Path,
     },
     /// The started run in the run directory, from its newest valid checkpoint, with the
-    /// experiment file it started from or, when none is given, the directory's own copy.
-    Resume { experiment_file: Option<&'a Path> },
+    /// experiment it started from (and the folder its teaching file is named relative to) or,
+    /// when none is given, the directory's own copy.
+    Resume {
+        experiment: Option<(Experiment, &'a Path)>,
+    },
 }
 
 /// The teaching step of a new combined run that names no teaching file: demonstrations and
@@ -66,12 +69,10 @@ pub fn open_run(
                 };
             Ok((Run::create(experiment, teaching, run_dir, options)?, None))
         }
-        Start::Resume { experiment_file } => {
-            let (experiment, teaching) = match experiment_file {
-                Some(path) => {
-                    let experiment = Experiment::load(path)?;
+        Start::Resume { experiment } => {
+            let (experiment, teaching) = match experiment {
+                Some((experiment, dir)) => {
                     check_experiment(&experiment)?;
-                    let dir = path.parent().unwrap_or(Path::new("."));
                     // The run keeps its own copy of the teaching file: resume uses exactly that.
                     let teaching = match stored_teaching(run_dir, &experiment)? {
                         Some(t) => Some(t),

@@ -37,6 +37,12 @@ pub fn has_started(dir: &Path) -> bool {
         .is_ok_and(|list| !list.is_empty())
 }
 
+/// Whether `dir` holds a run's files (its experiment is stored as the run is created), started
+/// or not: what readers of finished and running runs look for.
+pub fn holds_run(dir: &Path) -> bool {
+    dir.join(EXPERIMENT_FILE).is_file()
+}
+
 /// Each finished generation's wall time in seconds, as `timing.jsonl` in `dir` holds them (0 for
 /// a generation it lacks).
 pub fn stored_timings(dir: &Path, generations: usize) -> Vec<f64> {

@@ -45,6 +45,13 @@ pub struct MetricsError {
 /// Must be called inside the tokio runtime; fails when `addr` cannot be bound or an exporter is
 /// already installed in this process.
 pub(crate) fn install_exporter(addr: SocketAddr) -> Result<(), MetricsError> {
+    // One recorder per process: the runs of a sweep, one after another, share it (its counters
+    // then count over the sweep).
+    static INSTALLED: std::sync::Mutex<Option<SocketAddr>> = std::sync::Mutex::new(None);
+    let mut installed = INSTALLED.lock().unwrap_or_else(|e| e.into_inner());
+    if *installed == Some(addr) {
+        return Ok(());
+    }
     PrometheusBuilder::new()
         .with_http_listener(addr)
         .set_buckets_for_metric(
@@ -59,6 +66,7 @@ pub(crate) fn install_exporter(addr: SocketAddr) -> Result<(), MetricsError> {
         })
         .and_then(PrometheusBuilder::install)
         .map_err(|source| MetricsError { addr, source })?;
+    *installed = Some(addr);
     describe();
     Ok(())
 }

@@ -47,9 +47,15 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
             let (experiment, dir) = requested_experiment(name_or_file, &args.overrides)?;
             Begin::New { experiment, dir }
         }
-        (file, _) => Begin::Resume {
-            experiment_file: file.as_ref().map(PathBuf::from),
+        // A preset name or a file, as for a new run; it must be the one the run started with.
+        (Some(name_or_file), true) => Begin::Resume {
+            experiment: Some(requested_experiment(name_or_file, &args.overrides)?),
         },
+        (None, true) => Begin::Resume { experiment: None },
+        (None, false) => anyhow::bail!(
+            "no experiment: give --experiment NAME|FILE for a new run, or --resume to continue the one in {}",
+            args.run_dir.display()
+        ),
     };
     let run = start(begin, &args.run_dir, options).await?;
     serve_until_done(run, args.listen, &args.service, config).await

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use kinevo_master::history::read_history_file;
-use kinevo_master::run_dir::{history_path, stored_experiment, stored_timings};
+use kinevo_master::run_dir::{history_path, holds_run, stored_experiment, stored_timings};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -107,21 +107,24 @@ impl Passing {
         self.generations.iter().flatten().count()
     }
 
-    /// "23 (12–40)", "40 (12–40; 2/3 seeds)" or "not reached".
+    /// "23 (12–40)", "40 (12–40; 2/3 seeds)", "not reached (1/3 seeds did, at 6)" or
+    /// "not reached".
     pub fn describe(&self) -> String {
         let reached: Vec<u32> = self.generations.iter().flatten().copied().collect();
         let (Some(lo), Some(hi)) = (reached.iter().min(), reached.iter().max()) else {
             return "not reached".to_owned();
         };
-        let median = self
-            .median()
-            .map_or("not reached".to_owned(), |m| format!("{m}"));
-        let share = if reached.len() < self.generations.len() {
-            format!("; {}/{} seeds", reached.len(), self.generations.len())
+        let range = if lo == hi {
+            format!("{lo}")
         } else {
-            String::new()
+            format!("{lo}–{hi}")
         };
-        format!("{median} ({lo}–{hi}{share})")
+        let (k, n) = (reached.len(), self.generations.len());
+        match self.median() {
+            None => format!("not reached ({k}/{n} seeds did, at {range})"),
+            Some(median) if k < n => format!("{median} ({range}; {k}/{n} seeds)"),
+            Some(median) => format!("{median} ({range})"),
+        }
     }
 }
 
@@ -215,7 +218,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
 
 /// A sweep folder (its `seed-K` runs) or a single run directory.
 fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Sweep> {
-    let seeds = if dir.join("experiment.toml").exists() {
+    let seeds = if holds_run(dir) {
         vec![(None, dir.to_owned())]
     } else {
         let seeds: Vec<(Option<u64>, PathBuf)> = seed_dirs(dir)?
@@ -237,6 +240,11 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
     let mut runs = Vec::new();
     let mut name = None::<String>;
     for (seed, run_dir) in seeds {
+        if !holds_run(&run_dir) {
+            // A seed still teaching, or a folder a job array made before its task began.
+            tracing::warn!("{} has not started yet: left out", run_dir.display());
+            continue;
+        }
         let experiment = stored_experiment(&run_dir)?;
         if let Some(n) = &name {
             anyhow::ensure!(
@@ -282,6 +290,11 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
             dir: run_dir,
         });
     }
+    anyhow::ensure!(
+        !runs.is_empty(),
+        "no run in {} has started yet (none of its seed-K folders holds an experiment.toml)",
+        dir.display()
+    );
     Ok(Sweep {
         label,
         experiment: name.unwrap_or_default(),
@@ -562,5 +575,10 @@ mod tests {
         );
         assert_eq!(passing(&[Some(3), Some(1), Some(2)]).describe(), "2 (1–3)");
         assert_eq!(passing(&[None, None]).describe(), "not reached");
+        assert_eq!(
+            passing(&[Some(6), None, None]).describe(),
+            "not reached (1/3 seeds did, at 6)"
+        );
+        assert_eq!(passing(&[Some(4), Some(4)]).describe(), "4 (4)");
     }
 }

@@ -40,14 +40,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             .run_dir
             .clone()
             .expect("clap requires --run-dir with --resume");
-        start(
-            Begin::Resume {
-                experiment_file: None,
-            },
-            &dir,
-            options,
-        )
-        .await?
+        start(Begin::Resume { experiment: None }, &dir, options).await?
     } else {
         let (experiment, dir) = requested_experiment(&args.experiment, &args.overrides)?;
         let run_dir = args
@@ -70,7 +63,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             Ok(code)
         }
         Ended::Finished { history } => {
-            let _stop = stop_on_signal();
+            let _stop = stop_on_signal("the run had finished; its files are complete".into());
             summarise(&name, &dir, &history);
             say!("run directory: {}", dir.display());
             say!("  history.jsonl   one JSON line per generation (every component of every trial)");
@@ -156,12 +149,14 @@ pub async fn run_locally(run: Run, workers: usize, service: &ServiceArgs) -> any
     })
 }
 
-/// After the run: a signal ends the process at once (nothing is left to save), instead of
-/// being swallowed by the handler the run installed. Dropping the guard ends the watch.
-pub fn stop_on_signal() -> AbortOnDrop {
-    AbortOnDrop(tokio::spawn(async {
+/// Outside a run's own stop handling (after it, or before the next seed of a sweep): a signal
+/// ends the process at once, as it would before any handler was installed, instead of being
+/// swallowed by the handler an earlier run left behind. `why` says what state that leaves.
+/// Dropping the guard ends the watch.
+pub fn stop_on_signal(why: String) -> AbortOnDrop {
+    AbortOnDrop(tokio::spawn(async move {
         let signal = terminate().await;
-        eprintln!("{signal}: stopping (the run had finished; its files are complete)");
+        eprintln!("{signal}: stopping ({why})");
         std::process::exit(if signal == "SIGINT" { 130 } else { 143 });
     }))
 }

@@ -119,9 +119,11 @@ pub enum Begin {
         experiment: Experiment,
         dir: PathBuf,
     },
-    /// The started run in the run directory; with the experiment file it started from, or the
-    /// directory's own copy.
-    Resume { experiment_file: Option<PathBuf> },
+    /// The started run in the run directory; with the experiment it started from (and the
+    /// folder its relative paths are resolved against), or the directory's own copy.
+    Resume {
+        experiment: Option<(Experiment, PathBuf)>,
+    },
 }
 
 /// Opens the run in `run_dir`, teaching first when a new combined run names no teaching file
@@ -134,8 +136,10 @@ pub async fn start(begin: Begin, run_dir: &Path, options: RunOptions) -> anyhow:
                 experiment: experiment.clone(),
                 dir,
             },
-            Begin::Resume { experiment_file } => Start::Resume {
-                experiment_file: experiment_file.as_deref(),
+            Begin::Resume { experiment } => Start::Resume {
+                experiment: experiment
+                    .as_ref()
+                    .map(|(experiment, dir)| (experiment.clone(), dir.as_path())),
             },
         };
         open_run(start, &run_dir, options, &mut |e| {

@@ -99,15 +99,13 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     for (k, (seed, experiment, experiment_dir, dir)) in planned.into_iter().enumerate() {
         let name = experiment.name.clone();
         let generations = experiment.evolution.generations;
+        // Teaching the next seed can take a while, and the run before it left a signal handler
+        // behind: a signal meanwhile must still stop the sweep.
+        let stop = stop_on_signal(format!(
+            "before seed {seed} began evolving; continue the sweep with the same command"
+        ));
         let run = if has_started(&dir) {
-            let run = start(
-                Begin::Resume {
-                    experiment_file: None,
-                },
-                &dir,
-                options.clone(),
-            )
-            .await?;
+            let run = start(Begin::Resume { experiment: None }, &dir, options.clone()).await?;
             if run.is_finished() {
                 say!(
                     "seed {seed} ({}/{total}): finished earlier ({generations} generations), skipped",
@@ -133,6 +131,7 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
             };
             start(begin, &dir, options.clone()).await?
         };
+        drop(stop);
         match run_locally(run, workers, &args.service).await? {
             Ended::Stopped {
                 signal,
@@ -145,7 +144,9 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
                 return Ok(code);
             }
             Ended::Finished { history } => {
-                let _stop = stop_on_signal();
+                let _stop = stop_on_signal(format!(
+                    "seed {seed} had finished; continue the sweep with the same command"
+                ));
                 summarise(&format!("{name} seed {seed}"), &dir, &history);
             }
         }
