@@ -302,3 +302,19 @@ fn the_report_gives_the_generations_at_which_hand_made_histories_pass_each_thres
         "{table}"
     );
 }
+
+/// One metrics endpoint for the whole sweep: the second seed used to fail installing its own.
+#[test]
+fn a_sweep_serving_metrics_runs_every_seed() {
+    let work = tempfile::tempdir().unwrap();
+    let experiment = write_experiment(work.path());
+    let run_dir = work.path().join("metrics");
+    let out = ok(sweep(&experiment, &run_dir)
+        .args(["--metrics", "127.0.0.1:0", "--generations", "1"])
+        .output()
+        .unwrap());
+    assert!(out.contains("sweep finished: 2 seeds"), "{out}");
+    for seed in ["seed-1", "seed-2"] {
+        assert_eq!(lines(&run_dir.join(seed)), 1, "{seed}");
+    }
+}
