@@ -15,7 +15,12 @@ const EXPERIMENT: &str = "name = \"slurm\"\nseed = 7\n[task]\nkind = \"grasp\"\n
 struct Slurm {
     dir: tempfile::TempDir,
     env: Vec<(String, String)>,
+    /// One local SLURM at a time: two on one host number their jobs alike (each has a job 1)
+    /// and share the host's process tracking, so one's cleanup can fail the other's requeued job.
+    _alone: std::sync::MutexGuard<'static, ()>,
 }
+
+static ONE_SLURM: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 impl Slurm {
     fn start() -> Option<Slurm> {
@@ -26,6 +31,8 @@ impl Slurm {
             eprintln!("skipped: a local SLURM needs root");
             return None;
         }
+        // A test that failed while holding it leaves it poisoned; the next may still run.
+        let alone = ONE_SLURM.lock().unwrap_or_else(|e| e.into_inner());
         let dir = tempfile::tempdir().unwrap();
         let out = Command::new(script())
             .arg("start")
@@ -46,7 +53,11 @@ impl Slurm {
                 (k.to_owned(), v)
             })
             .collect();
-        Some(Slurm { dir, env })
+        Some(Slurm {
+            dir,
+            env,
+            _alone: alone,
+        })
     }
 
     fn command(&self, program: &str) -> Command {
