@@ -33,12 +33,12 @@ mkdir -p "$sweeps" "$results"
 
 # The generations this machine ran (EXPERIMENTS.md says why each is shorter than the thesis').
 declare -A generations=(
-  [grasp-pure]=80
+  [grasp-pure]=40
   [grasp-combined]=100
   [grasp-combined-small]=50
   [grasp-combined-force]=50
   [move-combined]=40
-  [move-combined-mixed]=40
+  [move-combined-mixed]=25
 )
 presets=(reach-taught grasp-pure grasp-combined grasp-combined-small grasp-combined-force move-combined move-combined-mixed)
 
@@ -71,6 +71,7 @@ for p in "${presets[@]}"; do
   [ "$p" = reach-taught ] && continue
   python3 experiments/diagnose.py "$KINEVO" "$sweeps/$p"/seed-*
 done > "$results/replays.txt"
+python3 experiments/offspring.py "$sweeps"/grasp-* "$sweeps"/move-* > "$results/offspring.txt"
 
 # The figures, the tables (text and JSON) and the per-generation summaries they are drawn from.
 report() {
