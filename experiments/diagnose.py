@@ -19,6 +19,8 @@ def replay(run, ind):
         m = re.match(r"trial (\d+): (.*) — (.*)", line)
         if m:
             comps[int(m.group(1))] = {kv.split()[0]: float(kv.split()[1]) for kv in m.group(2).split(", ")}
+            if "DIFFERENT" in m.group(3):
+                print(f"{run} -i {ind}: trial {m.group(1)} replays DIFFERENT from its record")
     task = tomllib.load(open(os.path.join(run, "experiment.toml"), "rb"))["task"]
     # The step before the table goes away: what the arm did with the ball while it could.
     off = task.get("table_off_at", task["steps"] - task.get("table_off_steps", 0))

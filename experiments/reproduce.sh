@@ -38,7 +38,7 @@ declare -A generations=(
   [grasp-combined-small]=50
   [grasp-combined-force]=50
   [move-combined]=40
-  [move-combined-mixed]=25
+  [move-combined-mixed]=20
 )
 presets=(reach-taught grasp-pure grasp-combined grasp-combined-small grasp-combined-force move-combined move-combined-mixed)
 
