@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Re-runs every experiment of EXPERIMENTS.md and redraws experiments/results/ from the runs.
 #
-#   experiments/reproduce.sh                  the lengths EXPERIMENTS.md reports (about 4 h of
-#                                             one core per seed set, see its table)
+#   experiments/reproduce.sh                  the lengths EXPERIMENTS.md reports (219 minutes
+#                                             of evolution on one core, plus teaching)
 #   KINEVO_FULL=1 experiments/reproduce.sh    every preset at its own, the thesis', length
 #
 # Environment:
