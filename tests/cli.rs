@@ -205,7 +205,10 @@ fn metrics_are_served_without_the_token_a_master_asks_workers_for() {
                 .unwrap();
                 let mut reply = String::new();
                 let _ = s.read_to_string(&mut reply);
-                return reply;
+                // The endpoint may answer before the run's first figures are recorded.
+                if reply.contains("kinevo_") || Instant::now() >= deadline {
+                    return reply;
+                }
             }
             assert!(
                 Instant::now() < deadline,

@@ -122,6 +122,8 @@ pub fn serve_metrics(addr: SocketAddr, handle: MasterHandle) -> Result<(), Metri
             last: s.last.map(|l| (l.best, l.mean)),
         });
     };
+    // At once, so that the first scrape already shows the run.
+    sample(&handle);
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(SAMPLE_PERIOD);
         loop {
