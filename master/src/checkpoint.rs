@@ -215,15 +215,21 @@ impl CheckpointStore {
 
     /// Writes the checkpoint of the state after `history_len` generations, then prunes old ones.
     pub fn write(&self, checkpoint: &Checkpoint) -> Result<PathBuf, CheckpointError> {
+        self.write_encoded(checkpoint.history_len, &checkpoint.encode())
+    }
+
+    /// [`Self::write`] for a checkpoint already encoded ([`Checkpoint::encode`]).
+    pub fn write_encoded(
+        &self,
+        history_len: u32,
+        bytes: &[u8],
+    ) -> Result<PathBuf, CheckpointError> {
         fs::create_dir_all(&self.dir).map_err(Self::io(&self.dir))?;
-        let path = self
+        let path = self.dir.join(format!("checkpoint-{history_len:06}.kvck"));
+        let tmp = self
             .dir
-            .join(format!("checkpoint-{:06}.kvck", checkpoint.history_len));
-        let tmp = self.dir.join(format!(
-            ".checkpoint-{:06}.kvck.tmp",
-            checkpoint.history_len
-        ));
-        write_atomically(&tmp, &path, &checkpoint.encode()).map_err(Self::io(&path))?;
+            .join(format!(".checkpoint-{history_len:06}.kvck.tmp"));
+        write_atomically(&tmp, &path, bytes).map_err(Self::io(&path))?;
         for old in self.list()?.into_iter().rev().skip(self.keep) {
             // Pruning is housekeeping: a file that cannot be removed costs only disk.
             if let Err(e) = fs::remove_file(&old) {

@@ -247,6 +247,10 @@ impl Evolution {
             failed_trials += u32::from(outcome.failure.is_some());
         }
         let component_means = sums.iter().map(|s| s / trials.max(1) as f64).collect();
+        let mut selected = vec![false; self.candidates.len()];
+        for &i in survivors {
+            selected[i] = true;
+        }
         let individuals = self
             .candidates
             .iter()
@@ -257,9 +261,9 @@ impl Evolution {
                 id: c.id,
                 parent: c.parent,
                 origin: c.origin,
-                genes: hex::encode(&c.genotype.0),
+                genes: c.genotype.to_hex(),
                 fitness: fitness[i],
-                selected: survivors.contains(&i),
+                selected: selected[i],
                 trials: trials.iter().map(TrialRecord::of).collect(),
             })
             .collect();

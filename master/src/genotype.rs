@@ -28,6 +28,15 @@ impl Genotype {
         self.0.iter().copied().map(gene_weight).collect()
     }
 
+    /// The genes as lower-case hex, two digits each (the history's spelling). `hex::encode_to_slice`
+    /// rather than `hex::encode`: a generation's commit spells every genotype, and the
+    /// character-by-character iterator was a tenth of it.
+    pub fn to_hex(&self) -> String {
+        let mut digits = vec![0u8; 2 * self.0.len()];
+        hex::encode_to_slice(&self.0, &mut digits).expect("two digits per gene");
+        String::from_utf8(digits).expect("hex digits are ASCII")
+    }
+
     pub fn len(&self) -> usize {
         self.0.len()
     }
@@ -40,6 +49,15 @@ impl Genotype {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hex_spelling_is_two_lower_case_digits_per_gene() {
+        assert_eq!(Genotype(vec![0, 10, 255, 128]).to_hex(), "000aff80");
+        assert_eq!(
+            Genotype(vec![0, 10, 255]).to_hex(),
+            hex::encode([0u8, 10, 255])
+        );
+    }
 
     #[test]
     fn gene_range_maps_to_plus_minus_five() {

@@ -59,10 +59,11 @@ pub struct TrialRecord {
     pub failure: Option<String>,
 }
 
-/// A finished generation and how long it took.
+/// A finished generation and how long it took. The record is shared with the run's history
+/// (it holds every trial of every candidate, too much to copy per watcher or per commit).
 #[derive(Clone, Debug, PartialEq)]
 pub struct GenerationSummary {
-    pub record: GenerationRecord,
+    pub record: std::sync::Arc<GenerationRecord>,
     pub wall_time_s: f64,
 }
 

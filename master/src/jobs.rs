@@ -43,23 +43,50 @@ impl std::fmt::Display for JobId {
     }
 }
 
+/// A worker holding a job: since when (renewals keep it) and under which lease number.
+#[derive(Clone, Debug)]
+struct Holder {
+    worker: String,
+    lease: u64,
+    since: Instant,
+    deadline: Instant,
+}
+
 #[derive(Clone, Debug)]
 enum Slot {
     Waiting,
-    /// `since`: when the job was first leased to this worker (renewals keep it).
+    /// Leased to `holder`; a straggler's job may also be run by a second worker, `hedge`.
     Leased {
-        worker: String,
-        lease: u64,
-        since: Instant,
+        holder: Holder,
+        hedge: Option<Holder>,
     },
-    Done(Vec<TrialOutcome>),
+    /// Reported first by `by`.
+    Done {
+        outcomes: Vec<TrialOutcome>,
+        by: String,
+    },
+}
+
+/// How a job came to be leased.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LeaseKind {
+    /// Its first lease in this generation.
+    First,
+    /// Handed out again: its earlier holder's lease ran out or its session ended.
+    Again,
+    /// A second copy of a job another worker is still running (a straggler).
+    Hedge,
 }
 
 /// What a lease request gets.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Leased {
     /// Run this candidate; the lease lasts `lease` unless renewed.
-    Job { candidate: u32, lease: Duration },
+    Job {
+        candidate: u32,
+        lease: Duration,
+        kind: LeaseKind,
+    },
     /// Every open job is leased: ask again after this long.
     Wait(Duration),
     /// Every job of the generation is done.
@@ -67,11 +94,14 @@ pub enum Leased {
 }
 
 /// What happened to a report.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Reported {
     Accepted,
-    /// The job was already done; nothing changed.
-    Duplicate,
+    /// The job was already done; nothing changed. `mismatch`: the worker whose earlier result
+    /// this one differs from, bit for bit.
+    Duplicate {
+        mismatch: Option<String>,
+    },
 }
 
 /// Why a renewal failed.
@@ -85,6 +115,15 @@ pub enum RenewRefused {
     NeverLeased,
 }
 
+/// What a worker's departure gave back.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Released {
+    /// Jobs it held alone, now waiting again (first in the queue).
+    pub requeued: Vec<u32>,
+    /// Jobs it ran as a hedged copy or whose hedged copy now holds them alone.
+    pub handed_to_hedge: Vec<u32>,
+}
+
 /// A generation's jobs by state.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct JobCounts {
@@ -92,6 +131,12 @@ pub struct JobCounts {
     pub leased: usize,
     pub waiting: usize,
 }
+
+/// A job is hedged once its holder has had it this many times longer than the generation's
+/// median job took...
+pub const HEDGE_FACTOR: u32 = 2;
+/// ...and at least this long, so a burst of fast jobs does not hedge every job of the tail.
+pub const HEDGE_MIN_AGE: Duration = Duration::from_millis(200);
 
 /// One generation's jobs.
 #[derive(Debug)]
@@ -107,11 +152,16 @@ pub struct JobBoard {
     next_lease: u64,
     done: usize,
     expired: u64,
+    /// How long each reported job was held by the worker that reported it first.
+    durations: Vec<Duration>,
+    /// Whether stragglers' jobs are hedged.
+    hedging: bool,
 }
 
 impl JobBoard {
-    /// `jobs` candidates, all waiting.
-    pub fn new(generation: u32, jobs: usize, lease_duration: Duration) -> Self {
+    /// `jobs` candidates, all waiting; `hedging`: whether an idle worker may be given a copy of
+    /// a straggler's job.
+    pub fn new(generation: u32, jobs: usize, lease_duration: Duration, hedging: bool) -> Self {
         JobBoard {
             generation,
             lease_duration,
@@ -122,6 +172,8 @@ impl JobBoard {
             next_lease: 0,
             done: 0,
             expired: 0,
+            durations: Vec::new(),
+            hedging,
         }
     }
 
@@ -141,15 +193,24 @@ impl JobBoard {
         self.done == self.slots.len()
     }
 
+    fn holds(slot: &Slot, lease: u64) -> bool {
+        match slot {
+            Slot::Leased { holder, .. } => holder.lease == lease,
+            _ => false,
+        }
+    }
+
     /// How many jobs are done, leased and waiting as of `now`: a lease that ran out counts as
     /// waiting (it is handed out again on the next lease call).
     pub fn counts_at(&self, now: Instant) -> JobCounts {
         let expired = self
-            .deadlines
+            .slots
             .iter()
-            .filter(|Reverse((deadline, lease, candidate))| {
-                *deadline <= now
-                    && matches!(&self.slots[*candidate as usize], Slot::Leased { lease: l, .. } if l == lease)
+            .filter(|s| match s {
+                Slot::Leased { holder, hedge } => {
+                    holder.deadline <= now && hedge.as_ref().is_none_or(|h| h.deadline <= now)
+                }
+                _ => false,
             })
             .count();
         let leased = self
@@ -170,6 +231,34 @@ impl JobBoard {
         self.expired
     }
 
+    /// The holder of `candidate` lost its lease (ran out, or its worker left): its hedged copy,
+    /// if any, holds the job now; otherwise the job waits again, first in the queue when the
+    /// holder is known to be gone.
+    fn drop_holder(&mut self, candidate: u32, first: bool) -> bool {
+        let slot = &mut self.slots[candidate as usize];
+        let Slot::Leased { hedge, .. } = slot else {
+            return false;
+        };
+        match hedge.take() {
+            Some(h) => {
+                *slot = Slot::Leased {
+                    holder: h,
+                    hedge: None,
+                };
+                false
+            }
+            None => {
+                *slot = Slot::Waiting;
+                if first {
+                    self.queue.push_front(candidate);
+                } else {
+                    self.queue.push_back(candidate);
+                }
+                true
+            }
+        }
+    }
+
     /// Puts every job whose lease ran out by `now` back in the queue.
     pub fn reclaim_expired(&mut self, now: Instant) {
         let before = self.expired;
@@ -179,9 +268,13 @@ impl JobBoard {
             }
             self.deadlines.pop();
             let slot = &mut self.slots[candidate as usize];
-            if matches!(slot, Slot::Leased { lease: l, .. } if *l == lease) {
-                *slot = Slot::Waiting;
-                self.queue.push_back(candidate);
+            if let Slot::Leased { hedge, .. } = slot
+                && hedge.as_ref().is_some_and(|h| h.lease == lease)
+            {
+                *hedge = None;
+                self.expired += 1;
+            } else if Self::holds(slot, lease) {
+                self.drop_holder(candidate, false);
                 self.expired += 1;
             }
         }
@@ -190,48 +283,125 @@ impl JobBoard {
         }
     }
 
-    /// Hands the next waiting job to `worker`.
+    fn holder(&mut self, worker: &str, now: Instant, candidate: u32) -> Holder {
+        let lease = self.next_lease;
+        self.next_lease += 1;
+        let deadline = now + self.lease_duration;
+        self.deadlines.push(Reverse((deadline, lease, candidate)));
+        Holder {
+            worker: worker.to_owned(),
+            lease,
+            since: now,
+            deadline,
+        }
+    }
+
+    /// Hands the next waiting job to `worker`; when none waits, a second copy of the job that
+    /// a straggler has held longest (see [`JobBoard::hedge_age`]).
     pub fn lease(&mut self, worker: &str, now: Instant) -> Leased {
         self.reclaim_expired(now);
         while let Some(candidate) = self.queue.pop_front() {
             // A queued job may have been reported (or re-leased by renewal) meanwhile.
             if matches!(self.slots[candidate as usize], Slot::Waiting) {
-                let lease = self.next_lease;
-                self.next_lease += 1;
-                let deadline = now + self.lease_duration;
+                let holder = self.holder(worker, now, candidate);
                 self.slots[candidate as usize] = Slot::Leased {
-                    worker: worker.to_owned(),
-                    lease,
-                    since: now,
+                    holder,
+                    hedge: None,
                 };
-                telemetry::job_leased(std::mem::replace(
-                    &mut self.leased_before[candidate as usize],
-                    true,
-                ));
-                self.deadlines.push(Reverse((deadline, lease, candidate)));
+                let again = std::mem::replace(&mut self.leased_before[candidate as usize], true);
+                telemetry::job_leased(again);
                 return Leased::Job {
                     candidate,
                     lease: self.lease_duration,
+                    kind: if again {
+                        LeaseKind::Again
+                    } else {
+                        LeaseKind::First
+                    },
                 };
             }
         }
         if self.is_complete() {
             return Leased::Drained;
         }
-        // Come back about when the earliest lease could expire, but not so rarely that a freed
-        // job waits long for a worker.
+        if let Some(candidate) = self.straggler(worker, now) {
+            let copy = self.holder(worker, now, candidate);
+            if let Slot::Leased { hedge, .. } = &mut self.slots[candidate as usize] {
+                *hedge = Some(copy);
+            }
+            telemetry::job_hedged();
+            return Leased::Job {
+                candidate,
+                lease: self.lease_duration,
+                kind: LeaseKind::Hedge,
+            };
+        }
+        // Come back about when the earliest lease could expire or a job could be hedged, but
+        // not so rarely that a freed job waits long for a worker.
         let earliest = self
             .deadlines
             .peek()
             .map(|Reverse((d, _, _))| d.saturating_duration_since(now))
             .unwrap_or(self.lease_duration);
-        Leased::Wait(earliest.clamp(Duration::from_millis(10), Duration::from_millis(500)))
+        let hedgeable = self.hedge_age().and_then(|limit| {
+            self.slots
+                .iter()
+                .filter_map(|s| match s {
+                    Slot::Leased {
+                        holder,
+                        hedge: None,
+                    } if holder.worker != worker => Some(holder.since + limit),
+                    _ => None,
+                })
+                .min()
+                .map(|at| at.saturating_duration_since(now))
+        });
+        let next = hedgeable.map_or(earliest, |h| h.min(earliest));
+        Leased::Wait(next.clamp(Duration::from_millis(10), Duration::from_millis(500)))
     }
 
-    /// How long the job has been leased to its current holder, if it is leased.
-    pub fn lease_age(&self, candidate: u32, now: Instant) -> Option<Duration> {
+    /// How long a holder may keep a job before an idle worker is given a copy: `HEDGE_FACTOR`
+    /// times the median time this generation's reported jobs took, at least `HEDGE_MIN_AGE`.
+    /// `None` before any job is reported: with nothing to compare, nobody is a straggler.
+    pub fn hedge_age(&self) -> Option<Duration> {
+        if !self.hedging || self.durations.is_empty() {
+            return None;
+        }
+        let mut d = self.durations.clone();
+        let mid = d.len() / 2;
+        let (_, median, _) = d.select_nth_unstable(mid);
+        Some((*median * HEDGE_FACTOR).max(HEDGE_MIN_AGE))
+    }
+
+    /// The unhedged job held longest by another worker, if it is held past [`Self::hedge_age`].
+    fn straggler(&self, worker: &str, now: Instant) -> Option<u32> {
+        let limit = self.hedge_age()?;
+        self.slots
+            .iter()
+            .enumerate()
+            .filter_map(|(c, s)| match s {
+                Slot::Leased {
+                    holder,
+                    hedge: None,
+                } if holder.worker != worker => Some((holder.since, c as u32)),
+                _ => None,
+            })
+            .min()
+            .filter(|(since, _)| now.saturating_duration_since(*since) >= limit)
+            .map(|(_, c)| c)
+    }
+
+    /// How long the job has been held by `worker` (or by its holder, when `worker` holds no
+    /// copy), if it is leased.
+    pub fn lease_age(&self, candidate: u32, worker: &str, now: Instant) -> Option<Duration> {
         match &self.slots[candidate as usize] {
-            Slot::Leased { since, .. } => Some(now.saturating_duration_since(*since)),
+            Slot::Leased { holder, hedge } => {
+                let h = hedge
+                    .as_ref()
+                    .filter(|h| h.worker == worker)
+                    .unwrap_or(holder);
+                Some(now.saturating_duration_since(h.since))
+            }
             _ => None,
         }
     }
@@ -241,19 +411,39 @@ impl JobBoard {
         self.leased_before[candidate as usize]
     }
 
-    /// Records a job's results if it is still open.
-    pub fn report(&mut self, candidate: u32, outcomes: Vec<TrialOutcome>) -> Reported {
-        let slot = &mut self.slots[candidate as usize];
-        if matches!(slot, Slot::Done(_)) {
-            return Reported::Duplicate;
+    /// Records a job's results if it is still open. A second result for a done job changes
+    /// nothing, but is compared bit for bit with the first: results are deterministic.
+    pub fn report(
+        &mut self,
+        candidate: u32,
+        worker: &str,
+        outcomes: Vec<TrialOutcome>,
+        now: Instant,
+    ) -> Reported {
+        if let Slot::Done {
+            outcomes: first,
+            by,
+        } = &self.slots[candidate as usize]
+        {
+            let same = first.len() == outcomes.len()
+                && first.iter().zip(&outcomes).all(|(a, b)| a.same_bits(b));
+            return Reported::Duplicate {
+                mismatch: (!same).then(|| by.clone()),
+            };
         }
-        *slot = Slot::Done(outcomes);
+        if let Some(age) = self.lease_age(candidate, worker, now) {
+            self.durations.push(age);
+        }
+        self.slots[candidate as usize] = Slot::Done {
+            outcomes,
+            by: worker.to_owned(),
+        };
         self.done += 1;
         Reported::Accepted
     }
 
-    /// Extends `worker`'s lease on `candidate`; a lease that expired but was not yet handed to
-    /// anyone else is taken back.
+    /// Extends `worker`'s lease on `candidate` (or on its hedged copy); a lease that expired
+    /// but was not yet handed to anyone else is taken back.
     pub fn renew(
         &mut self,
         candidate: u32,
@@ -261,29 +451,63 @@ impl JobBoard {
         now: Instant,
     ) -> Result<Duration, RenewRefused> {
         self.reclaim_expired(now);
-        let slot = &mut self.slots[candidate as usize];
-        match slot {
-            Slot::Done(_) => return Err(RenewRefused::Done),
-            _ if !self.leased_before[candidate as usize] => return Err(RenewRefused::NeverLeased),
-            Slot::Leased { worker: holder, .. } if holder != worker => {
-                return Err(RenewRefused::HeldByOther(holder.clone()));
-            }
-            _ => {}
+        let c = candidate as usize;
+        if matches!(self.slots[c], Slot::Done { .. }) {
+            return Err(RenewRefused::Done);
         }
-        let since = match slot {
-            Slot::Leased { since, .. } => *since,
-            _ => now,
-        };
-        let lease = self.next_lease;
-        self.next_lease += 1;
-        let deadline = now + self.lease_duration;
-        *slot = Slot::Leased {
-            worker: worker.to_owned(),
-            lease,
-            since,
-        };
-        self.deadlines.push(Reverse((deadline, lease, candidate)));
+        if !self.leased_before[c] {
+            return Err(RenewRefused::NeverLeased);
+        }
+        let fresh = self.holder(worker, now, candidate);
+        let slot = &mut self.slots[c];
+        match slot {
+            Slot::Leased { holder, .. } if holder.worker == worker => {
+                *holder = Holder {
+                    since: holder.since,
+                    ..fresh
+                };
+            }
+            Slot::Leased { hedge: Some(h), .. } if h.worker == worker => {
+                *h = Holder {
+                    since: h.since,
+                    ..fresh
+                };
+            }
+            Slot::Leased { holder, .. } => {
+                return Err(RenewRefused::HeldByOther(holder.worker.clone()));
+            }
+            _ => {
+                *slot = Slot::Leased {
+                    holder: fresh,
+                    hedge: None,
+                };
+            }
+        }
         Ok(self.lease_duration)
+    }
+
+    /// Takes back everything `worker` holds: it is gone (its session ended).
+    pub fn release(&mut self, worker: &str) -> Released {
+        let mut released = Released::default();
+        for c in 0..self.slots.len() as u32 {
+            let Slot::Leased { holder, hedge } = &mut self.slots[c as usize] else {
+                continue;
+            };
+            if hedge.as_ref().is_some_and(|h| h.worker == worker) {
+                *hedge = None;
+                released.handed_to_hedge.push(c);
+            } else if holder.worker == worker {
+                if self.drop_holder(c, true) {
+                    released.requeued.push(c);
+                } else {
+                    released.handed_to_hedge.push(c);
+                }
+            }
+        }
+        // Requeued at the front one by one, so reverse to keep candidate order.
+        let n = released.requeued.len();
+        self.queue.make_contiguous()[..n].reverse();
+        released
     }
 
     /// The jobs reported so far, in candidate order.
@@ -292,7 +516,7 @@ impl JobBoard {
             .iter()
             .enumerate()
             .filter_map(|(c, s)| match s {
-                Slot::Done(o) => Some((c as u32, o.as_slice())),
+                Slot::Done { outcomes, .. } => Some((c as u32, outcomes.as_slice())),
                 _ => None,
             })
             .collect()
@@ -301,10 +525,13 @@ impl JobBoard {
     /// Puts back a job reported before a restart (from a checkpoint).
     pub fn restore(&mut self, candidate: u32, outcomes: Vec<TrialOutcome>) {
         let c = candidate as usize;
-        if !matches!(self.slots[c], Slot::Done(_)) {
+        if !matches!(self.slots[c], Slot::Done { .. }) {
             self.done += 1;
         }
-        self.slots[c] = Slot::Done(outcomes);
+        self.slots[c] = Slot::Done {
+            outcomes,
+            by: "a checkpoint".into(),
+        };
         self.leased_before[c] = true;
     }
 
@@ -317,7 +544,7 @@ impl JobBoard {
             self.slots
                 .iter()
                 .map(|s| match s {
-                    Slot::Done(o) => o.clone(),
+                    Slot::Done { outcomes, .. } => outcomes.clone(),
                     _ => unreachable!("a complete board has only done slots"),
                 })
                 .collect(),
@@ -348,12 +575,12 @@ mod tests {
     #[test]
     fn leases_every_job_once_then_waits_then_drains() {
         let t0 = Instant::now();
-        let mut b = JobBoard::new(0, 2, LEASE);
+        let mut b = JobBoard::new(0, 2, LEASE, false);
         assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 0, .. }));
         assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 1, .. }));
         assert!(matches!(b.lease("b", t0), Leased::Wait(_)));
-        assert_eq!(b.report(0, outcome()), Reported::Accepted);
-        assert_eq!(b.report(1, outcome()), Reported::Accepted);
+        assert_eq!(b.report(0, "w", outcome(), t0), Reported::Accepted);
+        assert_eq!(b.report(1, "w", outcome(), t0), Reported::Accepted);
         assert_eq!(b.lease("b", t0), Leased::Drained);
         assert!(b.outcomes().is_some());
     }
@@ -361,7 +588,7 @@ mod tests {
     #[test]
     fn an_expired_lease_is_requeued_and_a_late_report_changes_nothing() {
         let t0 = Instant::now();
-        let mut b = JobBoard::new(0, 1, LEASE);
+        let mut b = JobBoard::new(0, 1, LEASE, false);
         assert!(matches!(
             b.lease("slow", t0),
             Leased::Job { candidate: 0, .. }
@@ -372,8 +599,11 @@ mod tests {
             Leased::Job { candidate: 0, .. }
         ));
         assert_eq!(b.expired_leases(), 1);
-        assert_eq!(b.report(0, outcome()), Reported::Accepted);
-        assert_eq!(b.report(0, outcome()), Reported::Duplicate);
+        assert_eq!(b.report(0, "w", outcome(), t0), Reported::Accepted);
+        assert_eq!(
+            b.report(0, "w", outcome(), t0),
+            Reported::Duplicate { mismatch: None }
+        );
         assert_eq!(
             b.counts_at(t0 + LEASE),
             JobCounts {
@@ -387,7 +617,7 @@ mod tests {
     #[test]
     fn a_lease_that_ran_out_counts_as_waiting_without_being_reclaimed() {
         let t0 = Instant::now();
-        let mut b = JobBoard::new(0, 2, LEASE);
+        let mut b = JobBoard::new(0, 2, LEASE, false);
         assert!(matches!(b.lease("w", t0), Leased::Job { .. }));
         let counts = |leased, waiting| JobCounts {
             done: 0,
@@ -402,10 +632,10 @@ mod tests {
     #[test]
     fn a_report_for_a_requeued_job_still_counts_and_the_queue_skips_it() {
         let t0 = Instant::now();
-        let mut b = JobBoard::new(0, 2, LEASE);
+        let mut b = JobBoard::new(0, 2, LEASE, false);
         b.lease("slow", t0);
         b.reclaim_expired(t0 + LEASE);
-        assert_eq!(b.report(0, outcome()), Reported::Accepted);
+        assert_eq!(b.report(0, "w", outcome(), t0), Reported::Accepted);
         assert!(matches!(
             b.lease("x", t0 + LEASE),
             Leased::Job { candidate: 1, .. }
@@ -416,7 +646,7 @@ mod tests {
     #[test]
     fn renewal_keeps_a_lease_alive() {
         let t0 = Instant::now();
-        let mut b = JobBoard::new(0, 1, LEASE);
+        let mut b = JobBoard::new(0, 1, LEASE, false);
         b.lease("a", t0);
         assert_eq!(b.renew(0, "a", t0 + LEASE / 2), Ok(LEASE));
         assert!(
@@ -427,7 +657,7 @@ mod tests {
             b.renew(0, "b", t0 + LEASE),
             Err(RenewRefused::HeldByOther("a".into()))
         );
-        b.report(0, outcome());
+        b.report(0, "w", outcome(), t0);
         assert_eq!(b.renew(0, "a", t0 + LEASE), Err(RenewRefused::Done));
     }
 }

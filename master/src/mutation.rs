@@ -91,15 +91,30 @@ impl Mutation {
 
 /// Flips each of the 8 bits of every gene with probability `p`.
 pub fn bitflip(parent: &Genotype, p: f64, rng: &mut impl rand::Rng) -> Genotype {
+    // One u64 draw per bit, compared with p·2⁶⁴: exactly what `rng.random_bool(p)` does for
+    // each bit in turn, but with the draws taken in one `fill_bytes` (the same bytes in the same
+    // order for a block RNG such as ChaCha) — the GA's dearest step, so results stay bit for bit
+    // those of the per-bit loop (tested against it below).
+    assert!(
+        (0.0..=1.0).contains(&p),
+        "bit-flip rate {p} is not a probability"
+    );
+    if p == 1.0 {
+        // `random_bool(1.0)` is true without a draw.
+        return Genotype(parent.0.iter().map(|g| !g).collect());
+    }
+    let threshold = (p * 18_446_744_073_709_551_616.0) as u64; // p · 2⁶⁴, as `Bernoulli` has it
+    let mut draws = vec![0u8; parent.0.len() * 64];
+    rng.fill_bytes(&mut draws);
     let genes = parent
         .0
         .iter()
-        .map(|&g| {
+        .zip(draws.chunks_exact(64))
+        .map(|(&g, bits)| {
             let mut mask = 0u8;
-            for bit in 0..8 {
-                if rng.random_bool(p) {
-                    mask |= 1 << bit;
-                }
+            for (bit, draw) in bits.chunks_exact(8).enumerate() {
+                let v = u64::from_le_bytes(draw.try_into().expect("8 bytes"));
+                mask |= u8::from(v < threshold) << bit;
             }
             g ^ mask
         })
@@ -107,7 +122,6 @@ pub fn bitflip(parent: &Genotype, p: f64, rng: &mut impl rand::Rng) -> Genotype 
     Genotype(genes)
 }
 
-/// Adds a uniform integer in [-step, step] to every gene, clamped to [0, 255].
 pub fn small(parent: &Genotype, step: u8, rng: &mut impl rand::Rng) -> Genotype {
     let step = i16::from(step);
     let genes = parent
@@ -151,6 +165,54 @@ mod tests {
             let rate = f64::from(flipped) / bits;
             let sigma = (p * (1.0 - p) / bits).sqrt();
             assert!((rate - p).abs() < 5.0 * sigma, "p {p}: measured {rate}");
+        }
+    }
+
+    /// The per-bit loop `bitflip` replaces: one `random_bool` per bit.
+    fn bitflip_bit_by_bit(parent: &Genotype, p: f64, rng: &mut impl rand::Rng) -> Genotype {
+        let genes = parent
+            .0
+            .iter()
+            .map(|&g| {
+                let mut mask = 0u8;
+                for bit in 0..8 {
+                    if rng.random_bool(p) {
+                        mask |= 1 << bit;
+                    }
+                }
+                g ^ mask
+            })
+            .collect();
+        Genotype(genes)
+    }
+
+    #[test]
+    fn bitflip_draws_exactly_what_one_random_bool_per_bit_draws() {
+        for (seed, len, p) in [
+            (1, 472, 0.5),
+            (2, 1, 0.025),
+            (3, 265, 0.3),
+            (4, 13, 1.0),
+            (5, 40, 0.0),
+        ] {
+            let mut a = ChaCha8Rng::seed_from_u64(seed);
+            let mut b = ChaCha8Rng::seed_from_u64(seed);
+            // Start off a block boundary and off a u64 boundary, as after other draws.
+            let _: u32 = a.random();
+            let _: u32 = b.random();
+            let parent = Genotype::random(len, &mut a);
+            let _ = Genotype::random(len, &mut b);
+            for _ in 0..5 {
+                assert_eq!(
+                    bitflip(&parent, p, &mut a),
+                    bitflip_bit_by_bit(&parent, p, &mut b)
+                );
+            }
+            assert_eq!(
+                a.random::<u64>(),
+                b.random::<u64>(),
+                "the streams stay in step"
+            );
         }
     }
 

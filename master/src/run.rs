@@ -15,10 +15,11 @@ use kinevo_sim::Experiment;
 
 use crate::checkpoint::{Checkpoint, FinishedJob};
 use crate::error::RunError;
+use crate::evolution::TrialOutcome;
 use crate::evolution::{Candidate, Evolution};
 use crate::formula::FitnessFormula;
 use crate::history::{GenerationRecord, GenerationSummary};
-use crate::jobs::{JobBoard, JobId, Leased, RenewRefused, Reported};
+use crate::jobs::{JobBoard, JobId, LeaseKind, Leased, RenewRefused, Reported};
 use crate::liveness::{Throughput, Workers};
 use crate::run_dir::RunDirectory;
 use crate::telemetry;
@@ -37,6 +38,9 @@ pub struct RunOptions {
     pub lease: Duration,
     /// Checkpoints kept in `checkpoints/`.
     pub keep_checkpoints: usize,
+    /// Whether an idle worker is given a second copy of a straggler's job at the end of a
+    /// generation (the first result wins; the second is compared with it bit for bit).
+    pub hedging: bool,
 }
 
 /// How long a worker may hold a job by default (`kinevo master --lease-secs`): a grasp job of 16
@@ -48,6 +52,7 @@ impl Default for RunOptions {
         RunOptions {
             lease: DEFAULT_LEASE,
             keep_checkpoints: 3,
+            hedging: true,
         }
     }
 }
@@ -81,13 +86,24 @@ pub struct Run {
     pub(crate) board: JobBoard,
     pub(crate) dir: RunDirectory,
     pub(crate) options: RunOptions,
-    pub(crate) history: Vec<GenerationRecord>,
+    pub(crate) history: Vec<std::sync::Arc<GenerationRecord>>,
     pub(crate) timings: Vec<f64>,
     pub(crate) generation_started: Option<Instant>,
     pub(crate) workers: Workers,
     pub(crate) throughput: Throughput,
     /// The last failure to commit a finished generation, shown until a commit succeeds.
     pub(crate) commit_error: Option<String>,
+    /// Second results of a job that differed from the first, over this process's life.
+    pub(crate) result_mismatches: u64,
+    /// Open worker sessions by worker id (a worker that reconnects may briefly hold two).
+    pub(crate) sessions: std::collections::HashMap<String, u32>,
+}
+
+/// A report that passed its checks, ready to be recorded.
+enum Checked {
+    /// For a generation already finished: nothing to record.
+    Stale,
+    Open(Vec<TrialOutcome>),
 }
 
 /// A checkpoint written on request.
@@ -167,7 +183,7 @@ impl Run {
     }
 
     /// Finished generations.
-    pub fn history(&self) -> &[GenerationRecord] {
+    pub fn history(&self) -> &[std::sync::Arc<GenerationRecord>] {
         &self.history
     }
 
@@ -190,12 +206,13 @@ impl Run {
         self.workers.remembered()
     }
 
-    /// Hands out the next job, or says to wait or stop. Also returns the generation record when
-    /// this call stored a generation whose commit had failed before.
+    /// Hands out up to `max_jobs` jobs (at least one), or says to wait or stop. Also returns
+    /// the generation record when this call stored a generation whose commit had failed before.
     pub fn lease(
         &mut self,
         worker: &str,
         experiment_hash: &str,
+        max_jobs: usize,
         now: Instant,
     ) -> Result<(LeaseGrant, Option<GenerationSummary>), RunError> {
         self.check_hash(experiment_hash)?;
@@ -206,36 +223,55 @@ impl Run {
         } else {
             None
         };
-        Ok((self.grant(worker, now), finished))
+        Ok((self.grant(worker, max_jobs.max(1), now), finished))
     }
 
-    fn grant(&mut self, worker: &str, now: Instant) -> LeaseGrant {
+    fn grant(&mut self, worker: &str, max_jobs: usize, now: Instant) -> LeaseGrant {
         if self.is_finished() {
             return LeaseGrant::Stop(format!(
                 "run finished: {} generations",
                 self.evolution.generations()
             ));
         }
-        match self.board.lease(worker, now) {
-            Leased::Job { candidate, lease } => {
-                self.generation_started.get_or_insert(now);
-                let generation = self.evolution.generation();
-                LeaseGrant::Job(JobSpec {
-                    job_id: JobId::new(generation, candidate),
-                    generation,
+        let mut jobs = Vec::new();
+        while jobs.len() < max_jobs {
+            match self.board.lease(worker, now) {
+                Leased::Job {
                     candidate,
-                    genes: self.evolution.candidates()[candidate as usize]
-                        .genotype
-                        .0
-                        .clone(),
-                    trials: self.evolution.trials(),
                     lease,
-                })
+                    kind,
+                } => {
+                    self.generation_started.get_or_insert(now);
+                    let generation = self.evolution.generation();
+                    let job_id = JobId::new(generation, candidate);
+                    match kind {
+                        LeaseKind::First => {}
+                        LeaseKind::Again => {
+                            tracing::info!("job {job_id} handed out again, to {worker}")
+                        }
+                        LeaseKind::Hedge => tracing::info!(
+                            "job {job_id} hedged: a straggler holds it, a second copy goes to {worker}"
+                        ),
+                    }
+                    jobs.push(JobSpec {
+                        job_id,
+                        generation,
+                        candidate,
+                        genes: self.evolution.candidates()[candidate as usize]
+                            .genotype
+                            .0
+                            .clone(),
+                        trials: self.evolution.trials(),
+                        lease,
+                    });
+                }
+                _ if !jobs.is_empty() => break,
+                Leased::Wait(d) => return LeaseGrant::Wait(d),
+                // Complete but not committed: the disk refused; come back later.
+                Leased::Drained => return LeaseGrant::Wait(Duration::from_secs(1)),
             }
-            Leased::Wait(d) => LeaseGrant::Wait(d),
-            // Complete but not committed: the disk refused; come back later.
-            Leased::Drained => LeaseGrant::Wait(Duration::from_secs(1)),
         }
+        LeaseGrant::Jobs(jobs)
     }
 
     /// Records a job's results. Returns the generation record when this report finished (and
@@ -250,10 +286,52 @@ impl Run {
     ) -> Result<(ReportOutcome, Option<GenerationSummary>), RunError> {
         self.check_hash(experiment_hash)?;
         self.workers.saw(worker, now)?;
+        Ok(match self.check_report(job, trials)? {
+            Checked::Stale => (ReportOutcome::Stale, None),
+            Checked::Open(outcomes) => self.record(worker, job, outcomes, now),
+        })
+    }
+
+    /// Records several jobs' results, each as [`Run::report`] would; when one of them is
+    /// refused, none is recorded.
+    pub fn report_batch(
+        &mut self,
+        worker: &str,
+        experiment_hash: &str,
+        reports: Vec<(JobId, Vec<ReportedTrial>)>,
+        now: Instant,
+    ) -> Result<(Vec<ReportOutcome>, Option<GenerationSummary>), RunError> {
+        self.check_hash(experiment_hash)?;
+        self.workers.saw(worker, now)?;
+        let checked = reports
+            .into_iter()
+            .map(|(job, trials)| Ok((job, self.check_report(job, trials)?)))
+            .collect::<Result<Vec<_>, RunError>>()?;
+        let mut finished = None;
+        let outcomes = checked
+            .into_iter()
+            .map(|(job, checked)| match checked {
+                // A job of a generation this batch has just finished is stale now too.
+                Checked::Open(outcomes) if job.generation() == self.evolution.generation() => {
+                    let (outcome, done) = self.record(worker, job, outcomes, now);
+                    finished = finished.take().or(done);
+                    outcome
+                }
+                _ => {
+                    telemetry::report("stale");
+                    ReportOutcome::Stale
+                }
+            })
+            .collect();
+        Ok((outcomes, finished))
+    }
+
+    /// The checks a report passes before it counts; changes nothing.
+    fn check_report(&self, job: JobId, trials: Vec<ReportedTrial>) -> Result<Checked, RunError> {
         let current = self.evolution.generation();
         if job.generation() < current {
             telemetry::report("stale");
-            return Ok((ReportOutcome::Stale, None));
+            return Ok(Checked::Stale);
         }
         if job.generation() > current
             || job.candidate() as usize >= self.board.len()
@@ -266,14 +344,34 @@ impl Run {
             telemetry::report("refused");
             return Err(RunError::NeverLeased { job });
         }
-        let outcomes = validate_trials(job, self.evolution.trials_per_individual(), trials)
-            .inspect_err(|_| telemetry::report("refused"))?;
+        validate_trials(job, self.evolution.trials_per_individual(), trials)
+            .inspect_err(|_| telemetry::report("refused"))
+            .map(Checked::Open)
+    }
+
+    /// Records a checked report of the current generation, committing it when it was the last.
+    fn record(
+        &mut self,
+        worker: &str,
+        job: JobId,
+        outcomes: Vec<TrialOutcome>,
+        now: Instant,
+    ) -> (ReportOutcome, Option<GenerationSummary>) {
         let trials = outcomes.len();
-        let held = self.board.lease_age(job.candidate(), now);
-        match self.board.report(job.candidate(), outcomes) {
-            Reported::Duplicate => {
+        let held = self.board.lease_age(job.candidate(), worker, now);
+        match self.board.report(job.candidate(), worker, outcomes, now) {
+            Reported::Duplicate { mismatch } => {
                 telemetry::report("duplicate");
-                Ok((ReportOutcome::Duplicate, None))
+                if let Some(first) = mismatch {
+                    // The first result stays; which of the two is right cannot be told here.
+                    self.result_mismatches += 1;
+                    telemetry::result_mismatch();
+                    tracing::warn!(
+                        "job {job}: the result of worker {worker} differs bit for bit from the one {first} reported first; \
+                         the first is kept. Results are deterministic: one of the two nodes is broken or runs another build"
+                    );
+                }
+                (ReportOutcome::Duplicate, None)
             }
             Reported::Accepted => {
                 telemetry::report("accepted");
@@ -284,9 +382,65 @@ impl Run {
                 } else {
                     None
                 };
-                Ok((ReportOutcome::Accepted, finished))
+                (ReportOutcome::Accepted, finished)
             }
         }
+    }
+
+    /// A worker opened a session (`WorkQueue.Session`).
+    pub fn session_opened(&mut self, worker: &str, now: Instant) -> Result<(), RunError> {
+        self.workers.saw(worker, now)?;
+        *self.sessions.entry(worker.to_owned()).or_default() += 1;
+        Ok(())
+    }
+
+    /// A worker's session ended. When it was the worker's last, everything the worker holds
+    /// goes back to the queue now (or to the hedged copy another worker runs), rather than when
+    /// its leases run out. `goodbye`: it said it was leaving; otherwise it is lost (crashed,
+    /// killed, its node gone). Returns the jobs put back in the queue.
+    pub fn session_closed(&mut self, worker: &str, goodbye: bool) -> Vec<JobId> {
+        match self.sessions.get_mut(worker) {
+            Some(n) if *n > 1 => {
+                *n -= 1;
+                return Vec::new();
+            }
+            Some(_) => {
+                self.sessions.remove(worker);
+            }
+            None => return Vec::new(),
+        }
+        if self.is_finished() {
+            return Vec::new();
+        }
+        let released = self.board.release(worker);
+        let generation = self.evolution.generation();
+        let requeued: Vec<JobId> = released
+            .requeued
+            .iter()
+            .map(|&c| JobId::new(generation, c))
+            .collect();
+        let ids = |c: &[JobId]| {
+            c.iter()
+                .map(|j| j.0.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        if !goodbye {
+            telemetry::worker_lost();
+            tracing::warn!(
+                "worker {worker} lost (its session ended without a goodbye): {} job(s) back in the queue [{}], {} left to their hedged copies",
+                requeued.len(),
+                ids(&requeued),
+                released.handed_to_hedge.len()
+            );
+        } else if !requeued.is_empty() {
+            tracing::info!(
+                "worker {worker} left holding {} job(s); back in the queue: [{}]",
+                requeued.len(),
+                ids(&requeued)
+            );
+        }
+        requeued
     }
 
     /// Extends a lease.
@@ -319,18 +473,28 @@ impl Run {
         let outcomes = self.board.outcomes()?;
         let mut next = self.evolution.clone();
         let record = next.advance(&self.formula, &outcomes);
-        let line = record.to_line();
         let checkpoint = Checkpoint {
             experiment_hash: self.definition.hash.clone(),
             history_len: next.generation(),
             evolution: next.state(),
             finished_jobs: Vec::new(),
         };
-        let written = self.dir.write_history(&line).and_then(|()| {
-            self.dir
-                .checkpoints
-                .write(&checkpoint)
-                .map_err(RunError::from)
+        // The history line is stored before the checkpoint (a checkpoint never runs ahead of
+        // the history); only the encoding of the checkpoint runs beside it, on another core:
+        // every worker waits for this commit.
+        let (line, written) = std::thread::scope(|scope| {
+            let encoded = scope.spawn(|| checkpoint.encode());
+            let line = record.to_line();
+            let written = self.dir.write_history(&line).and_then(|()| {
+                let bytes = encoded
+                    .join()
+                    .expect("encoding a checkpoint does not panic");
+                self.dir
+                    .checkpoints
+                    .write_encoded(checkpoint.history_len, &bytes)
+                    .map_err(RunError::from)
+            });
+            (line, written)
         });
         if let Err(e) = written {
             let message = format!(
@@ -358,7 +522,9 @@ impl Run {
             self.evolution.generation(),
             self.evolution.candidates().len(),
             self.options.lease,
+            self.options.hedging,
         );
+        let record = std::sync::Arc::new(record);
         self.history.push(record.clone());
         Some(GenerationSummary {
             record,

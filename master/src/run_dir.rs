@@ -227,12 +227,13 @@ impl RunDirectory {
     /// an earlier, failed commit left there. It counts as committed only once its checkpoint is
     /// stored too ([`Self::history_committed`]): a commit retried after the checkpoint failed
     /// then rewrites the same line in the same place instead of adding it twice.
-    pub(crate) fn write_history(&mut self, line: &str) -> Result<(), RunError> {
+    pub(crate) fn write_history(&self, line: &str) -> Result<(), RunError> {
         append(
             &self.root.join(HISTORY_FILE),
             self.history_bytes,
             line,
             self.history_file,
+            true,
         )
     }
 
@@ -248,7 +249,15 @@ impl RunDirectory {
         wall_time_s: f64,
     ) -> Result<(), RunError> {
         let line = timing_line(generation, wall_time_s);
-        append(&self.root.join(TIMING_FILE), self.timing_bytes, &line, None)?;
+        // Not synced: a timing lost in a crash costs no result, and a sync is a disk round trip
+        // per generation.
+        append(
+            &self.root.join(TIMING_FILE),
+            self.timing_bytes,
+            &line,
+            None,
+            false,
+        )?;
         self.timing_bytes += line.len() as u64;
         Ok(())
     }
@@ -287,6 +296,7 @@ fn append(
     committed: u64,
     line: &str,
     expected: Option<(u64, u64)>,
+    durable: bool,
 ) -> Result<(), RunError> {
     use std::io::Seek;
     use std::os::unix::fs::MetadataExt;
@@ -311,7 +321,10 @@ fn append(
     file.set_len(committed).map_err(io(path))?;
     file.seek(std::io::SeekFrom::End(0)).map_err(io(path))?;
     file.write_all(line.as_bytes()).map_err(io(path))?;
-    file.sync_all().map_err(io(path))
+    if durable {
+        file.sync_all().map_err(io(path))?;
+    }
+    Ok(())
 }
 
 /// Takes `dir/lock` (the directory must exist) and writes who holds it; refuses with the holder's

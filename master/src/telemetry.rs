@@ -15,6 +15,9 @@ pub const TRIALS: &str = "kinevo_trials_total";
 pub const JOBS_LEASED: &str = "kinevo_jobs_leased_total";
 pub const JOBS_EXPIRED: &str = "kinevo_jobs_expired_total";
 pub const JOBS_REQUEUED: &str = "kinevo_jobs_requeued_total";
+pub const JOBS_HEDGED: &str = "kinevo_jobs_hedged_total";
+pub const RESULT_MISMATCHES: &str = "kinevo_result_mismatches_total";
+pub const WORKERS_LOST: &str = "kinevo_workers_lost_total";
 pub const REPORTS: &str = "kinevo_reports_total";
 pub const COMMIT_FAILURES: &str = "kinevo_commit_failures_total";
 pub const GENERATION: &str = "kinevo_generation";
@@ -81,6 +84,18 @@ fn describe() {
     );
     describe_counter!(JOBS_REQUEUED, "Leases of a job that had been leased before");
     describe_counter!(
+        JOBS_HEDGED,
+        "Second copies of a straggler's job handed to an idle worker"
+    );
+    describe_counter!(
+        RESULT_MISMATCHES,
+        "Second results of a job that differed bit for bit from the first (a broken node or another build)"
+    );
+    describe_counter!(
+        WORKERS_LOST,
+        "Worker sessions that ended without a goodbye (crash, kill, lost node)"
+    );
+    describe_counter!(
         REPORTS,
         "Reports received, by outcome (accepted, duplicate, stale, refused)"
     );
@@ -143,6 +158,18 @@ pub(crate) fn job_leased(requeued: bool) {
     if requeued {
         counter!(JOBS_REQUEUED).increment(1);
     }
+}
+
+pub(crate) fn job_hedged() {
+    counter!(JOBS_HEDGED).increment(1);
+}
+
+pub(crate) fn result_mismatch() {
+    counter!(RESULT_MISMATCHES).increment(1);
+}
+
+pub(crate) fn worker_lost() {
+    counter!(WORKERS_LOST).increment(1);
 }
 
 pub(crate) fn leases_expired(n: u64) {

@@ -33,6 +33,8 @@ pub struct RunStatus {
     pub jobs: JobCounts,
     /// Why the last finished generation could not be stored, until it is.
     pub storage_error: Option<String>,
+    /// Second results of a job that differed bit for bit from the first.
+    pub result_mismatches: u64,
 }
 
 /// One trial of a recorded candidate.
@@ -76,6 +78,7 @@ impl Run {
             finished: self.is_finished(),
             jobs: self.board.counts_at(now),
             storage_error: self.commit_error.clone(),
+            result_mismatches: self.result_mismatches,
         }
     }
 

@@ -23,7 +23,8 @@ pub struct JobSpec {
 /// The answer to a lease request.
 #[derive(Clone, Debug, PartialEq)]
 pub enum LeaseGrant {
-    Job(JobSpec),
+    /// One job or more (never more than asked for, never none).
+    Jobs(Vec<JobSpec>),
     Wait(Duration),
     Stop(String),
 }

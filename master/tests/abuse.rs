@@ -60,6 +60,7 @@ async fn abuse_is_refused_or_cut_off_and_the_history_stays_exact() {
     let lease = |id: &'static str| pb::LeaseRequest {
         worker: identity(id),
         experiment_hash: hash.clone(),
+        max_jobs: 1,
     };
 
     // Idle connections that never speak HTTP/2 hold nothing up.
@@ -202,6 +203,7 @@ async fn worker_identities_are_bounded_checked_and_forgotten() {
         .lease(pb::LeaseRequest {
             worker: identity(&huge),
             experiment_hash: hash.clone(),
+            max_jobs: 1,
         })
         .await
         .unwrap_err();
@@ -237,12 +239,12 @@ async fn worker_identities_are_bounded_checked_and_forgotten() {
         let t0 = std::time::Instant::now();
         let mut run = master.handle.lock();
         for i in 0..300 {
-            run.lease(&format!("w{i}"), &hash, t0).unwrap();
+            run.lease(&format!("w{i}"), &hash, 1, t0).unwrap();
         }
         assert_eq!(run.remembered_workers(), 300);
         let later = t0 + 2 * LEASE;
         for i in 0..300 {
-            run.lease(&format!("late{i}"), &hash, later).unwrap();
+            run.lease(&format!("late{i}"), &hash, 1, later).unwrap();
         }
         assert!(
             run.remembered_workers() < 400,
@@ -265,6 +267,7 @@ async fn a_report_from_a_worker_other_than_the_lessee_is_accepted_once() {
         c.lease(pb::LeaseRequest {
             worker: identity("lessee"),
             experiment_hash: hash.clone(),
+            max_jobs: 1,
         })
         .await
         .unwrap()

@@ -147,6 +147,7 @@ async fn a_checkpoint_taken_mid_generation_keeps_the_reported_jobs_and_resumes_i
                 .lease(pb::LeaseRequest {
                     worker: identity("w"),
                     experiment_hash: hash,
+                    max_jobs: 1,
                 })
                 .await
                 .unwrap()

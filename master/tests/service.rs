@@ -26,6 +26,7 @@ async fn lease(
     c.lease(pb::LeaseRequest {
         worker: identity(id),
         experiment_hash: hash.to_owned(),
+        max_jobs: 1,
     })
     .await
     .unwrap()
@@ -209,6 +210,7 @@ async fn bad_reports_get_the_right_status_codes() {
         .lease(pb::LeaseRequest {
             worker: identity("w"),
             experiment_hash: "0123abcd".into(),
+            max_jobs: 1,
         })
         .await
         .unwrap_err();

@@ -31,6 +31,21 @@ pub struct TrialOutcome {
     pub failure: Option<String>,
 }
 
+impl TrialOutcome {
+    /// Whether two outcomes are the same bit for bit (`==` would call NaN unequal and −0 = +0):
+    /// what two simulations of one trial must give.
+    pub fn same_bits(&self, other: &TrialOutcome) -> bool {
+        self.failure == other.failure
+            && self.components.as_slice().len() == other.components.as_slice().len()
+            && self
+                .components
+                .as_slice()
+                .iter()
+                .zip(other.components.as_slice())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+}
+
 /// Where the ball starts: one of the 4 areas chosen uniformly, then a uniform point inside it.
 pub fn placement(config: &SceneConfig, seed: u64) -> [f64; 2] {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -44,6 +44,12 @@ pub struct ServiceArgs {
     /// Trials per job.
     #[arg(long, default_value_t = 4)]
     pub trials: u32,
+    /// Jobs each client asks for in one lease and reports in one call (1: one job per call).
+    #[arg(long, default_value_t = 1)]
+    pub batch: u32,
+    /// Do not hedge stragglers' jobs.
+    #[arg(long)]
+    pub no_hedging: bool,
 }
 
 pub async fn bench(command: BenchCommand) -> anyhow::Result<ExitCode> {
@@ -96,8 +102,8 @@ fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
 
 async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
-        args.clients > 0 && args.jobs > 0 && args.trials > 0,
-        "--clients, --jobs and --trials must be at least 1"
+        args.clients > 0 && args.jobs > 0 && args.trials > 0 && args.batch > 0,
+        "--clients, --jobs, --trials and --batch must be at least 1"
     );
     // Generations large enough that every client has a job to hold.
     let parents = args.clients.max(500);
@@ -112,6 +118,7 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     let options = RunOptions {
         lease: Duration::from_secs(60),
         keep_checkpoints: 2,
+        hedging: !args.no_hedging,
     };
     let start = kinevo_master::Start::New {
         experiment,
@@ -122,13 +129,15 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     let master = RunningMaster::start(run, "127.0.0.1:0".parse()?).await?;
     let url = master.url();
     eprintln!(
-        "bench service: {} clients, {generations} generations × {} jobs × {} trials on {url}",
+        "bench service: {} clients, {} jobs a lease, {generations} generations × {} jobs × {} trials on {url}",
         args.clients,
+        args.batch,
         2 * parents,
         args.trials
     );
 
     let reported = Arc::new(AtomicUsize::new(0));
+    let duplicates = Arc::new(AtomicUsize::new(0));
     let started = Instant::now();
     let mut clients = Vec::with_capacity(args.clients);
     for i in 0..args.clients {
@@ -136,7 +145,9 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
         clients.push(tokio::spawn(client_loop(
             channel,
             format!("bench-{i}"),
+            args.batch,
             reported.clone(),
+            duplicates.clone(),
         )));
     }
     let mut latencies = Vec::new();
@@ -164,9 +175,14 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     latencies.sort();
     let pct = |p: f64| latencies[((latencies.len() - 1) as f64 * p) as usize];
     say!("clients             {}", args.clients);
+    say!("jobs per lease      {}", args.batch);
     say!(
         "jobs reported       {jobs} (expected {})",
         generations as usize * 2 * parents
+    );
+    say!(
+        "second copies       {} (hedged stragglers; the first result counted)",
+        duplicates.load(Ordering::Relaxed)
     );
     say!("generations         {history_lines}");
     say!(
@@ -203,7 +219,9 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
 async fn client_loop(
     channel: Channel,
     id: String,
+    batch: u32,
     reported: Arc<AtomicUsize>,
+    duplicates: Arc<AtomicUsize>,
 ) -> anyhow::Result<Vec<Duration>> {
     let mut client = WorkQueueClient::new(channel);
     let worker = Some(pb::WorkerIdentity {
@@ -217,6 +235,17 @@ async fn client_loop(
         .await?
         .into_inner()
         .experiment_hash;
+    let results = |job: &pb::Job| -> Vec<pb::TrialResult> {
+        job.trials
+            .iter()
+            .map(|t| pb::TrialResult {
+                index: t.index,
+                components: synthetic_components(&job.genes, t.placement_seed),
+                failed: false,
+                failure: String::new(),
+            })
+            .collect()
+    };
     let mut latencies = Vec::new();
     loop {
         let t = Instant::now();
@@ -224,44 +253,60 @@ async fn client_loop(
             .lease(pb::LeaseRequest {
                 worker: worker.clone(),
                 experiment_hash: hash.clone(),
+                max_jobs: batch,
             })
             .await?
             .into_inner();
         latencies.push(t.elapsed());
-        match reply.outcome {
+        let outcomes = match reply.outcome {
             Some(pb::lease_response::Outcome::Job(job)) => {
-                let trials = job
-                    .trials
-                    .iter()
-                    .map(|t| pb::TrialResult {
-                        index: t.index,
-                        components: synthetic_components(&job.genes, t.placement_seed),
-                        failed: false,
-                        failure: String::new(),
-                    })
-                    .collect();
                 let outcome = client
                     .report(pb::ReportRequest {
                         worker: worker.clone(),
                         experiment_hash: hash.clone(),
                         job_id: job.job_id,
-                        trials,
+                        trials: results(&job),
                         elapsed_s: 0.0,
                     })
                     .await?
                     .into_inner()
                     .outcome;
-                // Only accepted reports count: a duplicate or stale one would be work done twice.
-                if outcome == pb::ReportOutcome::Accepted as i32 {
-                    reported.fetch_add(1, Ordering::Relaxed);
-                } else {
-                    anyhow::bail!("job {} was reported twice (outcome {outcome})", job.job_id);
-                }
+                vec![outcome]
+            }
+            Some(pb::lease_response::Outcome::Batch(batch)) => {
+                let reports = batch
+                    .jobs
+                    .iter()
+                    .map(|job| pb::JobReport {
+                        job_id: job.job_id,
+                        trials: results(job),
+                        elapsed_s: 0.0,
+                    })
+                    .collect();
+                client
+                    .report_batch(pb::ReportBatchRequest {
+                        worker: worker.clone(),
+                        experiment_hash: hash.clone(),
+                        reports,
+                    })
+                    .await?
+                    .into_inner()
+                    .outcomes
             }
             Some(pb::lease_response::Outcome::Wait(w)) => {
                 tokio::time::sleep(Duration::from_millis(w.retry_after_ms)).await;
+                continue;
             }
             Some(pb::lease_response::Outcome::Stop(_)) | None => return Ok(latencies),
+        };
+        for outcome in outcomes {
+            // A hedged copy reported second is a duplicate (or stale, once its generation is
+            // done); only accepted reports count as work done.
+            if outcome == pb::ReportOutcome::Accepted as i32 {
+                reported.fetch_add(1, Ordering::Relaxed);
+            } else {
+                duplicates.fetch_add(1, Ordering::Relaxed);
+            }
         }
     }
 }

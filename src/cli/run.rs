@@ -108,6 +108,7 @@ pub async fn run_locally(run: Run, workers: usize, service: &ServiceArgs) -> any
         let config = kinevo_worker::WorkerConfig {
             master: master.url(),
             threads: 1,
+            batch: 1,
             worker_id: format!("local-{i}"),
             give_up_after: Some(Duration::from_secs(30)),
             security: Default::default(),
@@ -137,7 +138,13 @@ pub async fn run_locally(run: Run, workers: usize, service: &ServiceArgs) -> any
     progress.abort();
     let _ = progress.await;
     let saved = interrupted.map(|signal| (signal, save_on_stop(&master.handle)));
-    let history = master.handle.lock().history().to_vec();
+    let history: Vec<GenerationRecord> = master
+        .handle
+        .lock()
+        .history()
+        .iter()
+        .map(|r| (**r).clone())
+        .collect();
     master.stop().await.context("gRPC server failed")?;
     Ok(match saved {
         Some((signal, code)) => Ended::Stopped {

@@ -20,6 +20,10 @@ pub struct ServiceArgs {
     /// Checkpoints kept in RUN_DIR/checkpoints.
     #[arg(long, default_value_t = 3)]
     pub keep_checkpoints: usize,
+    /// Never give an idle worker a second copy of a straggler's job at the end of a generation
+    /// (by default it gets one once the job is held twice as long as the generation's median).
+    #[arg(long)]
+    pub no_hedging: bool,
     /// Seconds to keep serving after the last generation, so workers hear that the run is over.
     #[arg(long, default_value_t = 5)]
     pub linger_secs: u64,
@@ -70,6 +74,7 @@ impl ServiceArgs {
         Ok(RunOptions {
             lease: Duration::from_secs(self.lease_secs),
             keep_checkpoints: self.keep_checkpoints,
+            hedging: !self.no_hedging,
         })
     }
 }

@@ -13,6 +13,9 @@ pub struct WorkerArgs {
     /// Simulation threads (default: every core).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Jobs asked for in one lease; their trials share the threads (default: the thread count).
+    #[arg(long)]
+    pub batch: Option<usize>,
     /// Name shown in the master's status (default: HOSTNAME-PID).
     #[arg(long)]
     pub id: Option<String>,
@@ -31,9 +34,15 @@ pub fn default_id() -> String {
 }
 
 pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
+    let threads = args.threads.unwrap_or_else(super::default_threads).max(1);
+    anyhow::ensure!(
+        args.batch != Some(0),
+        "--batch 0 asks for no jobs: give at least 1 (default: the thread count, {threads})"
+    );
     let config = WorkerConfig {
         master: args.master,
-        threads: args.threads.unwrap_or_else(super::default_threads).max(1),
+        threads,
+        batch: args.batch.unwrap_or(threads),
         worker_id: args.id.unwrap_or_else(default_id),
         give_up_after: args.give_up_after.map(Duration::from_secs),
         security: args.security.security()?,
@@ -41,9 +50,10 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
     // A bad address or a TLS URL without a CA is a usage error: say so before anything else.
     config.security.endpoint(&config.master)?;
     tracing::info!(
-        "worker {} with {} threads, master {}",
+        "worker {} with {} threads, up to {} jobs a lease, master {}",
         config.worker_id,
         config.threads,
+        config.batch,
         config.master
     );
     let summary = run_worker(config, async {

@@ -28,6 +28,8 @@ pub struct WorkerConfig {
     pub master: String,
     /// Blocking threads that simulate trials.
     pub threads: usize,
+    /// Jobs asked for in one lease (at least 1); their trials share the threads.
+    pub batch: usize,
     /// Shown in the master's status; unique per worker process.
     pub worker_id: String,
     /// Give up after this long without reaching the master (`None`: never).
@@ -173,6 +175,7 @@ pub async fn run_worker(
         config,
         endpoint,
         client: None,
+        session: None,
         cache: HashMap::new(),
         current: None,
         summary: WorkerSummary::default(),
@@ -202,6 +205,9 @@ pub async fn run_worker(
                 step = &mut step => Round::Stepped(step?),
             }
         };
+        if !matches!(round, Round::Stepped(None)) {
+            worker.goodbye().await;
+        }
         match round {
             Round::Stepped(None) => continue,
             Round::Stepped(Some(reason)) => worker.summary.reason = reason,
@@ -226,6 +232,9 @@ struct Worker {
     config: WorkerConfig,
     endpoint: Endpoint,
     client: Option<Client>,
+    /// The open `Session` call: while it lives the master knows this worker is alive; dropping
+    /// it without a goodbye (a crash, `kill -9`) gives its jobs back at once.
+    session: Option<tokio::sync::mpsc::Sender<pb::SessionMessage>>,
     cache: HashMap<String, Arc<Definition>>,
     /// The hash of the experiment the master runs, as last fetched.
     current: Option<String>,
@@ -252,6 +261,7 @@ impl Worker {
             .lease(pb::LeaseRequest {
                 worker: identity(&self.config),
                 experiment_hash: hash.clone(),
+                max_jobs: self.config.batch.max(1) as u32,
             })
             .await;
         let outcome = match lease {
@@ -259,36 +269,109 @@ impl Worker {
             Err(status) => return self.failed(status).await,
         };
         self.away_since = None;
-        match outcome {
-            Some(pb::lease_response::Outcome::Job(job)) => {
-                let definition = self.cache[&hash].clone();
-                let trials = job.trials.len() as u64;
-                let started = Instant::now();
-                let results = self.simulate(&mut client, definition, &job).await;
-                let report = client
-                    .report(pb::ReportRequest {
-                        worker: identity(&self.config),
-                        experiment_hash: hash,
-                        job_id: job.job_id,
-                        trials: results,
-                        elapsed_s: started.elapsed().as_secs_f64(),
-                    })
-                    .await;
-                match report {
-                    Ok(_) => {
-                        self.summary.jobs += 1;
-                        self.summary.trials += trials;
-                    }
-                    Err(status) => return self.failed(status).await,
-                }
-            }
+        let jobs = match outcome {
+            Some(pb::lease_response::Outcome::Job(job)) => vec![job],
+            Some(pb::lease_response::Outcome::Batch(batch)) => batch.jobs,
             Some(pb::lease_response::Outcome::Wait(w)) => {
                 tokio::time::sleep(Duration::from_millis(w.retry_after_ms.clamp(1, 5_000))).await;
+                return Ok(None);
             }
             Some(pb::lease_response::Outcome::Stop(stop)) => return Ok(Some(stop.reason)),
-            None => tokio::time::sleep(Duration::from_millis(200)).await,
+            None => {
+                tokio::time::sleep(Duration::from_millis(200)).await;
+                return Ok(None);
+            }
+        };
+        if jobs.is_empty() {
+            return Ok(None);
+        }
+        tracing::debug!(
+            "leased job(s) {:?}",
+            jobs.iter().map(|j| j.job_id).collect::<Vec<_>>()
+        );
+        let definition = self.cache[&hash].clone();
+        let trials: u64 = jobs.iter().map(|j| j.trials.len() as u64).sum();
+        let started = Instant::now();
+        let results = self.simulate(&mut client, definition, &jobs).await;
+        let elapsed_s = started.elapsed().as_secs_f64();
+        let report = if let [job] = jobs.as_slice() {
+            client
+                .report(pb::ReportRequest {
+                    worker: identity(&self.config),
+                    experiment_hash: hash,
+                    job_id: job.job_id,
+                    trials: results.into_iter().next().unwrap_or_default(),
+                    elapsed_s,
+                })
+                .await
+                .map(drop)
+        } else {
+            let per_job = elapsed_s / jobs.len() as f64;
+            client
+                .report_batch(pb::ReportBatchRequest {
+                    worker: identity(&self.config),
+                    experiment_hash: hash,
+                    reports: jobs
+                        .iter()
+                        .zip(results)
+                        .map(|(job, trials)| pb::JobReport {
+                            job_id: job.job_id,
+                            trials,
+                            elapsed_s: per_job,
+                        })
+                        .collect(),
+                })
+                .await
+                .map(drop)
+        };
+        match report {
+            Ok(()) => {
+                self.summary.jobs += jobs.len() as u64;
+                self.summary.trials += trials;
+            }
+            Err(status) => return self.failed(status).await,
         }
         Ok(None)
+    }
+
+    /// Opens the session that tells the master this worker is alive (an older master without
+    /// sessions is fine: its leases alone bring back a lost worker's jobs).
+    async fn open_session(&mut self, client: &mut Client) {
+        let (tx, rx) = tokio::sync::mpsc::channel(2);
+        let hello = pb::SessionMessage {
+            kind: Some(pb::session_message::Kind::Hello(
+                identity(&self.config).unwrap_or_default(),
+            )),
+        };
+        if tx.send(hello).await.is_err() {
+            return;
+        }
+        match client
+            .session(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+        {
+            Ok(events) => {
+                let mut events = events.into_inner();
+                // Read the master's side so the call stays open until either end closes it.
+                tokio::spawn(async move { while let Ok(Some(_)) = events.message().await {} });
+                self.session = Some(tx);
+            }
+            Err(status) => tracing::debug!("no session with the master: {}", status.message()),
+        }
+    }
+
+    /// Tells the master this worker leaves on purpose.
+    async fn goodbye(&mut self) {
+        if let Some(session) = self.session.take() {
+            let goodbye = pb::SessionMessage {
+                kind: Some(pb::session_message::Kind::Goodbye(pb::Goodbye {
+                    reason: "the worker stops".into(),
+                })),
+            };
+            let _ = session.send(goodbye).await;
+            // Give the message a moment on the wire before the process exits.
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
     }
 
     async fn connect(&mut self) -> Result<(), WorkerError> {
@@ -297,10 +380,10 @@ impl Worker {
                 if self.away_since.is_some() {
                     tracing::info!("reached the master at {}", self.config.master);
                 }
-                self.client = Some(WorkQueueClient::with_interceptor(
-                    channel,
-                    self.config.security.interceptor(),
-                ));
+                let mut client =
+                    WorkQueueClient::with_interceptor(channel, self.config.security.interceptor());
+                self.open_session(&mut client).await;
+                self.client = Some(client);
                 Ok(())
             }
             Err(e) => {
@@ -335,6 +418,7 @@ impl Worker {
             self.last_complaint = Some(now);
         }
         self.client = None;
+        self.session = None;
         let backoff =
             Duration::from_millis(200) * 2u32.saturating_pow((waited.as_secs() as u32).min(5));
         tokio::time::sleep(backoff.min(Duration::from_secs(5))).await;
@@ -402,42 +486,51 @@ impl Worker {
         Ok(reply.experiment_hash)
     }
 
-    /// Runs the job's trials on the worker's threads, renewing the lease while they run.
+    /// Runs the jobs' trials on the worker's threads, renewing their leases while they run.
+    /// Results per job, in the jobs' order.
     async fn simulate(
         &self,
         client: &mut Client,
         definition: Arc<Definition>,
-        job: &pb::Job,
-    ) -> Vec<pb::TrialResult> {
+        jobs: &[pb::Job],
+    ) -> Vec<Vec<pb::TrialResult>> {
         let threads = self.config.threads.max(1);
-        let genes = job.genes.clone();
-        let seeds: Vec<(u32, u64)> = job
-            .trials
+        let work: Vec<(Vec<u8>, Vec<(u32, u64)>)> = jobs
             .iter()
-            .map(|t| (t.index, t.placement_seed))
+            .map(|job| {
+                let seeds = job
+                    .trials
+                    .iter()
+                    .map(|t| (t.index, t.placement_seed))
+                    .collect();
+                (job.genes.clone(), seeds)
+            })
             .collect();
-        let work = tokio::task::spawn_blocking(move || {
-            simulate_trials(&definition, &genes, &seeds, threads)
-        });
+        let work = tokio::task::spawn_blocking(move || simulate_jobs(&definition, &work, threads));
         tokio::pin!(work);
-        let renew_every = Duration::from_millis((job.lease_ms / 3).max(100));
+        let shortest = jobs.iter().map(|j| j.lease_ms).min().unwrap_or(0);
+        let renew_every = Duration::from_millis((shortest / 3).max(100));
         loop {
             tokio::select! {
                 done = &mut work => {
                     return done.unwrap_or_else(|panic| {
                         // A panic inside the simulator is a bug; report every trial as failed
-                        // rather than losing the job.
+                        // rather than losing the jobs.
                         let why = format!("the simulator panicked: {panic}");
-                        job.trials.iter().map(|t| failed_trial(t.index, &why)).collect()
+                        jobs.iter()
+                            .map(|job| job.trials.iter().map(|t| failed_trial(t.index, &why)).collect())
+                            .collect()
                     });
                 }
                 () = tokio::time::sleep(renew_every) => {
-                    let renewal = pb::RenewRequest {
-                        worker: identity(&self.config),
-                        job_id: job.job_id,
-                        experiment_hash: job.experiment_hash.clone(),
-                    };
-                    let _ = client.renew(renewal).await;
+                    for job in jobs {
+                        let renewal = pb::RenewRequest {
+                            worker: identity(&self.config),
+                            job_id: job.job_id,
+                            experiment_hash: job.experiment_hash.clone(),
+                        };
+                        let _ = client.renew(renewal).await;
+                    }
                 }
             }
         }
@@ -453,37 +546,47 @@ fn failed_trial(index: u32, why: &str) -> pb::TrialResult {
     }
 }
 
-/// The trials of one job on `threads` threads; results in trial order.
-fn simulate_trials(
+/// The trials of several jobs (genes and (index, placement seed) pairs each) on `threads`
+/// threads; results per job in trial order. Each trial runs on a fresh copy of its job's
+/// network, so which thread ran it changes nothing.
+fn simulate_jobs(
     definition: &Definition,
-    genes: &[u8],
-    trials: &[(u32, u64)],
+    jobs: &[(Vec<u8>, Vec<(u32, u64)>)],
     threads: usize,
-) -> Vec<pb::TrialResult> {
-    let network = match Network::from_genes(definition.shape, definition.kinesthetic.clone(), genes)
-    {
-        Ok(n) => n,
-        Err(e) => {
-            return trials
-                .iter()
-                .map(|&(i, _)| failed_trial(i, &e.to_string()))
-                .collect();
-        }
-    };
-    let mut results: Vec<Option<TrialOutcome>> = vec![None; trials.len()];
+) -> Vec<Vec<pb::TrialResult>> {
+    let networks: Vec<Result<Network, String>> = jobs
+        .iter()
+        .map(|(genes, _)| {
+            Network::from_genes(definition.shape, definition.kinesthetic.clone(), genes)
+                .map_err(|e| e.to_string())
+        })
+        .collect();
+    // Every (job, trial) whose network could be built, shared out round-robin.
+    let tasks: Vec<(usize, usize)> = jobs
+        .iter()
+        .enumerate()
+        .filter(|(j, _)| networks[*j].is_ok())
+        .flat_map(|(j, (_, trials))| (0..trials.len()).map(move |t| (j, t)))
+        .collect();
+    let mut outcomes: Vec<Vec<Option<TrialOutcome>>> =
+        jobs.iter().map(|(_, t)| vec![None; t.len()]).collect();
+    let threads = threads.min(tasks.len()).max(1);
     std::thread::scope(|scope| {
-        let chunks: Vec<_> = (0..threads.min(trials.len()).max(1))
+        let chunks: Vec<_> = (0..threads)
             .map(|k| {
-                let network = network.clone();
+                let (tasks, networks) = (&tasks, &networks);
                 scope.spawn(move || {
-                    let mut network = network;
-                    (k..trials.len())
+                    tasks
+                        .iter()
+                        .skip(k)
                         .step_by(threads)
-                        .map(|i| {
-                            (
-                                i,
-                                run_trial(&definition.experiment, &mut network, trials[i].1),
-                            )
+                        .map(|&(j, t)| {
+                            let Ok(network) = &networks[j] else {
+                                unreachable!("only jobs with a network have tasks")
+                            };
+                            let mut network = network.clone();
+                            let seed = jobs[j].1[t].1;
+                            (j, t, run_trial(&definition.experiment, &mut network, seed))
                         })
                         .collect::<Vec<_>>()
                 })
@@ -491,23 +594,30 @@ fn simulate_trials(
             .collect();
         for chunk in chunks {
             if let Ok(done) = chunk.join() {
-                for (i, outcome) in done {
-                    results[i] = Some(outcome);
+                for (j, t, outcome) in done {
+                    outcomes[j][t] = Some(outcome);
                 }
             }
         }
     });
-    trials
-        .iter()
-        .zip(results)
-        .map(|(&(index, _), outcome)| match outcome {
-            Some(o) => pb::TrialResult {
-                index,
-                components: o.components.as_slice().to_vec(),
-                failed: o.failure.is_some(),
-                failure: o.failure.unwrap_or_default(),
-            },
-            None => failed_trial(index, "the simulation thread panicked"),
+    jobs.iter()
+        .zip(outcomes)
+        .zip(&networks)
+        .map(|(((_, trials), outcomes), network)| {
+            trials
+                .iter()
+                .zip(outcomes)
+                .map(|(&(index, _), outcome)| match (network, outcome) {
+                    (Err(e), _) => failed_trial(index, e),
+                    (Ok(_), Some(o)) => pb::TrialResult {
+                        index,
+                        components: o.components.as_slice().to_vec(),
+                        failed: o.failure.is_some(),
+                        failure: o.failure.unwrap_or_default(),
+                    },
+                    (Ok(_), None) => failed_trial(index, "the simulation thread panicked"),
+                })
+                .collect()
         })
         .collect()
 }

@@ -17,6 +17,7 @@ async fn a_worker_stopped_mid_job_reports_that_job_and_leases_no_other() {
     let options = RunOptions {
         lease: Duration::from_secs(60),
         keep_checkpoints: 2,
+        ..RunOptions::default()
     };
     let run = Run::create(experiment, None, dir.path(), options).unwrap();
     let master = RunningMaster::start(run, "127.0.0.1:0".parse().unwrap())
@@ -26,6 +27,7 @@ async fn a_worker_stopped_mid_job_reports_that_job_and_leases_no_other() {
     let config = WorkerConfig {
         master: master.url(),
         threads: 1,
+        batch: 1,
         worker_id: "leaving".into(),
         give_up_after: Some(Duration::from_secs(10)),
         security: Default::default(),

@@ -157,6 +157,7 @@ impl Run {
             evolution.generation(),
             evolution.candidates().len(),
             options.lease,
+            options.hedging,
         );
         Run {
             experiment,
@@ -167,11 +168,13 @@ impl Run {
             dir,
             workers: Workers::new(options.lease),
             options,
-            history,
+            history: history.into_iter().map(std::sync::Arc::new).collect(),
             timings,
             generation_started: None,
             throughput: Throughput::default(),
             commit_error: None,
+            result_mismatches: 0,
+            sessions: Default::default(),
         }
     }
 }

@@ -24,6 +24,7 @@ fn new_run(dir: &Path, parents: usize, generations: u32) -> (Run, String) {
     let options = RunOptions {
         lease: LEASE,
         keep_checkpoints: 3,
+        hedging: false,
     };
     let run = Run::create(experiment(parents, generations), None, dir, options).unwrap();
     let hash = run.definition().hash.clone();
@@ -32,7 +33,7 @@ fn new_run(dir: &Path, parents: usize, generations: u32) -> (Run, String) {
 
 fn job(grant: LeaseGrant) -> JobSpec {
     match grant {
-        LeaseGrant::Job(job) => job,
+        LeaseGrant::Jobs(mut jobs) if jobs.len() == 1 => jobs.remove(0),
         other => panic!("expected a job, got {other:?}"),
     }
 }
@@ -62,22 +63,22 @@ fn an_expired_lease_goes_back_to_the_queue_and_its_late_report_is_stale() {
     let (mut run, hash) = new_run(dir.path(), 1, 3);
     let t0 = Instant::now();
 
-    let slow = job(run.lease("slow", &hash, t0).unwrap().0);
-    let other = job(run.lease("fast", &hash, t0).unwrap().0);
+    let slow = job(run.lease("slow", &hash, 1, t0).unwrap().0);
+    let other = job(run.lease("fast", &hash, 1, t0).unwrap().0);
     let (outcome, finished) = run
         .report("fast", &hash, other.job_id, trials(&other, 0.5), t0)
         .unwrap();
     assert_eq!((outcome, finished), (ReportOutcome::Accepted, None));
     assert!(
         matches!(
-            run.lease("fast", &hash, t0 + LEASE / 2).unwrap().0,
+            run.lease("fast", &hash, 1, t0 + LEASE / 2).unwrap().0,
             LeaseGrant::Wait(_)
         ),
         "the slow worker's lease still runs"
     );
 
     let later = t0 + LEASE + Duration::from_millis(1);
-    let again = job(run.lease("fast", &hash, later).unwrap().0);
+    let again = job(run.lease("fast", &hash, 1, later).unwrap().0);
     assert_eq!(
         again.job_id, slow.job_id,
         "the expired job is handed out again"
@@ -107,7 +108,7 @@ fn a_renewed_lease_outlives_its_first_deadline() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 1, 3);
     let t0 = Instant::now();
-    let held = job(run.lease("w", &hash, t0).unwrap().0);
+    let held = job(run.lease("w", &hash, 1, t0).unwrap().0);
     let renewed = run
         .renew("w", &hash, held.job_id, t0 + LEASE * 9 / 10)
         .unwrap();
@@ -115,10 +116,10 @@ fn a_renewed_lease_outlives_its_first_deadline() {
 
     // Past the first deadline, but within the renewed one: the job is not handed out again.
     let past_first = t0 + LEASE * 3 / 2;
-    let other = job(run.lease("other", &hash, past_first).unwrap().0);
+    let other = job(run.lease("other", &hash, 1, past_first).unwrap().0);
     assert_ne!(other.job_id, held.job_id);
     assert!(matches!(
-        run.lease("other", &hash, past_first).unwrap().0,
+        run.lease("other", &hash, 1, past_first).unwrap().0,
         LeaseGrant::Wait(_)
     ));
     let (outcome, _) = run
@@ -132,7 +133,7 @@ fn renewal_is_refused_for_jobs_the_worker_does_not_hold() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 2, 3);
     let t0 = Instant::now();
-    let a = job(run.lease("a", &hash, t0).unwrap().0);
+    let a = job(run.lease("a", &hash, 1, t0).unwrap().0);
 
     let err = run.renew("b", &hash, a.job_id, t0).unwrap_err();
     assert!(
@@ -156,7 +157,7 @@ fn a_report_for_a_job_never_leased_or_of_a_future_generation_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 2, 3);
     let t0 = Instant::now();
-    let a = job(run.lease("a", &hash, t0).unwrap().0);
+    let a = job(run.lease("a", &hash, 1, t0).unwrap().0);
 
     let never = JobId::new(0, 3);
     let err = run
@@ -168,7 +169,7 @@ fn a_report_for_a_job_never_leased_or_of_a_future_generation_is_refused() {
         .report("a", &hash, future, trials(&a, 0.5), t0)
         .unwrap_err();
     assert!(matches!(err, RunError::UnknownJob(_)), "{err}");
-    let err = run.lease("a", "another experiment", t0).unwrap_err();
+    let err = run.lease("a", "another experiment", 1, t0).unwrap_err();
     assert!(matches!(err, RunError::StaleExperiment { .. }), "{err}");
     assert_eq!(run.status(t0).jobs.done, 0, "nothing refused counted");
 }
@@ -178,7 +179,7 @@ fn reading_the_status_reclaims_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 1, 3);
     let t0 = Instant::now();
-    job(run.lease("w", &hash, t0).unwrap().0);
+    job(run.lease("w", &hash, 1, t0).unwrap().0);
 
     let expired = t0 + LEASE * 2;
     let status = run.status(expired);
@@ -192,7 +193,7 @@ fn reading_the_status_reclaims_nothing() {
         0,
         "but it is not taken back by reading"
     );
-    job(run.lease("w", &hash, expired).unwrap().0);
+    job(run.lease("w", &hash, 1, expired).unwrap().0);
     assert_eq!(
         run.board.expired_leases(),
         1,
@@ -208,7 +209,7 @@ fn a_complete_board_commits_one_generation_and_the_last_one_stops_the_workers() 
     for generation in 0..2 {
         assert_eq!(run.generation(), generation);
         for candidate in 0..2 {
-            let j = job(run.lease("w", &hash, now).unwrap().0);
+            let j = job(run.lease("w", &hash, 1, now).unwrap().0);
             assert_eq!((j.generation, j.candidate), (generation, candidate));
             now += Duration::from_secs(1);
             let (_, finished) = run
@@ -225,7 +226,7 @@ fn a_complete_board_commits_one_generation_and_the_last_one_stops_the_workers() 
     }
     assert!(run.is_finished());
     assert!(matches!(
-        run.lease("w", &hash, now).unwrap().0,
+        run.lease("w", &hash, 1, now).unwrap().0,
         LeaseGrant::Stop(reason) if reason.contains("2 generations")
     ));
     let err = run
@@ -249,8 +250,8 @@ fn a_commit_retried_after_its_checkpoint_failed_writes_its_history_line_once() {
     let checkpoints = dir.path().join("checkpoints");
     let aside = dir.path().join("checkpoints-aside");
 
-    let a = job(run.lease("w", &hash, now).unwrap().0);
-    let b = job(run.lease("w", &hash, now).unwrap().0);
+    let a = job(run.lease("w", &hash, 1, now).unwrap().0);
+    let b = job(run.lease("w", &hash, 1, now).unwrap().0);
     run.report("w", &hash, a.job_id, trials(&a, 0.5), now)
         .unwrap();
     // The history can be written, the checkpoint cannot: its folder is a plain file.
@@ -266,14 +267,14 @@ fn a_commit_retried_after_its_checkpoint_failed_writes_its_history_line_once() {
     assert!(run.status(now).storage_error.is_some());
     assert_eq!(run.generation(), 0);
     assert!(matches!(
-        run.lease("w", &hash, now).unwrap(),
+        run.lease("w", &hash, 1, now).unwrap(),
         (LeaseGrant::Wait(_), None)
     ));
 
     // The disk recovers: the next call stores the generation, once, and says so.
     std::fs::remove_file(&checkpoints).unwrap();
     std::fs::rename(&aside, &checkpoints).unwrap();
-    let (grant, finished) = run.lease("w", &hash, now).unwrap();
+    let (grant, finished) = run.lease("w", &hash, 1, now).unwrap();
     assert_eq!(finished.map(|f| f.record.generation), Some(0));
     assert_eq!(job(grant).generation, 1);
     assert_eq!(history_lines(dir.path()), 1);

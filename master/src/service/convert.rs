@@ -3,7 +3,7 @@
 use kinevo_proto::v1 as pb;
 
 use crate::genotype::gene_weight;
-use crate::run::ReportedTrial;
+use crate::run::{JobSpec, ReportedTrial};
 use crate::views::{GenerationSummary, IndividualView, RunStatus};
 
 pub(super) fn generation_record(s: &GenerationSummary) -> pb::GenerationRecord {
@@ -51,6 +51,7 @@ pub(super) fn status(s: RunStatus) -> pb::GetStatusResponse {
         jobs_leased: s.jobs.leased as u32,
         jobs_waiting: s.jobs.waiting as u32,
         storage_error: s.storage_error.unwrap_or_default(),
+        result_mismatches: s.result_mismatches,
     }
 }
 
@@ -97,4 +98,23 @@ pub(super) fn reported_trials(trials: Vec<pb::TrialResult>) -> Vec<ReportedTrial
             }),
         })
         .collect()
+}
+
+pub(super) fn job(job: JobSpec, experiment_hash: &str) -> pb::Job {
+    pb::Job {
+        job_id: job.job_id.0,
+        experiment_hash: experiment_hash.to_owned(),
+        generation: job.generation,
+        candidate: job.candidate,
+        genes: job.genes,
+        trials: job
+            .trials
+            .iter()
+            .map(|t| pb::Trial {
+                index: t.index,
+                placement_seed: t.placement_seed,
+            })
+            .collect(),
+        lease_ms: job.lease.as_millis() as u64,
+    }
 }

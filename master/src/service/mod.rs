@@ -95,6 +95,10 @@ struct Shared {
     finished: watch::Sender<bool>,
     /// Set when the server is stopping: open streams end so shutdown does not wait on them.
     closing: watch::Sender<bool>,
+    /// Bumped whenever jobs may have become available (a new generation, jobs of a lost worker
+    /// back in the queue): a lease call that found nothing waits on it rather than sending its
+    /// worker to sleep.
+    work: watch::Sender<u64>,
 }
 
 impl MasterHandle {
@@ -106,6 +110,7 @@ impl MasterHandle {
                 generations: broadcast::Sender::new(64),
                 finished,
                 closing: watch::Sender::new(false),
+                work: watch::Sender::new(0),
             }),
         }
     }
@@ -125,12 +130,23 @@ impl MasterHandle {
     /// last, that the run is over.
     pub(crate) fn announce(&self, finished: Option<GenerationSummary>) {
         if let Some(summary) = finished {
+            self.more_work();
             // No subscribers is fine: nobody is watching.
             let _ = self.shared.generations.send(summary);
             if self.lock().is_finished() {
                 self.shared.finished.send_replace(true);
             }
         }
+    }
+
+    /// Wakes the lease calls waiting for work.
+    pub(crate) fn more_work(&self) {
+        self.shared.work.send_modify(|n| *n = n.wrapping_add(1));
+    }
+
+    /// Changes when work may have become available since this call (see [`Self::more_work`]).
+    pub(crate) fn work_watch(&self) -> watch::Receiver<u64> {
+        self.shared.work.subscribe()
     }
 
     /// Finished generations from now on.

@@ -1,11 +1,26 @@
 //! `kinevo.v1.WorkQueue`: what workers call.
 
+use std::pin::Pin;
+
 use kinevo_proto::v1::{self as pb, work_queue_server::WorkQueue};
-use tonic::{Request, Response, Status};
+use tokio::sync::mpsc;
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
 
 use super::{MasterHandle, convert};
 use crate::jobs::JobId;
 use crate::run::{LeaseGrant, ReportOutcome};
+
+type SessionStream = Pin<Box<dyn Stream<Item = Result<pb::SessionEvent, Status>> + Send>>;
+
+fn outcome(outcome: ReportOutcome) -> pb::ReportOutcome {
+    match outcome {
+        ReportOutcome::Accepted => pb::ReportOutcome::Accepted,
+        ReportOutcome::Duplicate => pb::ReportOutcome::Duplicate,
+        ReportOutcome::Stale => pb::ReportOutcome::Stale,
+    }
+}
 
 #[derive(Debug, Clone)]
 pub struct WorkQueueService {
@@ -58,29 +73,42 @@ impl WorkQueue for WorkQueueService {
         request: Request<pb::LeaseRequest>,
     ) -> Result<Response<pb::LeaseResponse>, Status> {
         let r = request.into_inner();
-        let (grant, finished) = self.handle.lock().lease(
-            worker_id(&r.worker),
-            &r.experiment_hash,
-            MasterHandle::now(),
-        )?;
-        self.handle.announce(finished);
+        let batched = r.max_jobs > 1;
+        // Subscribed before the first try, so work that appears in between is not missed.
+        let mut work = self.handle.work_watch();
+        let mut waited = false;
+        let grant = loop {
+            let (grant, finished) = self.handle.lock().lease(
+                worker_id(&r.worker),
+                &r.experiment_hash,
+                r.max_jobs as usize,
+                MasterHandle::now(),
+            )?;
+            self.handle.announce(finished);
+            match grant {
+                // Nothing to hand out yet: hold the call until a job may have appeared (the next
+                // generation, a lost worker's job) or the hint runs out, then try once more, so
+                // a waiting worker starts the next generation at once instead of after a sleep.
+                LeaseGrant::Wait(hint) if !waited => {
+                    waited = true;
+                    let _ = tokio::time::timeout(hint, work.changed()).await;
+                }
+                grant => break grant,
+            }
+        };
         let outcome = match grant {
-            LeaseGrant::Job(job) => pb::lease_response::Outcome::Job(pb::Job {
-                job_id: job.job_id.0,
-                experiment_hash: r.experiment_hash,
-                generation: job.generation,
-                candidate: job.candidate,
-                genes: job.genes,
-                trials: job
-                    .trials
-                    .iter()
-                    .map(|t| pb::Trial {
-                        index: t.index,
-                        placement_seed: t.placement_seed,
-                    })
+            LeaseGrant::Jobs(jobs) if batched => pb::lease_response::Outcome::Batch(pb::JobBatch {
+                jobs: jobs
+                    .into_iter()
+                    .map(|j| convert::job(j, &r.experiment_hash))
                     .collect(),
-                lease_ms: job.lease.as_millis() as u64,
             }),
+            LeaseGrant::Jobs(jobs) => pb::lease_response::Outcome::Job(convert::job(
+                jobs.into_iter()
+                    .next()
+                    .expect("a grant holds at least one job"),
+                &r.experiment_hash,
+            )),
             LeaseGrant::Wait(d) => pb::lease_response::Outcome::Wait(pb::Wait {
                 retry_after_ms: d.as_millis() as u64,
             }),
@@ -106,16 +134,39 @@ impl WorkQueue for WorkQueueService {
             MasterHandle::now(),
         )?;
         self.handle.announce(finished);
-        let outcome = match outcome {
-            ReportOutcome::Accepted => {
-                crate::telemetry::simulated(simulated);
-                pb::ReportOutcome::Accepted
-            }
-            ReportOutcome::Duplicate => pb::ReportOutcome::Duplicate,
-            ReportOutcome::Stale => pb::ReportOutcome::Stale,
-        };
+        if outcome == ReportOutcome::Accepted {
+            crate::telemetry::simulated(simulated);
+        }
         Ok(Response::new(pb::ReportResponse {
-            outcome: outcome as i32,
+            outcome: self::outcome(outcome) as i32,
+        }))
+    }
+
+    async fn report_batch(
+        &self,
+        request: Request<pb::ReportBatchRequest>,
+    ) -> Result<Response<pb::ReportBatchResponse>, Status> {
+        let r = request.into_inner();
+        let simulated: Vec<f64> = r.reports.iter().map(|j| j.elapsed_s).collect();
+        let reports = r
+            .reports
+            .into_iter()
+            .map(|j| (JobId(j.job_id), convert::reported_trials(j.trials)))
+            .collect();
+        let (outcomes, finished) = self.handle.lock().report_batch(
+            worker_id(&r.worker),
+            &r.experiment_hash,
+            reports,
+            MasterHandle::now(),
+        )?;
+        self.handle.announce(finished);
+        for (o, s) in outcomes.iter().zip(simulated) {
+            if *o == ReportOutcome::Accepted {
+                crate::telemetry::simulated(s);
+            }
+        }
+        Ok(Response::new(pb::ReportBatchResponse {
+            outcomes: outcomes.into_iter().map(|o| outcome(o) as i32).collect(),
         }))
     }
 
@@ -133,5 +184,53 @@ impl WorkQueue for WorkQueueService {
         Ok(Response::new(pb::RenewResponse {
             lease_ms: lease.as_millis() as u64,
         }))
+    }
+
+    type SessionStream = SessionStream;
+
+    async fn session(
+        &self,
+        request: Request<Streaming<pb::SessionMessage>>,
+    ) -> Result<Response<Self::SessionStream>, Status> {
+        let mut inbound = request.into_inner();
+        let worker = match inbound.message().await? {
+            Some(pb::SessionMessage {
+                kind: Some(pb::session_message::Kind::Hello(identity)),
+            }) => identity.worker_id,
+            _ => {
+                return Err(Status::invalid_argument(
+                    "a session opens with a hello naming the worker",
+                ));
+            }
+        };
+        self.handle
+            .lock()
+            .session_opened(&worker, MasterHandle::now())?;
+        let (events, rx) = mpsc::channel(1);
+        // The channel has room for this one event: it cannot fail while `rx` is alive.
+        let _ = events.try_send(Ok(pb::SessionEvent { registered: true }));
+        let handle = self.handle.clone();
+        tokio::spawn(async move {
+            let goodbye = loop {
+                tokio::select! {
+                    message = inbound.message() => match message {
+                        Ok(Some(pb::SessionMessage { kind: Some(pb::session_message::Kind::Goodbye(_)) })) => break Some(true),
+                        Ok(Some(_)) => {}
+                        // Closed without a goodbye, or the connection broke: the worker is lost.
+                        Ok(None) | Err(_) => break Some(false),
+                    },
+                    // The run is over or the master is going down: nobody is lost.
+                    () = handle.done_streaming() => break None,
+                }
+            };
+            if let Some(goodbye) = goodbye {
+                let requeued = handle.lock().session_closed(&worker, goodbye);
+                if !requeued.is_empty() {
+                    handle.more_work();
+                }
+            }
+            drop(events);
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 }

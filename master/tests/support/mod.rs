@@ -27,6 +27,8 @@ pub fn options(lease: Duration) -> RunOptions {
     RunOptions {
         lease,
         keep_checkpoints: 3,
+        // The lease tests hold jobs on purpose; hedging is tested on its own.
+        hedging: false,
     }
 }
 
@@ -129,6 +131,7 @@ pub async fn stand_in_worker(url: String, id: String) -> usize {
             .lease(pb::LeaseRequest {
                 worker: identity(&id),
                 experiment_hash: hash.clone(),
+                max_jobs: 1,
             })
             .await;
         let Ok(lease) = lease else { return done };
@@ -149,7 +152,8 @@ pub async fn stand_in_worker(url: String, id: String) -> usize {
             Some(pb::lease_response::Outcome::Wait(w)) => {
                 tokio::time::sleep(Duration::from_millis(w.retry_after_ms)).await;
             }
-            Some(pb::lease_response::Outcome::Stop(_)) | None => return done,
+            Some(pb::lease_response::Outcome::Stop(_) | pb::lease_response::Outcome::Batch(_))
+            | None => return done,
         }
     }
 }
