@@ -224,21 +224,63 @@ impl CheckpointStore {
         history_len: u32,
         bytes: &[u8],
     ) -> Result<PathBuf, CheckpointError> {
+        self.stage(history_len, bytes)?.publish()
+    }
+
+    /// Writes and syncs the checkpoint under a temporary name, not yet visible to a resume:
+    /// the slow half of a write, which can run while the history line is being stored.
+    pub fn stage(&self, history_len: u32, bytes: &[u8]) -> Result<Staged<'_>, CheckpointError> {
         fs::create_dir_all(&self.dir).map_err(Self::io(&self.dir))?;
         let path = self.dir.join(format!("checkpoint-{history_len:06}.kvck"));
         let tmp = self
             .dir
             .join(format!(".checkpoint-{history_len:06}.kvck.tmp"));
-        write_atomically(&tmp, &path, bytes).map_err(Self::io(&path))?;
-        for old in self.list()?.into_iter().rev().skip(self.keep) {
+        if let Err(e) = write_synced(&tmp, bytes) {
+            let _ = fs::remove_file(&tmp);
+            return Err(Self::io(&path)(e));
+        }
+        Ok(Staged {
+            store: self,
+            tmp,
+            path,
+        })
+    }
+}
+
+/// A checkpoint written and synced under its temporary name ([`CheckpointStore::stage`]).
+/// Dropped unpublished, it is removed.
+#[derive(Debug)]
+pub struct Staged<'a> {
+    store: &'a CheckpointStore,
+    tmp: PathBuf,
+    path: PathBuf,
+}
+
+impl Staged<'_> {
+    /// Renames the checkpoint into place (and syncs the directory), then prunes old ones.
+    pub fn publish(mut self) -> Result<PathBuf, CheckpointError> {
+        // On an error the temporary file is removed when `self` drops.
+        publish(&self.tmp, &self.path).map_err(CheckpointStore::io(&self.path))?;
+        self.tmp = PathBuf::new();
+        for old in self.store.list()?.into_iter().rev().skip(self.store.keep) {
             // Pruning is housekeeping: a file that cannot be removed costs only disk.
             if let Err(e) = fs::remove_file(&old) {
                 tracing::warn!(path = %old.display(), error = %e, "cannot remove old checkpoint");
             }
         }
-        Ok(path)
+        Ok(self.path.clone())
     }
+}
 
+impl Drop for Staged<'_> {
+    fn drop(&mut self) {
+        if !self.tmp.as_os_str().is_empty() {
+            let _ = fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+impl CheckpointStore {
     /// Checkpoint files, oldest first.
     pub fn list(&self) -> Result<Vec<PathBuf>, CheckpointError> {
         let entries = match fs::read_dir(&self.dir) {
@@ -291,20 +333,27 @@ impl CheckpointStore {
 /// Writes `bytes` to `tmp`, syncs it, renames it over `path` and syncs the folder, so `path` holds
 /// either the old content or the whole new one, even across a crash.
 pub fn write_atomically(tmp: &Path, path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let result = (|| {
-        let mut file = File::create(tmp)?;
-        file.write_all(bytes)?;
-        file.sync_all()?;
-        fs::rename(tmp, path)?;
-        if let Some(dir) = path.parent() {
-            File::open(dir)?.sync_all()?;
-        }
-        Ok(())
-    })();
+    let result = write_synced(tmp, bytes).and_then(|()| publish(tmp, path));
     if result.is_err() {
         let _ = fs::remove_file(tmp);
     }
     result
+}
+
+/// Creates `tmp` with `bytes` and syncs it.
+fn write_synced(tmp: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut file = File::create(tmp)?;
+    file.write_all(bytes)?;
+    file.sync_all()
+}
+
+/// Renames a synced `tmp` to `path` and syncs the directory, so the new name survives a crash.
+fn publish(tmp: &Path, path: &Path) -> std::io::Result<()> {
+    fs::rename(tmp, path)?;
+    if let Some(dir) = path.parent() {
+        File::open(dir)?.sync_all()?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -114,7 +114,13 @@ impl Evolution {
             next_id: ev.parents as u64,
             candidates: Vec::new(),
         };
-        evolution.candidates = evolution.with_offspring(initial);
+        evolution.candidates = with_offspring(
+            &evolution.mutation,
+            initial,
+            0,
+            &mut evolution.rng,
+            &mut evolution.next_id,
+        );
         evolution
     }
 
@@ -188,6 +194,18 @@ impl Evolution {
         formula: &FitnessFormula,
         outcomes: &[Vec<TrialOutcome>],
     ) -> GenerationRecord {
+        self.advance_then(formula, outcomes, |_| ()).0
+    }
+
+    /// [`Self::advance`], also calling `then` on the record as soon as it is built, on the
+    /// thread that built it while the offspring are drawn (the run spells its history line
+    /// there).
+    pub fn advance_then<T: Send>(
+        &mut self,
+        formula: &FitnessFormula,
+        outcomes: &[Vec<TrialOutcome>],
+        then: impl FnOnce(&GenerationRecord) -> T + Send,
+    ) -> (GenerationRecord, T) {
         assert_eq!(
             outcomes.len(),
             self.candidates.len(),
@@ -198,9 +216,6 @@ impl Evolution {
             .map(|trials| individual_fitness(formula, trials))
             .collect();
         let survivors = select_survivors(&fitness, self.parents);
-        let record = self.record(&fitness, &survivors, outcomes);
-
-        self.schedule.observe(record.best_fitness);
         let parents: Vec<Candidate> = survivors
             .iter()
             .map(|&i| Candidate {
@@ -208,26 +223,34 @@ impl Evolution {
                 ..self.candidates[i].clone()
             })
             .collect();
-        self.generation += 1;
-        self.candidates = self.with_offspring(parents);
-        record
-    }
-
-    fn with_offspring(&mut self, parents: Vec<Candidate>) -> Vec<Candidate> {
-        let mut all = parents.clone();
-        for parent in &parents {
-            let (genotype, origin) =
-                self.mutation
-                    .offspring(&parent.genotype, self.generation, &mut self.rng);
-            all.push(Candidate {
-                id: self.next_id,
-                parent: Some(parent.id),
-                origin,
-                genotype,
+        // The record (every trial of every candidate) and the offspring (a random draw per
+        // bit) are the two dear halves of a commit, and independent: build them side by side.
+        let mut rng = self.rng.clone();
+        let mut next_id = self.next_id;
+        let (record, candidates) = std::thread::scope(|scope| {
+            let record = scope.spawn(|| {
+                let record = self.record(&fitness, &survivors, outcomes);
+                let then = then(&record);
+                (record, then)
             });
-            self.next_id += 1;
-        }
-        all
+            let candidates = with_offspring(
+                &self.mutation,
+                parents,
+                self.generation + 1,
+                &mut rng,
+                &mut next_id,
+            );
+            (
+                record.join().expect("building a record does not panic"),
+                candidates,
+            )
+        });
+        self.schedule.observe(record.0.best_fitness);
+        self.rng = rng;
+        self.next_id = next_id;
+        self.generation += 1;
+        self.candidates = candidates;
+        record
     }
 
     fn record(
@@ -281,6 +304,28 @@ impl Evolution {
             individuals,
         }
     }
+}
+
+/// The next generation: the parents, then one offspring of each, numbered from `next_id`.
+fn with_offspring(
+    mutation: &Mutation,
+    parents: Vec<Candidate>,
+    generation: u32,
+    rng: &mut ChaCha8Rng,
+    next_id: &mut u64,
+) -> Vec<Candidate> {
+    let mut all = parents.clone();
+    for parent in &parents {
+        let (genotype, origin) = mutation.offspring(&parent.genotype, generation, rng);
+        all.push(Candidate {
+            id: *next_id,
+            parent: Some(parent.id),
+            origin,
+            genotype,
+        });
+        *next_id += 1;
+    }
+    all
 }
 
 #[cfg(test)]

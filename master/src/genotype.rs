@@ -8,9 +8,46 @@ pub use kinevo_sim::network::gene_weight;
 /// The gene whose weight is closest to 0. Genes 127 and 128 tie (∓0.0196); the lower is taken.
 pub const ZERO_GENE: u8 = 127;
 
-/// The evolved genes of one individual.
-#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// The evolved genes of one individual. Serialised as bytes: the same encoding as a `Vec<u8>` in
+/// postcard and JSON (tested), but written at once instead of gene by gene — a checkpoint holds
+/// every genotype of the population.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub struct Genotype(pub Vec<u8>);
+
+impl Serialize for Genotype {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_bytes(&self.0)
+    }
+}
+
+impl<'de> Deserialize<'de> for Genotype {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Genes;
+        impl<'de> serde::de::Visitor<'de> for Genes {
+            type Value = Genotype;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("genes, one byte each")
+            }
+            fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<Genotype, E> {
+                Ok(Genotype(v.to_vec()))
+            }
+            fn visit_byte_buf<E: serde::de::Error>(self, v: Vec<u8>) -> Result<Genotype, E> {
+                Ok(Genotype(v))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Genotype, A::Error> {
+                let mut genes = Vec::with_capacity(seq.size_hint().unwrap_or(0));
+                while let Some(g) = seq.next_element()? {
+                    genes.push(g);
+                }
+                Ok(Genotype(genes))
+            }
+        }
+        deserializer.deserialize_bytes(Genes)
+    }
+}
 
 impl Genotype {
     /// Uniform random genes in [0, 255].
@@ -49,6 +86,24 @@ impl Genotype {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn genes_encode_as_a_vec_of_bytes_would_in_postcard_and_json() {
+        let genes = vec![0u8, 1, 127, 128, 255, 42];
+        let g = Genotype(genes.clone());
+        assert_eq!(
+            postcard::to_stdvec(&g).unwrap(),
+            postcard::to_stdvec(&genes).unwrap()
+        );
+        assert_eq!(
+            serde_json::to_string(&g).unwrap(),
+            serde_json::to_string(&genes).unwrap()
+        );
+        let back: Genotype = postcard::from_bytes(&postcard::to_stdvec(&genes).unwrap()).unwrap();
+        assert_eq!(back, g);
+        let back: Genotype = serde_json::from_str(&serde_json::to_string(&genes).unwrap()).unwrap();
+        assert_eq!(back, g);
+    }
 
     #[test]
     fn hex_spelling_is_two_lower_case_digits_per_gene() {

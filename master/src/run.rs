@@ -472,29 +472,30 @@ impl Run {
     fn commit(&mut self, now: Instant) -> Option<GenerationSummary> {
         let outcomes = self.board.outcomes()?;
         let mut next = self.evolution.clone();
-        let record = next.advance(&self.formula, &outcomes);
+        // Every worker waits for this commit, so its dear parts run side by side: the history
+        // line is spelled while the offspring are drawn, and the checkpoint is encoded and
+        // written under a temporary name while the line is stored. The checkpoint becomes
+        // visible (renamed into place) only once the line is stored: it never runs ahead of
+        // the history.
+        let (record, line) = next.advance_then(&self.formula, &outcomes, |r| r.to_line());
         let checkpoint = Checkpoint {
             experiment_hash: self.definition.hash.clone(),
             history_len: next.generation(),
             evolution: next.state(),
             finished_jobs: Vec::new(),
         };
-        // The history line is stored before the checkpoint (a checkpoint never runs ahead of
-        // the history); only the encoding of the checkpoint runs beside it, on another core:
-        // every worker waits for this commit.
-        let (line, written) = std::thread::scope(|scope| {
-            let encoded = scope.spawn(|| checkpoint.encode());
-            let line = record.to_line();
-            let written = self.dir.write_history(&line).and_then(|()| {
-                let bytes = encoded
-                    .join()
-                    .expect("encoding a checkpoint does not panic");
-                self.dir
-                    .checkpoints
-                    .write_encoded(checkpoint.history_len, &bytes)
-                    .map_err(RunError::from)
+        let written = std::thread::scope(|scope| {
+            let staged = scope.spawn(|| {
+                let bytes = checkpoint.encode();
+                self.dir.checkpoints.stage(checkpoint.history_len, &bytes)
             });
-            (line, written)
+            let history = self.dir.write_history(&line);
+            let staged = staged.join().expect("staging a checkpoint does not panic");
+            history.and_then(|()| {
+                staged
+                    .and_then(|staged| staged.publish())
+                    .map_err(RunError::from)
+            })
         });
         if let Err(e) = written {
             let message = format!(

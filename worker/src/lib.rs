@@ -495,7 +495,7 @@ impl Worker {
         jobs: &[pb::Job],
     ) -> Vec<Vec<pb::TrialResult>> {
         let threads = self.config.threads.max(1);
-        let work: Vec<(Vec<u8>, Vec<(u32, u64)>)> = jobs
+        let work: Vec<JobWork> = jobs
             .iter()
             .map(|job| {
                 let seeds = job
@@ -537,6 +537,10 @@ impl Worker {
     }
 }
 
+/// One job as the simulation threads see it: its genes and its (trial index, placement seed)
+/// pairs.
+type JobWork = (Vec<u8>, Vec<(u32, u64)>);
+
 fn failed_trial(index: u32, why: &str) -> pb::TrialResult {
     pb::TrialResult {
         index,
@@ -551,7 +555,7 @@ fn failed_trial(index: u32, why: &str) -> pb::TrialResult {
 /// network, so which thread ran it changes nothing.
 fn simulate_jobs(
     definition: &Definition,
-    jobs: &[(Vec<u8>, Vec<(u32, u64)>)],
+    jobs: &[JobWork],
     threads: usize,
 ) -> Vec<Vec<pb::TrialResult>> {
     let networks: Vec<Result<Network, String>> = jobs
