@@ -3,17 +3,21 @@
 //! in: the gRPC services convert and call. The files are `run_dir`'s, the figures shown to users
 //! `views`' and `liveness`'.
 //!
-//! Finishing a generation is a transaction: the next state is computed aside, the history line
-//! and the checkpoint are written, and only then does the run move on. If the disk refuses, the
-//! run stays at the finished generation (its results kept in memory) and tries again on the next
-//! call, so no work is lost and no file is half-written.
+//! Finishing a generation: the next state is computed aside, and the generation's files (its
+//! history line, then the checkpoint after it) are written by a thread of their own while the
+//! next generation's jobs already go out — every worker would otherwise wait for the disk. The
+//! run is never more than one generation ahead of its files: the next commit first waits for
+//! them, and the last generation's files are written before the run says it is over. If the
+//! disk refuses, the run keeps the results in memory, stops at the next generation's end and
+//! tries again on every call, so no work is lost and no file is half-written (a checkpoint is
+//! renamed into place only after its history line is stored).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use kinevo_sim::Experiment;
 
-use crate::checkpoint::{Checkpoint, FinishedJob};
+use crate::checkpoint::{Checkpoint, CheckpointStore, FinishedJob};
 use crate::error::RunError;
 use crate::evolution::TrialOutcome;
 use crate::evolution::{Candidate, Evolution};
@@ -21,7 +25,7 @@ use crate::formula::FitnessFormula;
 use crate::history::{GenerationRecord, GenerationSummary};
 use crate::jobs::{JobBoard, JobId, LeaseKind, Leased, RenewRefused, Reported};
 use crate::liveness::{Throughput, Workers};
-use crate::run_dir::RunDirectory;
+use crate::run_dir::{HistoryWriter, RunDirectory};
 use crate::telemetry;
 use crate::work::validate_trials;
 
@@ -97,6 +101,66 @@ pub struct Run {
     pub(crate) result_mismatches: u64,
     /// Open worker sessions by worker id (a worker that reconnects may briefly hold two).
     pub(crate) sessions: std::collections::HashMap<String, u32>,
+    /// The last committed generation's files, while they are being written (or after their
+    /// write failed, to be tried again).
+    pub(crate) pending: Option<PendingFiles>,
+}
+
+/// A committed generation's files: its history line and the checkpoint after it.
+#[derive(Debug)]
+pub(crate) struct GenerationFiles {
+    generation: u32,
+    wall_time_s: f64,
+    line: String,
+    checkpoint: Checkpoint,
+}
+
+impl GenerationFiles {
+    /// Stores the line, then the checkpoint: the checkpoint is encoded and written under a
+    /// temporary name while the line is stored, and renamed into place only once it is, so a
+    /// checkpoint never runs ahead of the history.
+    fn store(
+        &self,
+        history: &HistoryWriter,
+        checkpoints: &CheckpointStore,
+    ) -> Result<(), RunError> {
+        std::thread::scope(|scope| {
+            let staged = scope.spawn(|| {
+                let bytes = self.checkpoint.encode();
+                checkpoints.stage(self.checkpoint.history_len, &bytes)
+            });
+            let stored = history.write(&self.line);
+            let staged = staged.join().expect("staging a checkpoint does not panic");
+            stored.and_then(|()| {
+                staged
+                    .and_then(|staged| staged.publish())
+                    .map(drop)
+                    .map_err(RunError::from)
+            })
+        })
+    }
+}
+
+/// Files being written beside the run ([`GenerationFiles`]).
+#[derive(Debug)]
+pub(crate) struct PendingFiles {
+    files: std::sync::Arc<GenerationFiles>,
+    /// `None` once a write failed: the next try is made on the run's thread.
+    writer: Option<std::thread::JoinHandle<Result<(), RunError>>>,
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        // A run dropped mid-write lets the write finish: a run opened next on this directory
+        // must not find it half-done.
+        if let Some(PendingFiles {
+            writer: Some(writer),
+            ..
+        }) = self.pending.take()
+        {
+            let _ = writer.join();
+        }
+    }
 }
 
 /// A report that passed its checks, ready to be recorded.
@@ -137,9 +201,11 @@ impl Run {
     /// already reported (for a shutdown: jobs in flight are simply handed out again on resume).
     /// Returns the file and how many of the generation's jobs it holds.
     pub fn checkpoint_now(&mut self) -> Result<CheckpointWritten, RunError> {
+        let _ = self.flush();
         if self.board.is_complete() && !self.is_finished() {
             // A generation that could not be stored before: this is its last chance.
             self.commit(Instant::now());
+            let _ = self.flush();
         }
         if let Some(e) = &self.commit_error {
             return Err(RunError::Damaged {
@@ -467,57 +533,118 @@ impl Run {
             })
     }
 
-    /// Commits the complete board: history line, checkpoint, next generation. On a storage
-    /// error the run stays where it is and the error is kept for status and logs.
-    fn commit(&mut self, now: Instant) -> Option<GenerationSummary> {
-        let outcomes = self.board.outcomes()?;
-        let mut next = self.evolution.clone();
-        // Every worker waits for this commit, so its dear parts run side by side: the history
-        // line is spelled while the offspring are drawn, and the checkpoint is encoded and
-        // written under a temporary name while the line is stored. The checkpoint becomes
-        // visible (renamed into place) only once the line is stored: it never runs ahead of
-        // the history.
-        let (record, line) = next.advance_then(&self.formula, &outcomes, |r| r.to_line());
-        let checkpoint = Checkpoint {
-            experiment_hash: self.definition.hash.clone(),
-            history_len: next.generation(),
-            evolution: next.state(),
-            finished_jobs: Vec::new(),
+    /// Waits for the last committed generation's files; a write that failed is tried again
+    /// here. Until they are stored, no further generation is committed. The error is also kept
+    /// for the status and logged.
+    pub fn flush(&mut self) -> Result<(), RunError> {
+        let Some(pending) = self.pending.take() else {
+            return Ok(());
         };
-        let written = std::thread::scope(|scope| {
-            let staged = scope.spawn(|| {
-                let bytes = checkpoint.encode();
-                self.dir.checkpoints.stage(checkpoint.history_len, &bytes)
-            });
-            let history = self.dir.write_history(&line);
-            let staged = staged.join().expect("staging a checkpoint does not panic");
-            history.and_then(|()| {
-                staged
-                    .and_then(|staged| staged.publish())
-                    .map_err(RunError::from)
-            })
+        let written = match pending.writer {
+            Some(writer) => writer.join().unwrap_or_else(|_| {
+                Err(RunError::Damaged {
+                    dir: self.dir.root.clone(),
+                    message: "the thread writing a generation's files panicked".into(),
+                })
+            }),
+            None => Err(RunError::Damaged {
+                dir: self.dir.root.clone(),
+                message: "not written yet".into(),
+            }),
+        };
+        let written = written.or_else(|_| {
+            pending
+                .files
+                .store(&self.dir.history_writer(), &self.dir.checkpoints)
         });
-        if let Err(e) = written {
-            let message = format!(
-                "cannot save generation {}: {e:#}; the run waits at this generation and retries",
-                record.generation
-            );
-            tracing::error!("{message}");
-            telemetry::commit_failed();
-            self.commit_error = Some(message);
-            return None;
+        match written {
+            Ok(()) => {
+                self.files_stored(&pending.files);
+                Ok(())
+            }
+            Err(e) => {
+                self.storage_failed(pending.files.generation, &e);
+                self.pending = Some(PendingFiles {
+                    files: pending.files,
+                    writer: None,
+                });
+                Err(e)
+            }
         }
+    }
+
+    /// A generation's files are on disk: its line counts as the history's now.
+    fn files_stored(&mut self, files: &GenerationFiles) {
         self.commit_error = None;
-        self.dir.history_committed(&line);
-        let wall_time_s = self
-            .generation_started
-            .take()
-            .map_or(0.0, |t| now.duration_since(t).as_secs_f64());
-        self.timings.push(wall_time_s);
+        self.dir.history_committed(&files.line);
         // Timings are informative only: losing one costs no result.
-        if let Err(e) = self.dir.append_timing(record.generation, wall_time_s) {
+        if let Err(e) = self.dir.append_timing(files.generation, files.wall_time_s) {
             tracing::warn!(error = %e, "cannot append to timing.jsonl");
         }
+    }
+
+    fn storage_failed(&mut self, generation: u32, e: &RunError) {
+        let message =
+            format!("cannot save generation {generation}: {e:#}; the run waits and retries");
+        if self.commit_error.as_ref() != Some(&message) {
+            tracing::error!("{message}");
+        }
+        telemetry::commit_failed();
+        self.commit_error = Some(message);
+    }
+
+    /// Commits the complete board: the next generation, with this one's files written beside
+    /// the run (see the module's docs). While the previous generation's files cannot be stored
+    /// the run stays where it is and the error is kept for status and logs.
+    fn commit(&mut self, now: Instant) -> Option<GenerationSummary> {
+        if !self.board.is_complete() || self.flush().is_err() {
+            return None;
+        }
+        let outcomes = self.board.outcomes()?;
+        let mut next = self.evolution.clone();
+        // Every worker waits for this: the history line is spelled while the offspring are
+        // drawn.
+        let (record, line) = next.advance_then(&self.formula, &outcomes, |r| r.to_line());
+        let wall_time_s = self
+            .generation_started
+            .map_or(0.0, |t| now.duration_since(t).as_secs_f64());
+        let files = std::sync::Arc::new(GenerationFiles {
+            generation: record.generation,
+            wall_time_s,
+            line,
+            checkpoint: Checkpoint {
+                experiment_hash: self.definition.hash.clone(),
+                history_len: next.generation(),
+                evolution: next.state(),
+                finished_jobs: Vec::new(),
+            },
+        });
+        if next.is_finished() {
+            // The last generation is stored before the run says it is over.
+            if let Err(e) = files.store(&self.dir.history_writer(), &self.dir.checkpoints) {
+                self.storage_failed(files.generation, &e);
+                return None;
+            }
+            self.files_stored(&files);
+        } else {
+            let (history, checkpoints, f) = (
+                self.dir.history_writer(),
+                self.dir.checkpoints.clone(),
+                files.clone(),
+            );
+            let writer = std::thread::Builder::new()
+                .name("kinevo-files".into())
+                .spawn(move || f.store(&history, &checkpoints))
+                .ok();
+            // Without a thread (none could be spawned) the files are written by `flush` below
+            // instead.
+            self.pending = Some(PendingFiles { files, writer });
+            if self.pending.as_ref().is_some_and(|p| p.writer.is_none()) && self.flush().is_err() {
+                return None;
+            }
+        }
+        self.generation_started = None;
+        self.timings.push(wall_time_s);
         self.evolution = next;
         self.board = JobBoard::new(
             self.evolution.generation(),

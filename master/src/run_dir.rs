@@ -223,21 +223,17 @@ impl RunDirectory {
         Ok(())
     }
 
-    /// Writes a finished generation's history line after the committed ones, cutting whatever
-    /// an earlier, failed commit left there. It counts as committed only once its checkpoint is
-    /// stored too ([`Self::history_committed`]): a commit retried after the checkpoint failed
-    /// then rewrites the same line in the same place instead of adding it twice.
-    pub(crate) fn write_history(&self, line: &str) -> Result<(), RunError> {
-        append(
-            &self.root.join(HISTORY_FILE),
-            self.history_bytes,
-            line,
-            self.history_file,
-            true,
-        )
+    /// Writes history lines ([`HistoryWriter::write`]); owned, so a thread can write a
+    /// generation's files while the run goes on.
+    pub(crate) fn history_writer(&self) -> HistoryWriter {
+        HistoryWriter {
+            path: self.root.join(HISTORY_FILE),
+            committed: self.history_bytes,
+            file: self.history_file,
+        }
     }
 
-    /// The line [`Self::write_history`] wrote is part of the run now.
+    /// The line a [`HistoryWriter`] wrote is part of the run now.
     pub(crate) fn history_committed(&mut self, line: &str) {
         self.history_bytes += line.len() as u64;
     }
@@ -260,6 +256,24 @@ impl RunDirectory {
         )?;
         self.timing_bytes += line.len() as u64;
         Ok(())
+    }
+}
+
+/// Writes the next history line after the committed ones ([`RunDirectory::history_writer`]).
+#[derive(Clone, Debug)]
+pub(crate) struct HistoryWriter {
+    path: PathBuf,
+    committed: u64,
+    file: Option<(u64, u64)>,
+}
+
+impl HistoryWriter {
+    /// Writes a finished generation's history line after the committed ones, cutting whatever
+    /// an earlier, failed commit left there. It counts as committed only once its checkpoint is
+    /// stored too ([`RunDirectory::history_committed`]): a commit retried after the checkpoint failed
+    /// then rewrites the same line in the same place instead of adding it twice.
+    pub(crate) fn write(&self, line: &str) -> Result<(), RunError> {
+        append(&self.path, self.committed, line, self.file, true)
     }
 }
 

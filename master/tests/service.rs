@@ -137,6 +137,8 @@ async fn an_expired_lease_is_requeued_and_its_late_report_changes_nothing() {
         "the expired job is handed out again"
     );
     c.report(report_for("fast", &hash, &again)).await.unwrap();
+    // The generation's files are written beside the run; wait for them.
+    master.handle.lock().flush().unwrap();
     let history = std::fs::read(dir.path().join("history.jsonl")).unwrap();
     assert_eq!(history.iter().filter(|&&b| b == b'\n').count(), 1);
 

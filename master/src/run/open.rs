@@ -175,6 +175,7 @@ impl Run {
             commit_error: None,
             result_mismatches: 0,
             sessions: Default::default(),
+            pending: None,
         }
     }
 }

@@ -89,6 +89,7 @@ fn an_expired_lease_goes_back_to_the_queue_and_its_late_report_is_stale() {
         .unwrap();
     assert_eq!(outcome, ReportOutcome::Accepted);
     assert_eq!(finished.unwrap().record.generation, 0);
+    run.flush().unwrap();
     assert_eq!(history_lines(dir.path()), 1);
     let history = std::fs::read(dir.path().join("history.jsonl")).unwrap();
 
@@ -221,6 +222,7 @@ fn a_complete_board_commits_one_generation_and_the_last_one_stops_the_workers() 
                 "only the last job of a generation commits it"
             );
         }
+        run.flush().unwrap();
         assert_eq!(history_lines(dir.path()), generation as usize + 1);
         assert_eq!(run.history().len(), generation as usize + 1);
     }
@@ -243,44 +245,52 @@ fn a_complete_board_commits_one_generation_and_the_last_one_stops_the_workers() 
 }
 
 #[test]
-fn a_commit_retried_after_its_checkpoint_failed_writes_its_history_line_once() {
+fn a_generation_whose_checkpoint_failed_is_stored_once_the_disk_recovers_with_its_line_once() {
     let dir = tempfile::tempdir().unwrap();
     let (mut run, hash) = new_run(dir.path(), 1, 3);
     let now = Instant::now();
     let checkpoints = dir.path().join("checkpoints");
     let aside = dir.path().join("checkpoints-aside");
+    let finish = |run: &mut Run| {
+        let a = job(run.lease("w", &hash, 1, now).unwrap().0);
+        let b = job(run.lease("w", &hash, 1, now).unwrap().0);
+        run.report("w", &hash, a.job_id, trials(&a, 0.5), now)
+            .unwrap();
+        run.report("w", &hash, b.job_id, trials(&b, 0.5), now)
+            .unwrap()
+            .1
+    };
 
-    let a = job(run.lease("w", &hash, 1, now).unwrap().0);
-    let b = job(run.lease("w", &hash, 1, now).unwrap().0);
-    run.report("w", &hash, a.job_id, trials(&a, 0.5), now)
-        .unwrap();
     // The history can be written, the checkpoint cannot: its folder is a plain file.
     std::fs::rename(&checkpoints, &aside).unwrap();
     std::fs::write(&checkpoints, b"not a folder").unwrap();
-    let (_, finished) = run
-        .report("w", &hash, b.job_id, trials(&b, 0.5), now)
-        .unwrap();
-    assert!(
-        finished.is_none(),
-        "nothing is committed without its checkpoint"
+    let finished = finish(&mut run);
+    assert_eq!(
+        finished.map(|f| f.record.generation),
+        Some(0),
+        "the next generation goes out while generation 0's files are written"
     );
+    assert!(run.flush().is_err());
     assert!(run.status(now).storage_error.is_some());
-    assert_eq!(run.generation(), 0);
+    // One generation ahead of its files at most: generation 1 is evaluated, not committed.
+    assert_eq!(finish(&mut run).map(|f| f.record.generation), None);
+    assert_eq!(run.generation(), 1);
     assert!(matches!(
         run.lease("w", &hash, 1, now).unwrap(),
         (LeaseGrant::Wait(_), None)
     ));
 
-    // The disk recovers: the next call stores the generation, once, and says so.
+    // The disk recovers: the next call stores generation 0, once, then commits generation 1.
     std::fs::remove_file(&checkpoints).unwrap();
     std::fs::rename(&aside, &checkpoints).unwrap();
     let (grant, finished) = run.lease("w", &hash, 1, now).unwrap();
-    assert_eq!(finished.map(|f| f.record.generation), Some(0));
-    assert_eq!(job(grant).generation, 1);
-    assert_eq!(history_lines(dir.path()), 1);
+    assert_eq!(finished.map(|f| f.record.generation), Some(1));
+    assert_eq!(job(grant).generation, 2);
+    run.flush().unwrap();
+    assert_eq!(history_lines(dir.path()), 2);
     assert!(run.status(now).storage_error.is_none());
     drop(run);
     let (resumed, _) =
         Run::resume(experiment(1, 3), None, dir.path(), RunOptions::default()).unwrap();
-    assert_eq!(resumed.history().len(), 1);
+    assert_eq!(resumed.history().len(), 2);
 }

@@ -91,7 +91,11 @@ impl WorkQueue for WorkQueueService {
                 // a waiting worker starts the next generation at once instead of after a sleep.
                 LeaseGrant::Wait(hint) if !waited => {
                     waited = true;
-                    let _ = tokio::time::timeout(hint, work.changed()).await;
+                    // A server going down ends the wait at once: it must not hold the run.
+                    tokio::select! {
+                        _ = tokio::time::timeout(hint, work.changed()) => {}
+                        () = self.handle.done_streaming() => {}
+                    }
                 }
                 grant => break grant,
             }
