@@ -903,6 +903,18 @@ fn start_logged_master(experiment: &Path, run_dir: &Path, log: &Path) -> Child {
         .unwrap()
 }
 
+/// A logged master of [`SLOW_JOBS`] in `dir`: its run directory, its log, the process and
+/// its address.
+fn start_slow_run(dir: &Path) -> (PathBuf, PathBuf, Child, String) {
+    let file = dir.join("slow.toml");
+    std::fs::write(&file, SLOW_JOBS).unwrap();
+    let run_dir = dir.join("run");
+    let log = dir.join("master.log");
+    let master = start_logged_master(&file, &run_dir, &log);
+    let addr = master_addr(&run_dir);
+    (run_dir, log, master, addr)
+}
+
 /// A one-thread worker named `id` whose debug lines ("leased job(s) …") come through a channel.
 fn start_watched_worker(addr: &str, id: &str) -> (Child, std::sync::mpsc::Receiver<String>) {
     let mut child = kinevo()
@@ -1008,12 +1020,7 @@ fn wait_logged_exit(master: &mut Child, log: &Path) {
 #[test]
 fn a_worker_killed_with_sigkill_has_its_job_handed_to_the_other_within_5_s() {
     let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("slow.toml");
-    std::fs::write(&file, SLOW_JOBS).unwrap();
-    let run_dir = dir.path().join("run");
-    let log = dir.path().join("master.log");
-    let mut master = start_logged_master(&file, &run_dir, &log);
-    let addr = master_addr(&run_dir);
+    let (run_dir, log, mut master, addr) = start_slow_run(dir.path());
     let (mut victim, lines) = start_watched_worker(&addr, "victim");
     let (survivor, _survivor_lines) = start_watched_worker(&addr, "survivor");
     let _survivor = Processes(vec![survivor]);
@@ -1055,12 +1062,7 @@ fn a_worker_killed_with_sigkill_has_its_job_handed_to_the_other_within_5_s() {
 #[test]
 fn a_worker_stopped_with_sigstop_is_hedged_and_the_history_is_the_same() {
     let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("slow.toml");
-    std::fs::write(&file, SLOW_JOBS).unwrap();
-    let run_dir = dir.path().join("run");
-    let log = dir.path().join("master.log");
-    let mut master = start_logged_master(&file, &run_dir, &log);
-    let addr = master_addr(&run_dir);
+    let (run_dir, log, mut master, addr) = start_slow_run(dir.path());
     let (slow, lines) = start_watched_worker(&addr, "slow");
     let (fast, _fast_lines) = start_watched_worker(&addr, "fast");
     let mut workers = Processes(vec![slow, fast]);

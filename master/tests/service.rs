@@ -18,21 +18,6 @@ fn job(reply: pb::LeaseResponse) -> pb::Job {
     }
 }
 
-async fn lease(
-    c: &mut pb::work_queue_client::WorkQueueClient<tonic::transport::Channel>,
-    id: &str,
-    hash: &str,
-) -> pb::LeaseResponse {
-    c.lease(pb::LeaseRequest {
-        worker: identity(id),
-        experiment_hash: hash.to_owned(),
-        max_jobs: 1,
-    })
-    .await
-    .unwrap()
-    .into_inner()
-}
-
 /// Moves the master's clock past every lease without waiting for it.
 async fn past_the_lease() {
     tokio::time::pause();

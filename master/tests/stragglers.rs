@@ -31,20 +31,37 @@ async fn lease_one(
     id: &str,
     hash: &str,
 ) -> pb::Job {
-    match client
-        .lease(pb::LeaseRequest {
-            worker: identity(id),
-            experiment_hash: hash.to_owned(),
-            max_jobs: 1,
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .outcome
-    {
+    match lease(client, id, hash).await.outcome {
         Some(pb::lease_response::Outcome::Job(job)) => job,
         other => panic!("{id} expected a job, got {other:?}"),
     }
+}
+
+/// A worker's session, opened with its hello and registered: the sender of its messages, the
+/// master's events and the worker's own connection.
+async fn open_session(
+    master: &RunningMaster,
+    id: &str,
+) -> (
+    tokio::sync::mpsc::Sender<pb::SessionMessage>,
+    tonic::Streaming<pb::SessionEvent>,
+    kinevo_proto::v1::work_queue_client::WorkQueueClient<tonic::transport::Channel>,
+) {
+    let (session, messages) = tokio::sync::mpsc::channel(2);
+    session
+        .send(pb::SessionMessage {
+            kind: Some(pb::session_message::Kind::Hello(identity(id).unwrap())),
+        })
+        .await
+        .unwrap();
+    let mut worker = support::client(master).await;
+    let mut events = worker
+        .session(ReceiverStream::new(messages))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(events.message().await.unwrap().unwrap().registered);
+    (session, events, worker)
 }
 
 /// The history of an undisturbed run of the same experiment by one stand-in worker.
@@ -65,22 +82,7 @@ async fn a_worker_whose_session_ends_without_goodbye_has_its_job_handed_out_agai
     let hash = hash(&mut client).await;
 
     // The victim opens its session, takes a job, and vanishes without a goodbye.
-    let (session, messages) = tokio::sync::mpsc::channel(1);
-    session
-        .send(pb::SessionMessage {
-            kind: Some(pb::session_message::Kind::Hello(
-                identity("victim").unwrap(),
-            )),
-        })
-        .await
-        .unwrap();
-    let mut victim = support::client(&master).await;
-    let mut events = victim
-        .session(ReceiverStream::new(messages))
-        .await
-        .unwrap()
-        .into_inner();
-    assert!(events.message().await.unwrap().unwrap().registered);
+    let (session, events, mut victim) = open_session(&master, "victim").await;
     let held = lease_one(&mut victim, "victim", &hash).await;
     let other = lease_one(&mut client, "heir", &hash).await;
     assert_ne!(held.job_id, other.job_id);
@@ -105,20 +107,7 @@ async fn a_goodbye_is_a_departure_and_the_run_goes_on() {
     let master = start(experiment(1, 1), dir.path(), LEASE).await;
     let mut client = client(&master).await;
     let hash = hash(&mut client).await;
-    let (session, messages) = tokio::sync::mpsc::channel(2);
-    session
-        .send(pb::SessionMessage {
-            kind: Some(pb::session_message::Kind::Hello(identity("tidy").unwrap())),
-        })
-        .await
-        .unwrap();
-    let mut tidy = support::client(&master).await;
-    let mut events = tidy
-        .session(ReceiverStream::new(messages))
-        .await
-        .unwrap()
-        .into_inner();
-    assert!(events.message().await.unwrap().unwrap().registered);
+    let (session, _events, mut tidy) = open_session(&master, "tidy").await;
     let job = lease_one(&mut tidy, "tidy", &hash).await;
     tidy.report(report_for("tidy", &hash, &job)).await.unwrap();
     session

@@ -99,6 +99,23 @@ pub fn report_for(id: &str, hash: &str, job: &pb::Job) -> pb::ReportRequest {
     }
 }
 
+/// One lease of a single job by worker `id`.
+pub async fn lease(
+    client: &mut WorkQueueClient<Channel>,
+    id: &str,
+    hash: &str,
+) -> pb::LeaseResponse {
+    client
+        .lease(pb::LeaseRequest {
+            worker: identity(id),
+            experiment_hash: hash.to_owned(),
+            max_jobs: 1,
+        })
+        .await
+        .unwrap()
+        .into_inner()
+}
+
 pub async fn hash(client: &mut WorkQueueClient<Channel>) -> String {
     client
         .get_experiment(pb::GetExperimentRequest {
