@@ -4,6 +4,7 @@
 mod cli;
 mod logging;
 mod output;
+mod viewer;
 
 use std::process::ExitCode;
 

@@ -79,8 +79,43 @@ pub fn demonstration_seed(seed: u64, index: u32) -> u64 {
     placement_seed(seed, u32::MAX, index)
 }
 
+impl Phase {
+    /// The phase's name, as a replay of the demonstration shows it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Approach => "approach",
+            Phase::Close { .. } => "close",
+            Phase::Lift { .. } => "lift",
+            Phase::Carry => "carry",
+            Phase::Lower => "lower",
+            Phase::Hold => "hold",
+            Phase::Release => "release",
+        }
+    }
+}
+
+/// One step of a demonstration as an observer sees it (for replays of the teacher).
+#[derive(Clone, Debug)]
+pub struct DemonstrationStep<'a> {
+    pub step: u32,
+    pub inputs: &'a [f64; SENSOR_INPUTS],
+    /// What the teacher is doing in this step: approach, close, lift, carry, lower, hold or
+    /// release.
+    pub phase: &'static str,
+    pub scene: &'a Scene,
+}
+
 /// Runs demonstration `index` of `experiment`.
 pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
+    demonstrate_observed(experiment, index, |_| {})
+}
+
+/// [`demonstrate`], calling `observe` after every step.
+pub fn demonstrate_observed(
+    experiment: &Experiment,
+    index: u32,
+    mut observe: impl FnMut(&DemonstrationStep<'_>),
+) -> Demonstration {
     let kind = experiment.task.kind;
     let teaching = &experiment.teaching;
     let steps = teaching.steps(&experiment.task);
@@ -206,6 +241,12 @@ pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
             break;
         }
         score.after_step(t, &scene, &contacts);
+        observe(&DemonstrationStep {
+            step: t,
+            inputs: &x,
+            phase: phase.name(),
+            scene: &scene,
+        });
     }
     demo.components = if exploded {
         score.abandon()

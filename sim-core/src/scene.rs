@@ -23,6 +23,10 @@
 //!
 //! The palm frame is the DH chain's last frame: x towards the fingers, z out of the palm face.
 
+mod view;
+
+pub use view::{BodyPose, BodyRole, SceneView, ViewBody, ViewPart, ViewShape};
+
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 

@@ -8,12 +8,14 @@ use std::process::ExitCode;
 use anyhow::Context;
 use kinevo_master::history::read_history_file;
 use kinevo_master::run_dir::{history_path, stored_experiment, stored_teaching};
-use kinevo_sim::network::Network;
+use kinevo_sim::experiment::TaskKind;
+use kinevo_sim::network::{ARM_OUTPUTS, Network};
 use kinevo_sim::trial::run_trial_observed;
 use kinevo_sim::{Component, NetworkShape};
 
 use crate::cli::plot::{TrialPaths, draw_paths};
 use crate::output::say;
+use crate::viewer::{CameraView, Recorder, Replay};
 
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
@@ -35,6 +37,10 @@ pub struct ReplayArgs {
     /// Format of the 3-D palm-path plot: svg or png.
     #[arg(long, default_value = "svg", value_parser = ["svg", "png"])]
     pub plot_format: String,
+    /// Also write a web page that animates the trials in 3-D (one self-contained HTML file, a
+    /// selector for the trials).
+    #[arg(long)]
+    pub html: bool,
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
@@ -101,16 +107,37 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         individual.fitness
     );
     let mut all_match = true;
-    for k in trials {
+    let mut page = Replay::new(
+        format!(
+            "{}: generation {generation}, candidate {candidate} (fitness {:.4})",
+            experiment.name, individual.fitness
+        ),
+        CameraView::looking_at(experiment.scene.table_x, experiment.scene.table_top),
+        experiment.task.kind == TaskKind::Move,
+    );
+    let page_path = out_dir.join(match args.trial {
+        Some(k) => format!("g{generation}-c{candidate}-t{k}.html"),
+        None => format!("g{generation}-c{candidate}.html"),
+    });
+    for k in trials.iter().copied() {
         let mut net = network.clone();
         let mut csv = String::from(CSV_HEADER);
         let mut paths = TrialPaths::default();
+        let mut recorder = None;
         let outcome = run_trial_observed(
             &experiment,
             &mut net,
             record.placement_seeds[k as usize],
             |v| {
                 let s = v.scene;
+                if args.html {
+                    let closure = v.outputs.get(ARM_OUTPUTS).copied().unwrap_or(0.0);
+                    recorder.get_or_insert_with(|| Recorder::new(s)).record(
+                        s,
+                        v.inputs,
+                        &[("closure command", closure)],
+                    );
+                }
                 let (p, b) = (s.palm_position(), s.ball_position());
                 paths.palm.push([p.x, p.y, p.z].map(f64::from));
                 paths.ball.push([b.x, b.y, b.z].map(f64::from));
@@ -166,6 +193,17 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         );
         say!("  trajectory: {}", path.display());
         say!("  palm path:  {}", plot.display());
+        if let Some(recorder) = recorder {
+            let summary = Component::ALL
+                .iter()
+                .map(|c| (c.name().to_owned(), outcome.components.get(*c)))
+                .collect();
+            page.push(recorder.finish(format!("trial {k}"), summary));
+        }
+    }
+    if args.html {
+        page.write(&page_path)?;
+        say!("replay page: {}", page_path.display());
     }
     Ok(if all_match {
         ExitCode::SUCCESS

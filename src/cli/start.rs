@@ -148,7 +148,9 @@ pub async fn start(begin: Begin, run_dir: &Path, options: RunOptions) -> anyhow:
             },
         };
         open_run(start, &run_dir, options, &mut |e| {
-            super::teach::teach_blocking(e).map_err(Into::into)
+            super::teach::teach_blocking(e)
+                .map(|taught| taught.file)
+                .map_err(Into::into)
         })
     })
     .await

@@ -1,13 +1,16 @@
 //! `kinevo teach`: the kinesthetic phase alone, and teaching on demand for combined runs.
 
 use crate::output::say;
-use std::path::PathBuf;
+use crate::viewer::{CameraView, Recorder, Replay};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use kinevo_sim::Experiment;
-use kinevo_sim::teaching::{Taught, TeachingFile, TeachingProgress, evaluate_network, teach};
+use kinevo_sim::demonstration::demonstrate_observed;
+use kinevo_sim::experiment::TaskKind;
+use kinevo_sim::teaching::{Taught, TeachingProgress, evaluate_network, teach};
+use kinevo_sim::{Component, Experiment};
 
 #[derive(Debug, clap::Args)]
 pub struct TeachArgs {
@@ -21,14 +24,31 @@ pub struct TeachArgs {
     /// network (0 to skip).
     #[arg(long, default_value_t = 20)]
     pub evaluate: u32,
+    /// Also write a web page to this folder that animates every demonstration in 3-D, as the
+    /// teacher moved the arm (one self-contained HTML file).
+    #[arg(long, value_name = "DIR")]
+    pub replay_html: Option<PathBuf>,
 }
 
 pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
     let (experiment, _) = super::presets::resolve(&args.experiment)?;
-    let file = teach_now(experiment.clone()).await?;
+    let taught = teach_now(experiment.clone()).await?;
+    let file = &taught.file;
     file.save(&args.out)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     say!("teaching file: {}", args.out.display());
+    if let Some(dir) = &args.replay_html {
+        let tried = taught.demonstrations.trials + taught.failed;
+        let (experiment, dir) = (experiment.clone(), dir.clone());
+        let page =
+            tokio::task::spawn_blocking(move || demonstrations_page(&experiment, tried, &dir))
+                .await
+                .context("recording the demonstrations panicked")??;
+        say!(
+            "replay page of the {tried} demonstrations: {}",
+            page.display()
+        );
+    }
     if args.evaluate > 0 {
         let n = args.evaluate;
         let weights = file.kinesthetic_weights.clone();
@@ -47,22 +67,51 @@ pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Demonstrations `0..tried` of `experiment` (the ones teaching ran: they are the same on every
+/// run) recorded from the scene, as one page in `dir`.
+fn demonstrations_page(experiment: &Experiment, tried: u32, dir: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut page = Replay::new(
+        format!("{}: the teacher's demonstrations", experiment.name),
+        CameraView::looking_at(experiment.scene.table_x, experiment.scene.table_top),
+        experiment.task.kind == TaskKind::Move,
+    );
+    for index in 0..tried {
+        let mut recorder = None;
+        let demo = demonstrate_observed(experiment, index, |v| {
+            let recorder = recorder.get_or_insert_with(|| Recorder::new(v.scene));
+            recorder.record(v.scene, v.inputs, &[]);
+            recorder.label_step(v.phase);
+        });
+        let Some(recorder) = recorder else { continue };
+        let summary = Component::ALL
+            .iter()
+            .map(|c| (c.name().to_owned(), demo.components.get(*c)))
+            .collect();
+        let outcome = if demo.succeeded {
+            "did the task"
+        } else {
+            "failed, left out"
+        };
+        page.push(recorder.finish(format!("demonstration {index} ({outcome})"), summary));
+    }
+    let path = dir.join(format!("{}-demonstrations.html", experiment.name));
+    page.write(&path)?;
+    Ok(path)
+}
+
 /// Teaches on a blocking thread (see [`teach_blocking`]).
-pub async fn teach_now(experiment: Experiment) -> anyhow::Result<TeachingFile> {
+pub async fn teach_now(experiment: Experiment) -> anyhow::Result<Taught> {
     tokio::task::spawn_blocking(move || teach_blocking(&experiment))
         .await
         .context("teaching panicked")?
 }
 
 /// Teaches, logging progress; prints the figures a researcher checks.
-pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<TeachingFile> {
+pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
     let name = experiment.name.clone();
     let started = Instant::now();
-    let Taught {
-        file,
-        demonstrations,
-        failed,
-    } = teach(experiment, |p| match p {
+    let taught = teach(experiment, |p| match p {
         TeachingProgress::Demonstration {
             index,
             fitted,
@@ -93,6 +142,11 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<TeachingFile> {
             tracing::info!("iteration {iteration}: MSE {mse:.3e}, λ {lambda:.0e}");
         }
     })?;
+    let Taught {
+        file,
+        demonstrations,
+        failed,
+    } = &taught;
     say!(
         "demonstrations ({} fitted; {failed} failed and were left out): {}",
         demonstrations.trials,
@@ -107,5 +161,5 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<TeachingFile> {
         file.mse_per_iteration.last().copied().unwrap_or(f64::NAN),
         started.elapsed().as_secs_f64()
     );
-    Ok(file)
+    Ok(taught)
 }
