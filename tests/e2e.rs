@@ -110,8 +110,14 @@ fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
 
 /// A whole run with `workers` worker processes; returns its history.
 fn full_run(workers: usize) -> (tempfile::TempDir, Vec<u8>) {
+    full_run_of(SMALL, workers)
+}
+
+/// A whole run of the experiment `toml` with `workers` worker processes.
+fn full_run_of(toml: &str, workers: usize) -> (tempfile::TempDir, Vec<u8>) {
     let dir = tempfile::tempdir().unwrap();
-    let file = write_experiment(dir.path());
+    let file = dir.path().join("e2e.toml");
+    std::fs::write(&file, toml).unwrap();
     let run_dir = dir.path().join("run");
     let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
     let addr = master_addr(&run_dir);
@@ -143,6 +149,18 @@ fn two_workers_give_the_same_history_as_one() {
     assert_eq!(reference().iter().filter(|&&b| b == b'\n').count(), 6);
     let (_dir, history) = full_run(2);
     assert_same_history(&history, "2 workers");
+}
+
+/// Recurrent phase units travel to the workers with the experiment, and a network that feeds
+/// its own outputs back is as deterministic as a feed-forward one: one worker or two, the same
+/// history, and not the feed-forward run's.
+#[test]
+fn a_recurrent_network_gives_the_same_history_with_one_worker_or_two() {
+    let recurrent = format!("{SMALL}[network]\nphase_units = 2\n");
+    let (_, one) = full_run_of(&recurrent, 1);
+    let (_, two) = full_run_of(&recurrent, 2);
+    assert!(one == two, "1 and 2 workers gave different histories");
+    assert!(one != reference(), "the phase units change the network");
 }
 
 #[test]

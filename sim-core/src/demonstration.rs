@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 use crate::components::{Component, FitnessComponents};
 use crate::experiment::{Experiment, TaskKind};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
-use crate::network::{ARM_OUTPUTS, SENSOR_INPUTS};
+use crate::network::{ARM_OUTPUTS, PHASES, SENSOR_INPUTS};
 use crate::placement::placement_seed;
 use crate::scene::Scene;
 use crate::sensors::{Neck, Reading, sense};
@@ -57,6 +57,8 @@ pub struct Demonstration {
     /// The demonstration scored as a trial of its task: the same table windows, the same
     /// components.
     pub components: FitnessComponents,
+    /// The teacher's phase in every step, as an index into [`PHASES`] (what phase units learn).
+    pub phases: Vec<u8>,
     /// Whether the teacher did the task: touched the ball (reach), held it when the table went
     /// away at the end (grasp), or held it through the table-off window and set it down at the
     /// goal (move).
@@ -80,16 +82,16 @@ pub fn demonstration_seed(seed: u64, index: u32) -> u64 {
 }
 
 impl Phase {
-    /// The phase's name, as a replay of the demonstration shows it.
-    pub fn name(self) -> &'static str {
+    /// The phase's place in [`PHASES`]: what phase units are taught.
+    fn index(self) -> usize {
         match self {
-            Phase::Approach => "approach",
-            Phase::Close { .. } => "close",
-            Phase::Lift { .. } => "lift",
-            Phase::Carry => "carry",
-            Phase::Lower => "lower",
-            Phase::Hold => "hold",
-            Phase::Release => "release",
+            Phase::Approach => 0,
+            Phase::Close { .. } => 1,
+            Phase::Lift { .. } => 2,
+            Phase::Carry => 3,
+            Phase::Lower => 4,
+            Phase::Hold => 5,
+            Phase::Release => 6,
         }
     }
 }
@@ -133,6 +135,7 @@ pub fn demonstrate_observed(
     let mut demo = Demonstration {
         inputs: Vec::with_capacity(steps as usize),
         postures: Vec::with_capacity(steps as usize),
+        phases: Vec::with_capacity(steps as usize),
         components: FitnessComponents::default(),
         succeeded: false,
     };
@@ -210,6 +213,7 @@ pub fn demonstrate_observed(
             }
             Phase::Release => Vector3::new(goal.x, goal.y, grasp_point.z + 0.05),
         };
+        demo.phases.push(phase.index() as u8);
         // Move: the carry must bring the ball over the goal by the time the table comes back
         // (by default step 220 of 370), so the teacher's hand is firmer while carrying.
         let k = if phase == Phase::Carry {
@@ -244,7 +248,7 @@ pub fn demonstrate_observed(
         observe(&DemonstrationStep {
             step: t,
             inputs: &x,
-            phase: phase.name(),
+            phase: PHASES[phase.index()],
             scene: &scene,
         });
     }

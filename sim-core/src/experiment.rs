@@ -293,6 +293,18 @@ pub struct NetworkConfig {
     /// Hidden units whose weights evolve. Default 8 (the pure experiment uses 14).
     #[serde(default = "defaults::genetic_hidden")]
     pub genetic_hidden: usize,
+    /// Recurrent phase units (thesis ch. 5, Elman-style after Ito et al. 2006): this many extra
+    /// outputs whose values at step t are fed back as extra inputs at t + 1, so the network can
+    /// tell "before the grasp" from "after". Teaching supplies the demonstration's own phases as
+    /// their targets and fed-back inputs (teacher forcing; [`crate::network::phase_code`]).
+    /// Default 0: the thesis' feed-forward network. Left out of the canonical text when 0, so
+    /// the content hash of every experiment without them is what it was before they existed.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub phase_units: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Default for NetworkConfig {
@@ -300,6 +312,7 @@ impl Default for NetworkConfig {
         NetworkConfig {
             kinesthetic_hidden: defaults::kinesthetic_hidden(),
             genetic_hidden: defaults::genetic_hidden(),
+            phase_units: 0,
         }
     }
 }
@@ -769,6 +782,11 @@ impl Experiment {
                 "network.genetic_hidden",
                 self.network.genetic_hidden as u64,
                 MAX_HIDDEN,
+            ),
+            (
+                "network.phase_units",
+                self.network.phase_units as u64,
+                crate::network::MAX_PHASE_UNITS as u64,
             ),
             (
                 "teaching.demonstrations",

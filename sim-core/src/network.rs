@@ -12,6 +12,38 @@ pub const SENSOR_INPUTS: usize = 22;
 /// Outputs for reaching: torso 2 + arm 7 joint set-points.
 pub const ARM_OUTPUTS: usize = 9;
 
+/// The teacher's phases, in the order a demonstration goes through them (reach uses the first,
+/// grasp the first three): the values [`phase_code`] encodes.
+pub const PHASES: [&str; 7] = [
+    "approach", "close", "lift", "carry", "lower", "hold", "release",
+];
+
+/// The most phase units an experiment may ask for: one-hot over every phase.
+pub const MAX_PHASE_UNITS: usize = PHASES.len();
+
+/// A phase unit's value for "off" and "on": targets a sigmoid output reaches with finite weights.
+pub const PHASE_OFF: f64 = 0.1;
+pub const PHASE_ON: f64 = 0.9;
+
+/// The code of phase `index` (of [`PHASES`]) over `units` phase units, as teaching gives it and
+/// a trial starts from (phase 0, approach): one-hot when there is a unit per phase, otherwise the
+/// phase's Gray code (bit k on unit k), so that consecutive phases differ in one unit.
+pub fn phase_code(units: usize, index: usize, out: &mut [f64]) {
+    debug_assert_eq!(out.len(), units);
+    let bits = if units >= PHASES.len() {
+        1usize << index
+    } else {
+        index ^ (index >> 1)
+    };
+    for (k, v) in out.iter_mut().enumerate() {
+        *v = if bits >> k & 1 == 1 {
+            PHASE_ON
+        } else {
+            PHASE_OFF
+        };
+    }
+}
+
 /// Sizes of the network's layers and groups.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct NetworkShape {
@@ -25,6 +57,14 @@ pub struct NetworkShape {
     pub outputs: usize,
     /// Which group owns the output biases: the kinesthetic one, unless the network has none.
     pub output_bias_in_genetic: bool,
+    /// Recurrent phase units: the last `phase_units` outputs, fed back as the last
+    /// `phase_units` inputs at the next step (counted in `inputs` and `outputs`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub phase_units: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl NetworkShape {
@@ -42,13 +82,20 @@ impl NetworkShape {
             Mode::Taught => 0,
             Mode::Pure | Mode::Combined => experiment.network.genetic_hidden,
         };
+        let phase_units = experiment.network.phase_units;
         NetworkShape {
-            inputs: SENSOR_INPUTS,
+            inputs: SENSOR_INPUTS + phase_units,
             kinesthetic_hidden,
             genetic_hidden,
-            outputs,
+            outputs: outputs + phase_units,
             output_bias_in_genetic: kinesthetic_hidden == 0,
+            phase_units,
         }
+    }
+
+    /// The outputs that command the robot (the joint set-points), before the phase units.
+    pub fn control_outputs(&self) -> usize {
+        self.outputs - self.phase_units
     }
 
     /// Weights of the kinesthetic group: input→hidden with biases, hidden→output, plus the

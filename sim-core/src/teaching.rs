@@ -135,7 +135,7 @@ pub fn teach(
         let demo = demonstrate(experiment, index);
         if demo.succeeded {
             demonstrations.add(&demo.components);
-            data.add(&demo, config.anticipation(kind) as usize);
+            data.add(&demo, config.anticipation(kind) as usize, shape.phase_units);
             fitted += 1;
         } else {
             failed += 1;

@@ -9,12 +9,13 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::demonstration::Demonstration;
-use crate::network::{Network, NetworkShape, SENSOR_INPUTS};
+use crate::network::{Network, NetworkShape, phase_code};
 
 /// Training pairs: inputs at t, the posture the network should command.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Dataset {
-    pub inputs: Vec<[f64; SENSOR_INPUTS]>,
+    /// The network's inputs: the 22 sensor inputs, then the fed-back phase units' values.
+    pub inputs: Vec<Vec<f64>>,
     pub targets: Vec<Vec<f64>>,
 }
 
@@ -22,15 +23,37 @@ impl Dataset {
     /// Pairs of one demonstration with anticipation `tau`: inputs at t → posture at t + τ; the
     /// last τ inputs map to the last posture (thesis Fig. 4.6), so the taught arm heads for the
     /// goal rather than drifting when it is close.
-    pub fn add(&mut self, demo: &Demonstration, tau: usize) {
+    ///
+    /// With `phase_units` the teacher forces the recurrence: the phase outputs at t are taught the
+    /// code of the teacher's phase at t + τ (the step the posture target comes from), and the
+    /// phase inputs at t are given what the outputs were taught at t − 1 — the code of phase
+    /// 0 (approach) at t = 0, where a trial starts — so the fit stays a feed-forward map.
+    pub fn add(&mut self, demo: &Demonstration, tau: usize, phase_units: usize) {
         let n = demo.inputs.len();
         if n == 0 {
             return;
         }
+        let code = |step: usize| {
+            let mut c = vec![0.0; phase_units];
+            phase_code(
+                phase_units,
+                usize::from(demo.phases[step.min(n - 1)]),
+                &mut c,
+            );
+            c
+        };
+        let mut fed_back = vec![0.0; phase_units];
+        phase_code(phase_units, 0, &mut fed_back);
         for t in 0..n {
-            self.inputs.push(demo.inputs[t]);
-            self.targets
-                .push(demo.postures[(t + tau).min(n - 1)].clone());
+            let mut input = demo.inputs[t].to_vec();
+            input.extend_from_slice(&fed_back);
+            self.inputs.push(input);
+            let mut target = demo.postures[(t + tau).min(n - 1)].clone();
+            if phase_units > 0 {
+                fed_back = code(t + tau);
+                target.extend_from_slice(&fed_back);
+            }
+            self.targets.push(target);
         }
     }
 
@@ -293,6 +316,7 @@ fn matrixmultiply_dgemm(
 mod tests {
     use super::*;
     use crate::experiment::tests::minimal;
+    use crate::network::SENSOR_INPUTS;
 
     fn small_shape() -> NetworkShape {
         NetworkShape {
@@ -301,6 +325,7 @@ mod tests {
             genetic_hidden: 2,
             outputs: 2,
             output_bias_in_genetic: false,
+            phase_units: 0,
         }
     }
 
@@ -323,7 +348,7 @@ mod tests {
                 *v = rng.random();
             }
             target.forward(&x, &mut y);
-            data.inputs.push(x);
+            data.inputs.push(x.to_vec());
             data.targets.push(y.clone());
         }
         data
@@ -427,12 +452,13 @@ mod tests {
         let demo = |offset: f64, n: usize| Demonstration {
             inputs: (0..n).map(|t| [offset + t as f64; SENSOR_INPUTS]).collect(),
             postures: (0..n).map(|t| vec![offset + t as f64]).collect(),
+            phases: vec![0; n],
             components: Default::default(),
             succeeded: true,
         };
         let mut data = Dataset::default();
-        data.add(&demo(0.0, 6), 2);
-        data.add(&demo(100.0, 4), 2);
+        data.add(&demo(0.0, 6), 2, 0);
+        data.add(&demo(100.0, 4), 2, 0);
         let targets: Vec<f64> = data.targets.iter().map(|t| t[0]).collect();
         // t → t + 2 inside each trial; the last τ inputs map to the trial's last posture, never to
         // the next trial's first.
@@ -441,6 +467,89 @@ mod tests {
             vec![2.0, 3.0, 4.0, 5.0, 5.0, 5.0, 102.0, 103.0, 103.0, 103.0]
         );
         assert_eq!(data.inputs[6][0], 100.0);
+    }
+
+    /// A demonstration of `n` steps whose teacher goes through `phases` (one per step).
+    fn phased_demo(phases: &[u8]) -> Demonstration {
+        let n = phases.len();
+        Demonstration {
+            inputs: (0..n)
+                .map(|t| [t as f64 / n as f64; SENSOR_INPUTS])
+                .collect(),
+            postures: (0..n)
+                .map(|t| vec![0.2 + 0.5 * t as f64 / n as f64])
+                .collect(),
+            phases: phases.to_vec(),
+            components: Default::default(),
+            succeeded: true,
+        }
+    }
+
+    #[test]
+    fn teacher_forcing_feeds_back_what_the_phase_outputs_were_taught_one_step_earlier() {
+        let (units, tau) = (3, 2);
+        let phases = [0, 0, 0, 1, 1, 2, 2, 2];
+        let mut data = Dataset::default();
+        data.add(&phased_demo(&phases), tau, units);
+        let code = |i: usize| {
+            let mut c = vec![0.0; units];
+            phase_code(units, i, &mut c);
+            c
+        };
+        for t in 0..phases.len() {
+            let (input, target) = (&data.inputs[t], &data.targets[t]);
+            assert_eq!(input.len(), SENSOR_INPUTS + units);
+            assert_eq!(target.len(), 1 + units);
+            // The target: the posture and the teacher's phase, both τ steps ahead.
+            let ahead = (t + tau).min(phases.len() - 1);
+            assert_eq!(target[1..], code(usize::from(phases[ahead]))[..]);
+            // The fed-back input: the previous step's phase target; approach at the start.
+            let fed = &input[SENSOR_INPUTS..];
+            if t == 0 {
+                assert_eq!(fed, &code(0)[..]);
+            } else {
+                assert_eq!(fed, &data.targets[t - 1][1..]);
+            }
+        }
+        // Gray code over 3 units: consecutive phases differ in one unit.
+        for i in 1..7 {
+            let changed = code(i)
+                .iter()
+                .zip(code(i - 1))
+                .filter(|(a, b)| **a != *b)
+                .count();
+            assert_eq!(changed, 1, "phases {} and {i}", i - 1);
+        }
+    }
+
+    #[test]
+    fn levenberg_marquardt_fits_the_phase_outputs_under_teacher_forcing() {
+        let units = 2;
+        let shape = NetworkShape {
+            inputs: SENSOR_INPUTS + units,
+            outputs: 1 + units,
+            phase_units: units,
+            ..small_shape()
+        };
+        let phases: Vec<u8> = (0..60).map(|t| (t / 20) as u8).collect();
+        let mut data = Dataset::default();
+        data.add(&phased_demo(&phases), 1, units);
+        let mut net = network(shape, 3);
+        let fit = levenberg_marquardt(&mut net, &data, 60, 0.0, |_, _, _| {});
+        assert_eq!(fit.jacobian_shape, [60 * 3, shape.kinesthetic_weights()]);
+        // Every phase output, not only the posture, ends near its teacher's code.
+        let mut y = vec![0.0; 3];
+        for (x, target) in data.inputs.iter().zip(&data.targets) {
+            net.forward(x, &mut y);
+            for k in 1..3 {
+                assert!((y[k] - target[k]).abs() < 0.1, "{y:?} vs {target:?}");
+            }
+        }
+        assert!(
+            fit.mse.last().unwrap() < &(fit.mse[0] / 10.0),
+            "{:?}",
+            fit.mse
+        );
     }
 
     #[test]

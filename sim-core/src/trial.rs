@@ -19,7 +19,7 @@ use crate::components::FitnessComponents;
 use crate::experiment::{Experiment, MoveStart, SceneConfig, TaskKind};
 use crate::fitness::{ComponentMeter, StepObservation, grasp_success};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
-use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS};
+use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, phase_code};
 use crate::scene::{Contacts, FINGERS, Scene};
 use crate::sensors::{Neck, sense};
 
@@ -59,7 +59,11 @@ pub fn placement(config: &SceneConfig, seed: u64) -> [f64; 2] {
 #[derive(Clone, Debug)]
 pub struct StepView<'a> {
     pub step: u32,
+    /// The sensor inputs the network acted on.
     pub inputs: &'a [f64; SENSOR_INPUTS],
+    /// The phase units' values fed back into the network at this step (empty without them).
+    pub fed_back: &'a [f64],
+    /// Every output: the joint set-points, then the phase units.
     pub outputs: &'a [f64],
     pub scene: &'a Scene,
 }
@@ -85,21 +89,28 @@ pub fn run_trial_observed(
     let mut scene = Scene::new(config, &HOME_POSTURE, placement(config, placement_seed));
     let mut score = TaskScore::new(experiment, &scene, steps);
     let mut neck = Neck::default();
+    let shape = *network.shape();
     let mut x = [0.0; SENSOR_INPUTS];
-    let mut y = vec![0.0; network.shape().outputs];
+    // The network's inputs: the sensors, then the phase units' outputs of the step before
+    // (at the first step, phase 0's code, as teaching starts every demonstration).
+    let mut input = vec![0.0; shape.inputs];
+    phase_code(shape.phase_units, 0, &mut input[SENSOR_INPUTS..]);
+    let mut y = vec![0.0; shape.outputs];
+    let control = shape.control_outputs();
     let mut targets = [0.0; ARM_DOF];
     let mut contacts = scene.contacts();
     let mut failure = None;
 
     for t in 0..steps {
         sense(&scene, &mut neck, &contacts, &mut x);
-        network.forward(&x, &mut y);
+        input[..SENSOR_INPUTS].copy_from_slice(&x);
+        network.forward(&input, &mut y);
         for (i, target) in targets.iter_mut().enumerate() {
             let l = &RIGHT_ARM[ARM_JOINTS[i]];
             *target = l.min + y[i] * (l.max - l.min);
         }
         scene.set_arm_targets(&targets);
-        scene.set_finger_closure(if y.len() > ARM_OUTPUTS {
+        scene.set_finger_closure(if control > ARM_OUTPUTS {
             y[ARM_OUTPUTS]
         } else {
             0.0
@@ -117,9 +128,11 @@ pub fn run_trial_observed(
         observe(&StepView {
             step: t,
             inputs: &x,
+            fed_back: &input[SENSOR_INPUTS..],
             outputs: &y,
             scene: &scene,
         });
+        input[SENSOR_INPUTS..].copy_from_slice(&y[control..]);
     }
     let components = if failure.is_none() {
         score.finish(&scene)

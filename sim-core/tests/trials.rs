@@ -242,3 +242,33 @@ fn scene_build_cost() {
         t.elapsed().as_secs_f64() / 200.0 * 1e6
     );
 }
+
+/// Recurrent phase units (`network.phase_units`): the network's phase outputs of step t are its
+/// extra inputs at step t + 1; at the first step it is given phase 0's code (approach).
+#[test]
+fn phase_outputs_are_fed_back_as_inputs_one_step_later() {
+    use kinevo_sim::network::{PHASE_OFF, phase_code};
+    let mut e = experiment("grasp", 40);
+    e.network.phase_units = 3;
+    let shape = NetworkShape::of(&e);
+    assert_eq!(
+        (shape.inputs, shape.outputs, shape.control_outputs()),
+        (SENSOR_INPUTS + 3, 13, 10)
+    );
+    let mut net = random_network(&e, &mut ChaCha8Rng::seed_from_u64(4));
+    let mut steps: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
+    run_trial_observed(&e, &mut net, 1, |v| {
+        steps.push((v.fed_back.to_vec(), v.outputs.to_vec()));
+    });
+    assert_eq!(steps.len(), 40);
+    let mut start = vec![0.0; 3];
+    phase_code(3, 0, &mut start);
+    assert_eq!(start, vec![PHASE_OFF; 3], "approach: every unit off");
+    assert_eq!(steps[0].0, start);
+    for t in 1..steps.len() {
+        assert_eq!(steps[t].0, steps[t - 1].1[10..], "step {t}");
+    }
+    // The phase inputs matter: the same network given a constant phase input acts otherwise.
+    let distinct = steps.windows(2).any(|w| w[0].0 != w[1].0);
+    assert!(distinct, "the phase outputs change over the trial");
+}

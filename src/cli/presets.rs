@@ -35,6 +35,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         "move-combined-mixed",
         include_str!("../../experiments/move-combined-mixed.toml"),
     ),
+    (
+        "move-recurrent",
+        include_str!("../../experiments/move-recurrent.toml"),
+    ),
 ];
 
 /// An experiment named by a file path or a preset name, and the folder its relative paths
@@ -100,7 +104,7 @@ mod tests {
             files, listed,
             "every file in experiments/ is a built-in preset"
         );
-        assert_eq!(PRESETS.len(), 7);
+        assert_eq!(PRESETS.len(), 8);
     }
 
     #[test]

@@ -121,7 +121,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     });
     for k in trials.iter().copied() {
         let mut net = network.clone();
-        let mut csv = String::from(CSV_HEADER);
+        let mut csv = csv_header(shape.phase_units);
         let mut paths = TrialPaths::default();
         let mut recorder = None;
         let outcome = run_trial_observed(
@@ -130,13 +130,19 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             record.placement_seeds[k as usize],
             |v| {
                 let s = v.scene;
+                let phases = &v.outputs[shape.control_outputs()..];
                 if args.html {
                     let closure = v.outputs.get(ARM_OUTPUTS).copied().unwrap_or(0.0);
-                    recorder.get_or_insert_with(|| Recorder::new(s)).record(
-                        s,
-                        v.inputs,
-                        &[("closure command", closure)],
+                    let mut values = vec![("closure command".to_owned(), closure)];
+                    values.extend(
+                        phases
+                            .iter()
+                            .enumerate()
+                            .map(|(u, p)| (format!("phase unit {}", u + 1), *p)),
                     );
+                    recorder
+                        .get_or_insert_with(|| Recorder::new(s))
+                        .record(s, v.inputs, &values);
                 }
                 let (p, b) = (s.palm_position(), s.ball_position());
                 paths.palm.push([p.x, p.y, p.z].map(f64::from));
@@ -158,6 +164,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
                 let _ = write!(csv, ",{}", s.finger_closure());
                 for t in &v.inputs[13..22] {
                     let _ = write!(csv, ",{t}");
+                }
+                for p in phases {
+                    let _ = write!(csv, ",{p}");
                 }
                 csv.push('\n');
             },
@@ -210,6 +219,17 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::FAILURE
     })
+}
+
+/// The CSV's columns: [`CSV_HEADER`], then one per recurrent phase unit (`phase_1`, …): the
+/// network's phase outputs at the step, fed back at the next.
+fn csv_header(phase_units: usize) -> String {
+    let mut header = CSV_HEADER.trim_end().to_owned();
+    for u in 1..=phase_units {
+        let _ = write!(header, ",phase_{u}");
+    }
+    header.push('\n');
+    header
 }
 
 const CSV_HEADER: &str = "step,palm_x,palm_y,palm_z,ball_x,ball_y,ball_z,\

@@ -119,7 +119,12 @@ impl Recorder {
 
     /// Records the scene after a step, with the inputs the network or teacher acted on and the
     /// named values to plot (the same names, in the same order, every step).
-    pub fn record(&mut self, scene: &Scene, inputs: &[f64; SENSOR_INPUTS], values: &[(&str, f64)]) {
+    pub fn record(
+        &mut self,
+        scene: &Scene,
+        inputs: &[f64; SENSOR_INPUTS],
+        values: &[(String, f64)],
+    ) {
         self.view.poses(scene, &mut self.poses);
         self.table_on.push(if scene.table_on() { '1' } else { '0' });
         let touch = inputs[TOUCH_INPUTS]
@@ -131,16 +136,19 @@ impl Recorder {
         let ball = scene.ball_position();
         let palm = scene.palm_position();
         let fixed = [
-            ("palm–ball distance (m)", (ball - palm).norm()),
-            ("ball height over table (m)", ball.z - scene.table_top()),
-            ("finger closure", scene.finger_closure()),
+            ("palm–ball distance (m)".to_owned(), (ball - palm).norm()),
+            (
+                "ball height over table (m)".to_owned(),
+                ball.z - scene.table_top(),
+            ),
+            ("finger closure".to_owned(), scene.finger_closure()),
         ];
         if self.steps == 0 {
             self.series = fixed
                 .iter()
                 .chain(values)
                 .map(|(name, _)| Series {
-                    name: (*name).to_owned(),
+                    name: name.clone(),
                     values: Vec::new(),
                 })
                 .collect();
