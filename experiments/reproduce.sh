@@ -39,8 +39,9 @@ declare -A generations=(
   [grasp-combined-force]=50
   [move-combined]=40
   [move-combined-mixed]=20
+  [move-recurrent]=40
 )
-presets=(reach-taught grasp-pure grasp-combined grasp-combined-small grasp-combined-force move-combined move-combined-mixed)
+presets=(reach-taught grasp-pure grasp-combined grasp-combined-small grasp-combined-force move-combined move-combined-mixed move-recurrent)
 
 if [ -z "${KINEVO_REPORT_ONLY:-}" ]; then
   for p in "${presets[@]}"; do
@@ -69,6 +70,7 @@ done
 # explanations of where kinevo and the thesis differ).
 for p in "${presets[@]}"; do
   [ "$p" = reach-taught ] && continue
+  [ "$p" = move-recurrent ] && continue   # beyond the thesis: below
   python3 experiments/diagnose.py "$KINEVO" "$sweeps/$p"/seed-*
 done > "$results/replays.txt"
 python3 experiments/offspring.py "$sweeps"/grasp-* "$sweeps"/move-* > "$results/offspring.txt"
@@ -84,3 +86,17 @@ report() {
 report grasp "$sweeps/grasp-pure" "$sweeps/grasp-combined" "$sweeps/grasp-combined-small" "$sweeps/grasp-combined-force"
 report move "$sweeps/move-combined" "$sweeps/move-combined-mixed"
 report reach "$sweeps/reach-taught"
+
+# Beyond the thesis (EXPERIMENTS.md): each chapter-5 preset beside its baseline at the same budget,
+# the taught network and the last best of every seed on 50 held-out placements, and the recurrent elite replayed.
+for p in move-combined move-recurrent; do
+  for dir in "$sweeps/$p"/seed-*; do
+    seed=${dir##*/seed-}
+    for network in taught best; do
+      "$KINEVO" evaluate --run-dir "$dir" --individual "$network" --placements 50 --json > "$results/beyond-$p-$network-seed$seed.json"
+    done
+  done
+done
+python3 experiments/diagnose.py "$KINEVO" "$sweeps/move-recurrent"/seed-* > "$results/beyond-move-recurrent-replays.txt"
+python3 experiments/phases.py "$KINEVO" "$sweeps/move-recurrent"/seed-* > "$results/beyond-move-recurrent-phases.jsonl"
+report beyond-move-recurrent "$sweeps/move-combined" "$sweeps/move-recurrent"
