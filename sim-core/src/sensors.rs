@@ -24,6 +24,9 @@ use crate::network::SENSOR_INPUTS;
 use crate::scene::{Contacts, Scene};
 
 /// Image size and focal length of the iCub simulator's cameras (ICUB.md A5).
+/// Where the 9 touch inputs sit among the 22: the 4 palm patches, then the fingertips (thumb last).
+pub const TOUCH_INPUTS: std::ops::Range<usize> = 13..22;
+
 pub const IMAGE_WIDTH: f64 = 320.0;
 pub const IMAGE_HEIGHT: f64 = 240.0;
 pub const FOCAL_PX: f64 = 257.34;
@@ -148,11 +151,9 @@ pub fn inputs(
         let l = &RIGHT_ARM[ARM_JOINTS[i]];
         out[4 + i] = scaled(q, l.min, l.max);
     }
-    for (k, &t) in contacts.palm_patches.iter().enumerate() {
-        out[13 + k] = f64::from(u8::from(t));
-    }
-    for (k, &t) in contacts.fingertips.iter().enumerate() {
-        out[17 + k] = f64::from(u8::from(t));
+    let touch = contacts.palm_patches.iter().chain(&contacts.fingertips);
+    for (k, &t) in touch.enumerate() {
+        out[TOUCH_INPUTS.start + k] = f64::from(u8::from(t));
     }
     // NaN from a broken simulation must not reach the network as a valid input.
     for x in out.iter_mut() {

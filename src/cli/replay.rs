@@ -8,14 +8,14 @@ use std::process::ExitCode;
 use anyhow::Context;
 use kinevo_master::history::read_history_file;
 use kinevo_master::run_dir::{history_path, stored_experiment, stored_teaching};
-use kinevo_sim::experiment::TaskKind;
 use kinevo_sim::network::{ARM_OUTPUTS, Network};
+use kinevo_sim::sensors::TOUCH_INPUTS;
 use kinevo_sim::trial::run_trial_observed;
 use kinevo_sim::{Component, NetworkShape};
 
 use crate::cli::plot::{TrialPaths, draw_paths};
 use crate::output::say;
-use crate::viewer::{CameraView, Recorder, Replay};
+use crate::viewer::{Recorder, Replay};
 
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
@@ -112,9 +112,14 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             "{}: generation {generation}, candidate {candidate} (fitness {:.4})",
             experiment.name, individual.fitness
         ),
-        CameraView::looking_at(experiment.scene.table_x, experiment.scene.table_top),
-        experiment.task.kind == TaskKind::Move,
+        &experiment,
     );
+    // The page's series beyond the scene's own: what the network commands the fingers, and its
+    // phase units.
+    let series: Vec<String> = std::iter::once("closure command".to_owned())
+        .chain((1..=shape.phase_units).map(|u| format!("phase unit {u}")))
+        .collect();
+    let mut extra = Vec::with_capacity(series.len());
     let page_path = out_dir.join(match args.trial {
         Some(k) => format!("g{generation}-c{candidate}-t{k}.html"),
         None => format!("g{generation}-c{candidate}.html"),
@@ -132,17 +137,13 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
                 let s = v.scene;
                 let phases = &v.outputs[shape.control_outputs()..];
                 if args.html {
-                    let closure = v.outputs.get(ARM_OUTPUTS).copied().unwrap_or(0.0);
-                    let mut values = vec![("closure command".to_owned(), closure)];
-                    values.extend(
-                        phases
-                            .iter()
-                            .enumerate()
-                            .map(|(u, p)| (format!("phase unit {}", u + 1), *p)),
-                    );
+                    // The closure command (0 for reaching, which has none), then the phase units.
+                    extra.clear();
+                    extra.push(v.outputs.get(ARM_OUTPUTS).copied().unwrap_or(0.0));
+                    extra.extend_from_slice(phases);
                     recorder
-                        .get_or_insert_with(|| Recorder::new(s))
-                        .record(s, v.inputs, &values);
+                        .get_or_insert_with(|| Recorder::new(s, &series))
+                        .record(s, v.inputs, &extra);
                 }
                 let (p, b) = (s.palm_position(), s.ball_position());
                 paths.palm.push([p.x, p.y, p.z].map(f64::from));
@@ -162,7 +163,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
                     let _ = write!(csv, ",{q}");
                 }
                 let _ = write!(csv, ",{}", s.finger_closure());
-                for t in &v.inputs[13..22] {
+                for t in &v.inputs[TOUCH_INPUTS] {
                     let _ = write!(csv, ",{t}");
                 }
                 for p in phases {
@@ -203,11 +204,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         say!("  trajectory: {}", path.display());
         say!("  palm path:  {}", plot.display());
         if let Some(recorder) = recorder {
-            let summary = Component::ALL
-                .iter()
-                .map(|c| (c.name().to_owned(), outcome.components.get(*c)))
-                .collect();
-            page.push(recorder.finish(format!("trial {k}"), summary));
+            page.push(recorder.finish(format!("trial {k}"), &outcome.components));
         }
     }
     if args.html {

@@ -1,16 +1,15 @@
 //! `kinevo teach`: the kinesthetic phase alone, and teaching on demand for combined runs.
 
 use crate::output::say;
-use crate::viewer::{CameraView, Recorder, Replay};
+use crate::viewer::{Recorder, Replay};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
+use kinevo_sim::Experiment;
 use kinevo_sim::demonstration::demonstrate_observed;
-use kinevo_sim::experiment::TaskKind;
 use kinevo_sim::teaching::{Taught, TeachingProgress, evaluate_network, teach};
-use kinevo_sim::{Component, Experiment};
 
 #[derive(Debug, clap::Args)]
 pub struct TeachArgs {
@@ -73,27 +72,25 @@ fn demonstrations_page(experiment: &Experiment, tried: u32, dir: &Path) -> anyho
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut page = Replay::new(
         format!("{}: the teacher's demonstrations", experiment.name),
-        CameraView::looking_at(experiment.scene.table_x, experiment.scene.table_top),
-        experiment.task.kind == TaskKind::Move,
+        experiment,
     );
     for index in 0..tried {
         let mut recorder = None;
         let demo = demonstrate_observed(experiment, index, |v| {
-            let recorder = recorder.get_or_insert_with(|| Recorder::new(v.scene));
+            let recorder = recorder.get_or_insert_with(|| Recorder::new(v.scene, &[]));
             recorder.record(v.scene, v.inputs, &[]);
             recorder.label_step(v.phase);
         });
         let Some(recorder) = recorder else { continue };
-        let summary = Component::ALL
-            .iter()
-            .map(|c| (c.name().to_owned(), demo.components.get(*c)))
-            .collect();
         let outcome = if demo.succeeded {
             "did the task"
         } else {
             "failed, left out"
         };
-        page.push(recorder.finish(format!("demonstration {index} ({outcome})"), summary));
+        page.push(recorder.finish(
+            format!("demonstration {index} ({outcome})"),
+            &demo.components,
+        ));
     }
     let path = dir.join(format!("{}-demonstrations.html", experiment.name));
     page.write(&path)?;

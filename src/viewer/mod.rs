@@ -7,8 +7,11 @@ use std::path::Path;
 
 use anyhow::Context;
 use base64::Engine as _;
+use kinevo_sim::experiment::TaskKind;
 use kinevo_sim::network::SENSOR_INPUTS;
 use kinevo_sim::scene::{BodyPose, Scene, SceneView, ViewBody};
+use kinevo_sim::sensors::TOUCH_INPUTS;
+use kinevo_sim::{Component, Experiment, FitnessComponents};
 use serde::Serialize;
 
 /// The three.js release in `assets/three` (npm package `three`, MIT licence beside it).
@@ -19,8 +22,7 @@ const ORBIT_CONTROLS: &str = include_str!("../../assets/three/OrbitControls.js")
 const PAGE: &str = include_str!("page.html");
 const APP: &str = include_str!("app.js");
 
-/// The touch inputs among the 22 sensor inputs (4 palm patches, then the fingertips, thumb last).
-const TOUCH_INPUTS: std::ops::Range<usize> = 13..22;
+/// The touch inputs' names, in the order of `sensors::TOUCH_INPUTS`.
 const TOUCH_NAMES: [&str; 9] = [
     "palm 1", "palm 2", "palm 3", "palm 4", "index", "middle", "ring", "little", "thumb",
 ];
@@ -40,7 +42,7 @@ pub struct CameraView {
 }
 
 impl CameraView {
-    pub fn looking_at(table_x: [f64; 2], table_top: f64) -> CameraView {
+    fn looking_at(table_x: [f64; 2], table_top: f64) -> CameraView {
         let cx = (table_x[0] + table_x[1]) / 2.0;
         CameraView {
             eye: [cx - 0.7, 0.9, table_top + 0.45],
@@ -101,10 +103,16 @@ fn rounded(v: f64) -> f64 {
 }
 
 impl Recorder {
-    /// A recorder for a trial in `scene` (read once for its bodies).
-    pub fn new(scene: &Scene) -> Recorder {
+    /// A recorder for a trial in `scene` (read once for its bodies) that plots, besides the
+    /// palm–ball distance, the ball's height and the finger closure, the values named `extra`.
+    pub fn new(scene: &Scene, extra: &[String]) -> Recorder {
         // The goal's ring lies on the table, under a ball resting there.
         let goal = scene.move_goal();
+        let names = [
+            "palm–ball distance (m)",
+            "ball height over table (m)",
+            "finger closure",
+        ];
         Recorder {
             view: scene.view(),
             goal: [goal.x, goal.y, scene.table_top()],
@@ -113,18 +121,22 @@ impl Recorder {
             table_on: String::new(),
             touch: Vec::new(),
             phase: Vec::new(),
-            series: Vec::new(),
+            series: names
+                .iter()
+                .map(|n| n.to_string())
+                .chain(extra.iter().cloned())
+                .map(|name| Series {
+                    name,
+                    values: Vec::new(),
+                })
+                .collect(),
         }
     }
 
     /// Records the scene after a step, with the inputs the network or teacher acted on and the
-    /// named values to plot (the same names, in the same order, every step).
-    pub fn record(
-        &mut self,
-        scene: &Scene,
-        inputs: &[f64; SENSOR_INPUTS],
-        values: &[(String, f64)],
-    ) {
+    /// values of the `extra` series named at [`Recorder::new`], in their order.
+    pub fn record(&mut self, scene: &Scene, inputs: &[f64; SENSOR_INPUTS], extra: &[f64]) {
+        debug_assert_eq!(extra.len() + 3, self.series.len());
         self.view.poses(scene, &mut self.poses);
         self.table_on.push(if scene.table_on() { '1' } else { '0' });
         let touch = inputs[TOUCH_INPUTS]
@@ -133,27 +145,13 @@ impl Recorder {
             .filter(|(_, v)| **v > 0.5)
             .fold(0u16, |bits, (k, _)| bits | 1 << k);
         self.touch.push(touch);
-        let ball = scene.ball_position();
-        let palm = scene.palm_position();
-        let fixed = [
-            ("palm–ball distance (m)".to_owned(), (ball - palm).norm()),
-            (
-                "ball height over table (m)".to_owned(),
-                ball.z - scene.table_top(),
-            ),
-            ("finger closure".to_owned(), scene.finger_closure()),
+        let (ball, palm) = (scene.ball_position(), scene.palm_position());
+        let values = [
+            (ball - palm).norm(),
+            ball.z - scene.table_top(),
+            scene.finger_closure(),
         ];
-        if self.steps == 0 {
-            self.series = fixed
-                .iter()
-                .chain(values)
-                .map(|(name, _)| Series {
-                    name: name.clone(),
-                    values: Vec::new(),
-                })
-                .collect();
-        }
-        for (series, (_, v)) in self.series.iter_mut().zip(fixed.iter().chain(values)) {
+        for (series, v) in self.series.iter_mut().zip(values.iter().chain(extra)) {
             series.values.push(rounded(*v));
         }
         self.steps += 1;
@@ -164,8 +162,8 @@ impl Recorder {
         self.phase.push(phase);
     }
 
-    /// The recording, to be shown as `label` with `summary` beside it.
-    pub fn finish(self, label: String, summary: Vec<(String, f64)>) -> Recording {
+    /// The recording, to be shown as `label` with the trial's `components` beside it.
+    pub fn finish(self, label: String, components: &FitnessComponents) -> Recording {
         let mut bytes = Vec::with_capacity(self.poses.len() * 14);
         for pose in &self.poses {
             for (k, v) in pose.iter().enumerate() {
@@ -176,7 +174,10 @@ impl Recorder {
         }
         let trial = RecordedTrial {
             label,
-            summary: summary.into_iter().map(|(n, v)| (n, rounded(v))).collect(),
+            summary: Component::ALL
+                .iter()
+                .map(|c| (c.name().to_owned(), rounded(components.get(*c))))
+                .collect(),
             steps: self.steps,
             poses: base64::engine::general_purpose::STANDARD.encode(bytes),
             table_on: self.table_on,
@@ -219,14 +220,16 @@ pub struct Replay {
 }
 
 impl Replay {
-    /// An empty page; `show_goal` draws the move task's goal.
-    pub fn new(title: String, camera: CameraView, show_goal: bool) -> Replay {
+    /// An empty page of `experiment`'s scene: the camera on its table, the goal drawn for the
+    /// move task.
+    pub fn new(title: String, experiment: &Experiment) -> Replay {
+        let scene = &experiment.scene;
         Replay {
             title,
             dt: kinevo_sim::scene::DT,
-            camera,
+            camera: CameraView::looking_at(scene.table_x, scene.table_top),
             goal: None,
-            show_goal,
+            show_goal: experiment.task.kind == TaskKind::Move,
             bodies: Vec::new(),
             touch_names: TOUCH_NAMES,
             scale: [POSITION_UNIT, ROTATION_UNIT],
