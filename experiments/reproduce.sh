@@ -40,8 +40,10 @@ declare -A generations=(
   [move-combined]=40
   [move-combined-mixed]=20
   [move-recurrent]=40
+  [move-alternating]=20
+  [grasp-demo-distance]=50
 )
-presets=(reach-taught grasp-pure grasp-combined grasp-combined-small grasp-combined-force move-combined move-combined-mixed move-recurrent)
+presets=(reach-taught grasp-pure grasp-combined grasp-combined-small grasp-combined-force move-combined move-combined-mixed move-recurrent move-alternating grasp-demo-distance)
 
 if [ -z "${KINEVO_REPORT_ONLY:-}" ]; then
   for p in "${presets[@]}"; do
@@ -70,7 +72,7 @@ done
 # explanations of where kinevo and the thesis differ).
 for p in "${presets[@]}"; do
   [ "$p" = reach-taught ] && continue
-  [ "$p" = move-recurrent ] && continue   # beyond the thesis: below
+  case $p in move-recurrent|move-alternating|grasp-demo-distance) continue ;; esac   # beyond the thesis: below
   python3 experiments/diagnose.py "$KINEVO" "$sweeps/$p"/seed-*
 done > "$results/replays.txt"
 python3 experiments/offspring.py "$sweeps"/grasp-* "$sweeps"/move-* > "$results/offspring.txt"
@@ -89,7 +91,7 @@ report reach "$sweeps/reach-taught"
 
 # Beyond the thesis (EXPERIMENTS.md): each chapter-5 preset beside its baseline at the same budget,
 # the taught network and the last best of every seed on 50 held-out placements, and the recurrent elite replayed.
-for p in move-combined move-recurrent; do
+for p in move-combined move-recurrent move-combined-mixed move-alternating grasp-combined-small grasp-demo-distance; do
   for dir in "$sweeps/$p"/seed-*; do
     seed=${dir##*/seed-}
     for network in taught best; do
@@ -100,3 +102,6 @@ done
 python3 experiments/diagnose.py "$KINEVO" "$sweeps/move-recurrent"/seed-* > "$results/beyond-move-recurrent-replays.txt"
 python3 experiments/phases.py "$KINEVO" "$sweeps/move-recurrent"/seed-* > "$results/beyond-move-recurrent-phases.jsonl"
 report beyond-move-recurrent "$sweeps/move-combined" "$sweeps/move-recurrent"
+python3 experiments/diagnose.py "$KINEVO" "$sweeps/move-alternating"/seed-* > "$results/beyond-move-alternating-replays.txt"
+report beyond-move-alternating "$sweeps/move-combined-mixed" "$sweeps/move-alternating"
+report beyond-grasp-demo-distance "$sweeps/grasp-combined-small" "$sweeps/grasp-demo-distance"

@@ -163,6 +163,76 @@ fn a_recurrent_network_gives_the_same_history_with_one_worker_or_two() {
     assert!(one != reference(), "the phase units change the network");
 }
 
+/// Alternating teaching and evolution (phases before generations 2 and 4) with `demo_dist` in
+/// the formula: teaching in the master, corrections on the grasp, workers that fetch the
+/// re-taught experiment and rebuild the demonstrations.
+const ALTERNATING: &str = "name = \"e2e-alternating\"\nseed = 5\n[task]\nkind = \"grasp\"\n\
+                           [teaching]\ndemonstrations = 2\nmax_iterations = 3\n\
+                           [evolution]\nmode = \"combined\"\ninit = \"zero\"\nparents = 3\ngenerations = 5\n\
+                           alternate = { every = 2, watch = 2, demonstrations = 1, iterations = 2 }\n\
+                           [evolution.trials]\ninitial = 2\nthresholds = []\n\
+                           [fitness]\nformula = \"0.1*dist + 0.5*grasp + 0.2*grasp_succ + 0.1*demo_dist\"\n";
+
+/// The generations a teaching phase came before, and every trial's demo_dist.
+fn teaching_and_demo_dist(history: &[u8]) -> (Vec<u64>, Vec<f64>) {
+    let mut taught = Vec::new();
+    let mut demo_dist = Vec::new();
+    for line in std::str::from_utf8(history).unwrap().lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        if r.get("teaching").is_some() {
+            taught.push(r["generation"].as_u64().unwrap());
+        }
+        let at = r["component_names"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .position(|n| n == "demo_dist")
+            .unwrap();
+        for i in r["individuals"].as_array().unwrap() {
+            for t in i["trials"].as_array().unwrap() {
+                demo_dist.push(t["components"][at].as_f64().unwrap());
+            }
+        }
+    }
+    (taught, demo_dist)
+}
+
+#[test]
+fn alternating_teaching_gives_the_same_history_with_one_worker_or_two_and_after_a_resume_in_a_phase()
+{
+    let (_one_dir, one) = full_run_of(ALTERNATING, 1);
+    let (taught, demo_dist) = teaching_and_demo_dist(&one);
+    assert_eq!(taught, vec![2, 4], "a teaching phase before generations 2 and 4");
+    assert!(
+        demo_dist.iter().all(|d| (0.0..=1.0).contains(d)) && demo_dist.iter().any(|&d| d < 0.999),
+        "demo_dist measured, in [0, 1], below 1 for mutated individuals"
+    );
+    let (_two_dir, two) = full_run_of(ALTERNATING, 2);
+    assert!(one == two, "1 and 2 workers gave different histories");
+
+    // The master killed as the first phase begins (generations 0 and 1 stored), resumed.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("alternating.toml");
+    std::fs::write(&file, ALTERNATING).unwrap();
+    let run_dir = dir.path().join("run");
+    let mut master = start_master(Some(&file), &run_dir, "127.0.0.1:0", false);
+    let addr = master_addr(&run_dir);
+    let _workers = Processes(vec![start_worker(&addr)]);
+    wait_until(Duration::from_secs(120), || {
+        (generations_done(&run_dir) >= 2).then_some(())
+    });
+    master.kill().unwrap();
+    master.wait().unwrap();
+    assert!(generations_done(&run_dir) < 5, "killed before the end");
+    std::fs::remove_file(run_dir.join("master.addr")).unwrap();
+    let mut resumed = start_master(None, &run_dir, &addr, true);
+    assert!(wait_exit(&mut resumed, Duration::from_secs(180)).success());
+    let history = std::fs::read(run_dir.join("history.jsonl")).unwrap();
+    assert!(history == one, "the resumed run differs from the uninterrupted one");
+    let phases = std::fs::read_to_string(run_dir.join("teaching-phases.jsonl")).unwrap();
+    assert_eq!(phases.lines().count(), 2, "each phase stored once");
+}
+
 #[test]
 fn a_worker_killed_mid_generation_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();

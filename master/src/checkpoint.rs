@@ -13,12 +13,14 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use kinevo_sim::FitnessComponents;
+use kinevo_sim::reteaching::Reteaching;
 
 use crate::evolution::{EvolutionState, TrialOutcome};
 
 const MAGIC: &[u8; 8] = b"KINEVOCK";
-/// The checkpoint format this build writes. Format 1 (no finished jobs) is still read.
-pub const FORMAT_VERSION: u32 = 2;
+/// The checkpoint format this build writes. Formats 1 (no finished jobs) and 2 (no teaching
+/// phases) are still read.
+pub const FORMAT_VERSION: u32 = 3;
 const HEADER: usize = 8 + 4 + 8;
 const DIGEST: usize = 32;
 
@@ -33,6 +35,9 @@ pub struct Checkpoint {
     pub history_len: u32,
     pub evolution: EvolutionState,
     pub finished_jobs: Vec<FinishedJob>,
+    /// The teaching phases so far (`[evolution] alternate`), oldest first: the last one's
+    /// kinesthetic weights are those in force.
+    pub teaching_phases: Vec<Reteaching>,
 }
 
 /// One reported job of the checkpoint's generation.
@@ -65,18 +70,28 @@ impl FinishedJob {
         }
     }
 
-    /// The job's outcomes; `None` when a trial has the wrong number of components.
+    /// The job's outcomes; `None` when a trial has more components than this build measures (a
+    /// checkpoint of an older build lacks the ones added since, which read 0).
     pub fn outcomes(&self) -> Option<Vec<TrialOutcome>> {
         self.trials
             .iter()
             .map(|t| {
                 Some(TrialOutcome {
-                    components: FitnessComponents::from_slice(&t.components)?,
+                    components: FitnessComponents::from_stored(&t.components)?,
                     failure: t.failure.clone(),
                 })
             })
             .collect()
     }
+}
+
+/// Format 2: no teaching phases.
+#[derive(Deserialize)]
+struct CheckpointV2 {
+    experiment_hash: String,
+    history_len: u32,
+    evolution: EvolutionState,
+    finished_jobs: Vec<FinishedJob>,
 }
 
 /// Format 1: a checkpoint between two generations only.
@@ -143,7 +158,7 @@ impl Checkpoint {
             return Err(CheckpointError::BadMagic { path });
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != FORMAT_VERSION && version != 1 {
+        if !(1..=FORMAT_VERSION).contains(&version) {
             return Err(CheckpointError::Version {
                 path,
                 found: version,
@@ -176,6 +191,17 @@ impl Checkpoint {
                 history_len: v1.history_len,
                 evolution: v1.evolution,
                 finished_jobs: Vec::new(),
+                teaching_phases: Vec::new(),
+            });
+        }
+        if version == 2 {
+            let v2: CheckpointV2 = postcard::from_bytes(&body[HEADER..]).map_err(decode_error)?;
+            return Ok(Checkpoint {
+                experiment_hash: v2.experiment_hash,
+                history_len: v2.history_len,
+                evolution: v2.evolution,
+                finished_jobs: v2.finished_jobs,
+                teaching_phases: Vec::new(),
             });
         }
         postcard::from_bytes(&body[HEADER..]).map_err(decode_error)
@@ -379,6 +405,7 @@ mod tests {
                     failure: Some("exploded".into()),
                 }],
             }],
+            teaching_phases: Vec::new(),
         }
     }
 
@@ -413,6 +440,37 @@ mod tests {
         let read = Checkpoint::decode(&bytes, Path::new("old.kvck")).unwrap();
         assert_eq!(read.evolution, c.evolution);
         assert!(read.finished_jobs.is_empty());
+    }
+
+    #[test]
+    fn format_2_files_are_still_read_with_their_jobs_of_8_components() {
+        #[derive(Serialize)]
+        struct V2<'a> {
+            experiment_hash: &'a str,
+            history_len: u32,
+            evolution: &'a EvolutionState,
+            finished_jobs: &'a [FinishedJob],
+        }
+        let c = checkpoint(4);
+        let payload = postcard::to_stdvec(&V2 {
+            experiment_hash: &c.experiment_hash,
+            history_len: c.history_len,
+            evolution: &c.evolution,
+            finished_jobs: &c.finished_jobs,
+        })
+        .unwrap();
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend_from_slice(&2u32.to_le_bytes());
+        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&payload);
+        let digest = Sha256::digest(&bytes);
+        bytes.extend_from_slice(&digest);
+        let read = Checkpoint::decode(&bytes, Path::new("old.kvck")).unwrap();
+        assert_eq!(read, c);
+        // Written before demo_dist existed: that component reads 0.
+        let outcomes = read.finished_jobs[0].outcomes().unwrap();
+        assert_eq!(outcomes[0].components.get(kinevo_sim::Component::Force), 0.5);
+        assert_eq!(outcomes[0].components.get(kinevo_sim::Component::DemoDist), 0.0);
     }
 
     #[test]

@@ -23,6 +23,16 @@ pub enum RunError {
          = \"...\" (made by `kinevo teach`)"
     )]
     NoTeachingFile { name: String },
+    #[error(
+        "experiment {name:?}: the formula uses demo_dist, the distance to the taught network, but \
+         mode = \"pure\" teaches nothing: use mode = \"combined\" or drop the demo_dist term"
+    )]
+    NothingTaught { name: String },
+    #[error(
+        "experiment {name:?} alternates teaching and evolution, but this master was started \
+         without a teacher: run it with `kinevo run`, `kinevo master` or `kinevo sweep`"
+    )]
+    NoTeacher { name: String },
     #[error("cannot teach {name:?}: {source}")]
     Taught {
         name: String,

@@ -198,13 +198,13 @@ impl Evolution {
     }
 
     /// [`Self::advance`], also calling `then` on the record as soon as it is built, on the
-    /// thread that built it while the offspring are drawn (the run spells its history line
-    /// there).
+    /// thread that built it while the offspring are drawn (the run completes it and spells its
+    /// history line there).
     pub fn advance_then<T: Send>(
         &mut self,
         formula: &FitnessFormula,
         outcomes: &[Vec<TrialOutcome>],
-        then: impl FnOnce(&GenerationRecord) -> T + Send,
+        then: impl FnOnce(&mut GenerationRecord) -> T + Send,
     ) -> (GenerationRecord, T) {
         assert_eq!(
             outcomes.len(),
@@ -229,8 +229,8 @@ impl Evolution {
         let mut next_id = self.next_id;
         let (record, candidates) = std::thread::scope(|scope| {
             let record = scope.spawn(|| {
-                let record = self.record(&fitness, &survivors, outcomes);
-                let then = then(&record);
+                let mut record = self.record(&fitness, &survivors, outcomes);
+                let then = then(&mut record);
                 (record, then)
             });
             let candidates = with_offspring(
@@ -301,6 +301,7 @@ impl Evolution {
             component_names: Component::names().iter().map(|n| n.to_string()).collect(),
             component_means,
             failed_trials,
+            teaching: None,
             individuals,
         }
     }

@@ -452,8 +452,8 @@ mod tests {
     pub const EQ_4_13: &str = "0.1*dist + 0.3*grasp + 0.1*grasp_succ + 0.5*move - 0.05*force";
 
     fn sample() -> FitnessComponents {
-        // dist touch open_far close_near grasp grasp_succ move force
-        FitnessComponents([0.9, 1.0, 0.8, 0.5, 0.4, 1.0, 0.3, 2.0])
+        // dist touch open_far close_near grasp grasp_succ move force demo_dist
+        FitnessComponents([0.9, 1.0, 0.8, 0.5, 0.4, 1.0, 0.3, 2.0, 0.7])
     }
 
     fn close(a: f64, b: f64) -> bool {
@@ -489,6 +489,7 @@ mod tests {
         assert!(close(f("2 - -1"), 3.0));
         assert!(close(f("8 / 2 / 2"), 2.0));
         assert!(close(f("1e-1 * force"), 0.2));
+        assert!(close(f("grasp + 0.1*demo_dist"), 0.47));
     }
 
     #[test]

@@ -32,8 +32,34 @@ pub struct GenerationRecord {
     /// Mean of each component over every trial of every candidate.
     pub component_means: Vec<f64>,
     pub failed_trials: u32,
-    /// Parents first, then offspring.
+    /// The teaching phase that came before this generation (`[evolution] alternate`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teaching: Option<TeachingRecord>,
+    /// Parents first, then offspring. The last field: [`GenerationRecord::to_line`] relies on it.
     pub individuals: Vec<IndividualRecord>,
+}
+
+/// A teaching phase of alternating teaching and evolution, as the history shows it (the
+/// weights it left are in `teaching-phases.jsonl`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TeachingRecord {
+    /// The sub-task taught: the first the watched individual failed (`reach`, `grasp`, `lift`,
+    /// `carry`, `put_down`).
+    pub subtask: String,
+    /// Lineage id of the individual watched and corrected: the best of the generation before.
+    pub watched_id: u64,
+    /// Fresh placements it was watched on, and how many of them it held the ball in.
+    pub watched_trials: u32,
+    pub watched_held: u32,
+    /// Mean components of the watched trials, in `component_names` order.
+    pub watched_means: Vec<f64>,
+    /// Corrected demonstrations added (they did the task), of those tried.
+    pub demonstrations: u32,
+    pub tried: u32,
+    /// Training pairs of the re-fit, and its MSE before and after.
+    pub pairs: usize,
+    pub mse_before: f64,
+    pub mse_after: f64,
 }
 
 /// One candidate of a generation.
@@ -130,11 +156,11 @@ impl TrialRecord {
         }
     }
 
-    /// The outcome as the master scored it (a record with the wrong component count reads as
-    /// all zeros).
+    /// The outcome as the master scored it. A record of an older build lacks the components
+    /// added since, which read 0; one with more than this build knows reads as all zeros.
     pub fn outcome(&self) -> TrialOutcome {
         TrialOutcome {
-            components: FitnessComponents::from_slice(&self.components).unwrap_or_default(),
+            components: FitnessComponents::from_stored(&self.components).unwrap_or_default(),
             failure: self.failure.clone(),
         }
     }

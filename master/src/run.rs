@@ -29,9 +29,11 @@ use crate::run_dir::{HistoryWriter, RunDirectory};
 use crate::telemetry;
 use crate::work::validate_trials;
 
+mod alternation;
 mod open;
 #[cfg(test)]
 mod tests;
+pub use alternation::{TEACHING_PHASES_FILE, Teacher, TeachingRequest, weights_at};
 pub use crate::work::{JobSpec, LeaseGrant, ReportOutcome, ReportedTrial};
 pub use open::check_experiment;
 
@@ -45,6 +47,8 @@ pub struct RunOptions {
     /// Whether an idle worker is given a second copy of a straggler's job at the end of a
     /// generation (the first result wins; the second is compared with it bit for bit).
     pub hedging: bool,
+    /// Runs the teaching phases of an alternating experiment (`[evolution] alternate`).
+    pub teacher: Option<Teacher>,
 }
 
 /// How long a worker may hold a job by default (`kinevo master --lease-secs`): a grasp job of 16
@@ -57,6 +61,7 @@ impl Default for RunOptions {
             lease: DEFAULT_LEASE,
             keep_checkpoints: 3,
             hedging: true,
+            teacher: None,
         }
     }
 }
@@ -67,6 +72,20 @@ pub struct ExperimentDefinition {
     pub hash: String,
     pub toml: String,
     pub kinesthetic_weights: Vec<f64>,
+    /// The components the formula uses.
+    pub formula_components: Vec<kinevo_sim::Component>,
+}
+
+impl ExperimentDefinition {
+    /// What workers receive of `experiment` with these kinesthetic weights in force.
+    pub fn of(experiment: &Experiment, kinesthetic_weights: Vec<f64>, formula: &FitnessFormula) -> Self {
+        ExperimentDefinition {
+            hash: experiment.content_hash(&kinesthetic_weights),
+            toml: experiment.to_toml(),
+            kinesthetic_weights,
+            formula_components: formula.components(),
+        }
+    }
 }
 
 /// What resume found.
@@ -104,6 +123,15 @@ pub struct Run {
     /// The last committed generation's files, while they are being written (or after their
     /// write failed, to be tried again).
     pub(crate) pending: Option<PendingFiles>,
+    /// The hash of the experiment with its first kinesthetic weights: the run's identity, which
+    /// checkpoints carry. `definition.hash` moves on with every teaching phase.
+    pub(crate) base_hash: String,
+    /// The kinesthetic weights of the run's first teaching (empty in pure mode).
+    pub(crate) initial_kinesthetic: Vec<f64>,
+    /// Teaching phases so far, oldest first (`[evolution] alternate`).
+    pub(crate) teaching_phases: Vec<kinevo_sim::reteaching::Reteaching>,
+    /// The phase under way, while workers wait.
+    pub(crate) teaching: Option<alternation::TeachingInFlight>,
 }
 
 /// A committed generation's files: its history line and the checkpoint after it.
@@ -190,10 +218,11 @@ impl Run {
             .map(|(candidate, outcomes)| FinishedJob::of(candidate, outcomes))
             .collect();
         Checkpoint {
-            experiment_hash: self.definition.hash.clone(),
+            experiment_hash: self.base_hash.clone(),
             history_len: self.evolution.generation(),
             evolution: self.evolution.state(),
             finished_jobs,
+            teaching_phases: self.teaching_phases.clone(),
         }
     }
 
@@ -281,6 +310,9 @@ impl Run {
         max_jobs: usize,
         now: Instant,
     ) -> Result<(LeaseGrant, Option<GenerationSummary>), RunError> {
+        // A teaching phase that has just finished changes the hash: put it in force first, so a
+        // worker holding the old weights is refused rather than given a job.
+        self.teaching_under_way();
         self.check_hash(experiment_hash)?;
         self.workers.saw(worker, now)?;
         let finished = if self.board.is_complete() && !self.is_finished() {
@@ -298,6 +330,9 @@ impl Run {
                 "run finished: {} generations",
                 self.evolution.generations()
             ));
+        }
+        if self.teaching.is_some() {
+            return LeaseGrant::Wait(Duration::from_millis(250));
         }
         let mut jobs = Vec::new();
         while jobs.len() < max_jobs {
@@ -604,7 +639,11 @@ impl Run {
         let mut next = self.evolution.clone();
         // Every worker waits for this: the history line is spelled while the offspring are
         // drawn.
-        let (record, line) = next.advance_then(&self.formula, &outcomes, |r| r.to_line());
+        let teaching = self.teaching_record(self.evolution.generation());
+        let (record, line) = next.advance_then(&self.formula, &outcomes, |r| {
+            r.teaching = teaching;
+            r.to_line()
+        });
         let wall_time_s = self
             .generation_started
             .map_or(0.0, |t| now.duration_since(t).as_secs_f64());
@@ -613,10 +652,11 @@ impl Run {
             wall_time_s,
             line,
             checkpoint: Checkpoint {
-                experiment_hash: self.definition.hash.clone(),
+                experiment_hash: self.base_hash.clone(),
                 history_len: next.generation(),
                 evolution: next.state(),
                 finished_jobs: Vec::new(),
+                teaching_phases: self.teaching_phases.clone(),
             },
         });
         if next.is_finished() {
@@ -654,6 +694,7 @@ impl Run {
         );
         let record = std::sync::Arc::new(record);
         self.history.push(record.clone());
+        self.start_teaching_if_due();
         Some(GenerationSummary {
             record,
             wall_time_s,

@@ -127,6 +127,7 @@ fn formula_text() -> impl Strategy<Value = String> {
         "grasp_succ",
         "move",
         "force",
+        "demo_dist",
         "+",
         "-",
         "*",
@@ -160,6 +161,7 @@ fn valid_checkpoint() -> Vec<u8> {
         history_len: 3,
         evolution: Evolution::new(&e).state(),
         finished_jobs: vec![],
+        teaching_phases: vec![],
     }
     .encode()
 }
@@ -193,8 +195,8 @@ proptest! {
     #[test]
     fn the_formula_parser_never_panics_and_what_it_accepts_evaluates(
         source in formula_text(),
-        corner in prop::array::uniform8(prop_oneof![Just(0.0), Just(1.0)]),
-        inside in prop::array::uniform8(0.0..=1.0f64),
+        corner in prop::array::uniform9(prop_oneof![Just(0.0), Just(1.0)]),
+        inside in prop::array::uniform9(0.0..=1.0f64),
     ) {
         if let Ok(f) = FitnessFormula::parse(&source) {
             // What the parser accepts is a finite number wherever components are 0 or 1 ...
@@ -241,7 +243,7 @@ proptest! {
     fn the_checkpoint_decoder_survives_arbitrary_bytes(mut bytes in prop::collection::vec(any::<u8>(), 0..512), magic in any::<bool>()) {
         if magic && bytes.len() >= 12 {
             bytes[..8].copy_from_slice(b"KINEVOCK");
-            bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
+            bytes[8..12].copy_from_slice(&kinevo_master::checkpoint::FORMAT_VERSION.to_le_bytes());
         }
         let _ = Checkpoint::decode(&resign(bytes.clone()), Path::new("fuzzed.kvck"));
         let _ = Checkpoint::decode(&bytes, Path::new("fuzzed.kvck"));

@@ -37,7 +37,7 @@ async fn lease_report_round_trip() {
         .await
         .unwrap()
         .into_inner();
-    assert_eq!(definition.component_names.len(), 8);
+    assert_eq!(definition.component_names.len(), kinevo_sim::Component::COUNT);
     assert!(definition.experiment_toml.contains("stand-in"));
     let hash = definition.experiment_hash;
 
@@ -80,7 +80,7 @@ async fn lease_report_round_trip() {
         .into_inner()
         .generations;
     assert_eq!(gens.len(), 1);
-    assert_eq!(gens[0].component_means.len(), 8);
+    assert_eq!(gens[0].component_means.len(), kinevo_sim::Component::COUNT);
     assert!(
         gens[0].best_fitness >= gens[0].mean_fitness
             && gens[0].mean_fitness >= gens[0].worst_fitness
@@ -175,7 +175,7 @@ async fn bad_reports_get_the_right_status_codes() {
     assert_eq!(err.code(), Code::InvalidArgument);
     assert!(
         err.message()
-            .contains("expected 8 fitness components, got 7"),
+            .contains("expected 9 fitness components, got 8"),
         "{}",
         err.message()
     );

@@ -24,11 +24,15 @@ pub enum Component {
     Move,
     /// Eq. 4.9's mean normal contact force of the robot on every object, `F̄/(F̄ + 100 N)`.
     Force,
+    /// `exp(-k·MSE)` of the individual's outputs against the taught network's on the teaching
+    /// inputs (thesis ch. 5; [`crate::demo_distance`]): 1 while evolution keeps to what was
+    /// taught. The same in every trial of an individual; 0 in pure mode, where nothing was taught.
+    DemoDist,
 }
 
 impl Component {
     /// Every component, in the order used on the wire, in the history and in checkpoints.
-    pub const ALL: [Component; 8] = [
+    pub const ALL: [Component; 9] = [
         Component::Dist,
         Component::Touch,
         Component::OpenFar,
@@ -37,6 +41,7 @@ impl Component {
         Component::GraspSucc,
         Component::Move,
         Component::Force,
+        Component::DemoDist,
     ];
 
     /// Number of components.
@@ -53,6 +58,7 @@ impl Component {
             Component::GraspSucc => "grasp_succ",
             Component::Move => "move",
             Component::Force => "force",
+            Component::DemoDist => "demo_dist",
         }
     }
 
@@ -113,6 +119,15 @@ impl FitnessComponents {
     pub fn from_slice(values: &[f64]) -> Option<Self> {
         <[f64; Component::COUNT]>::try_from(values).ok().map(Self)
     }
+
+    /// Builds from values a file stored in [`Component::ALL`] order, written by this build or by
+    /// an older one that measured fewer components (new ones are only ever appended): the missing
+    /// ones read 0. `None` if there are more values than components.
+    pub fn from_stored(values: &[f64]) -> Option<Self> {
+        let mut c = Self::default();
+        c.0.get_mut(..values.len())?.copy_from_slice(values);
+        Some(c)
+    }
 }
 
 #[cfg(test)]
@@ -131,7 +146,17 @@ mod tests {
     #[test]
     fn from_slice_rejects_wrong_length() {
         assert!(FitnessComponents::from_slice(&[0.0; 7]).is_none());
-        let c = FitnessComponents::from_slice(&[1., 2., 3., 4., 5., 6., 7., 8.]).unwrap();
+        let c = FitnessComponents::from_slice(&[1., 2., 3., 4., 5., 6., 7., 8., 9.]).unwrap();
         assert_eq!(c.get(Component::Move), 7.0);
+    }
+
+    #[test]
+    fn stored_values_of_an_older_build_read_the_new_components_as_zero() {
+        // Runs made before demo_dist existed stored 8 values.
+        let old = [1., 2., 3., 4., 5., 6., 7., 8.];
+        let c = FitnessComponents::from_stored(&old).unwrap();
+        assert_eq!(c.get(Component::Force), 8.0);
+        assert_eq!(c.get(Component::DemoDist), 0.0);
+        assert!(FitnessComponents::from_stored(&[0.0; Component::COUNT + 1]).is_none());
     }
 }

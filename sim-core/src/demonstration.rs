@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 use crate::components::{Component, FitnessComponents};
 use crate::experiment::{Experiment, TaskKind};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
-use crate::network::{ARM_OUTPUTS, PHASES, SENSOR_INPUTS};
+use crate::network::{ARM_OUTPUTS, Network, PHASES, SENSOR_INPUTS, phase_code};
 use crate::placement::placement_seed;
 use crate::scene::Scene;
 use crate::sensors::{Neck, Reading, sense};
@@ -43,6 +43,11 @@ const CARRY_PUSH: f64 = 2.0;
 /// Move: a demonstration succeeded if the ball, held through the table-off window, ends this
 /// close to the goal (m).
 const SET_DOWN_DISTANCE: f64 = 0.06;
+/// A correcting teacher's push, as a multiple of its own demonstrations': it takes over later
+/// than it would start its own demonstration, and has the rest of the task in less time.
+const CORRECTION_PUSH: f64 = 2.0;
+/// A correcting teacher takes over the grasp when the palm comes this near the ball's top (m).
+const HAND_OVER_DISTANCE: f64 = 0.15;
 /// Move: steps after the table's return before the hand opens over the goal.
 const RELEASE_DELAY: u32 = 5;
 
@@ -116,16 +121,73 @@ pub fn demonstrate(experiment: &Experiment, index: u32) -> Demonstration {
 pub fn demonstrate_observed(
     experiment: &Experiment,
     index: u32,
+    observe: impl FnMut(&DemonstrationStep<'_>),
+) -> Demonstration {
+    let seed = demonstration_seed(experiment.seed, index);
+    guide(experiment, seed, None, observe)
+}
+
+/// The network acting and the teacher correcting it (thesis ch. 5, the "intelligent teacher"):
+/// on the placement of `placement_seed` the network drives the robot as in a trial, the teacher
+/// following the task's phases as it would in its own demonstration; from the first step of phase
+/// `from_phase` (of [`PHASES`]) on — the sub-task the network fails — the teacher takes the arm
+/// (motors off, weight compensated) and pushes it through the rest of the task. Every step
+/// records where the arm went, the network's motion before the takeover and the teacher's
+/// after, so a re-fit keeps what the network does right and learns the correction. While the
+/// network acts, a palm touching the ball counts for the teacher as having reached it. The grasp
+/// is taken over when the palm comes within 6 cm of the ball, and the teacher centres the palm
+/// over it before it closes the fingers, as in its own approach; taking over later phases it
+/// holds the fingers closed around the ball.
+pub fn demonstrate_correcting(
+    experiment: &Experiment,
+    placement_seed: u64,
+    network: &mut Network,
+    from_phase: usize,
+) -> Demonstration {
+    guide(
+        experiment,
+        placement_seed,
+        Some(Correction {
+            network,
+            from_phase,
+        }),
+        |_| {},
+    )
+}
+
+/// The network a correcting teacher lets act until `from_phase`.
+struct Correction<'a> {
+    network: &'a mut Network,
+    from_phase: usize,
+}
+
+/// One demonstration: the teacher alone (`correction` `None`), or correcting a network.
+fn guide(
+    experiment: &Experiment,
+    placement_seed: u64,
+    mut correction: Option<Correction<'_>>,
     mut observe: impl FnMut(&DemonstrationStep<'_>),
 ) -> Demonstration {
     let kind = experiment.task.kind;
     let teaching = &experiment.teaching;
     let steps = teaching.steps(&experiment.task);
     let config = &experiment.scene;
-    let xy = placement(config, demonstration_seed(experiment.seed, index));
+    let xy = placement(config, placement_seed);
     let mut scene = Scene::new(config, &HOME_POSTURE, xy);
-    scene.set_arm_free(true);
-    scene.compensate_gravity(JOINT_DAMPING);
+    // Whether the network still drives the robot (a correcting teacher before its phase).
+    let mut network_acts = correction.as_ref().is_some_and(|c| c.from_phase > 0);
+    if !network_acts {
+        take_over(&mut scene);
+    }
+    let (mut input, mut y) = match &correction {
+        Some(c) => {
+            let shape = c.network.shape();
+            let mut input = vec![0.0; shape.inputs];
+            phase_code(shape.phase_units, 0, &mut input[SENSOR_INPUTS..]);
+            (input, vec![0.0; shape.outputs])
+        }
+        None => (Vec::new(), Vec::new()),
+    };
     let r = config.ball_diameter / 2.0;
     let goal = scene.move_goal();
     // The teacher knows the test: the ball set down at the goal stays in the hand until the
@@ -162,7 +224,8 @@ pub fn demonstrate_observed(
                 // Close only over the ball's centre: a palm that brushed the ball's side would
                 // squeeze it out of the hand.
                 let over = horizontal < 0.015 && palm_faces_down(&scene);
-                let centred = over && (contacts.palm_on_ball || palm.z - top.z < 0.003);
+                let centred = over && (contacts.palm_on_ball || palm.z - top.z < 0.003)
+                    || network_acts && contacts.palm_on_ball;
                 if kind != TaskKind::Reach && centred {
                     scene.set_finger_closure(GRASP_CLOSURE);
                     grasp_point = palm;
@@ -214,27 +277,55 @@ pub fn demonstrate_observed(
             Phase::Release => Vector3::new(goal.x, goal.y, grasp_point.z + 0.05),
         };
         demo.phases.push(phase.index() as u8);
-        // Move: the carry must bring the ball over the goal by the time the table comes back
-        // (by default step 220 of 370), so the teacher's hand is firmer while carrying.
-        let k = if phase == Phase::Carry {
-            CARRY_PUSH * teaching.force
-        } else {
-            teaching.force
-        };
-        let mut force = teacher_push(&target, &palm, k);
-        if matches!(
-            phase,
-            Phase::Lift { .. } | Phase::Carry | Phase::Lower | Phase::Hold
-        ) {
-            // The teacher carries the ball's weight too, as the robot's own weight is compensated:
-            // the push then moves the arm as fast with the ball as without it.
-            force.z += config.ball_mass * 9.81;
+        if let Some(c) = correction.as_mut().filter(|_| network_acts) {
+            // The grasp is taken over as the palm nears the ball, so that the teacher has room
+            // to centre it; later sub-tasks where their phase begins.
+            let hand_over = if c.from_phase == (Phase::Close { since: 0 }).index() {
+                (palm - top).norm() < HAND_OVER_DISTANCE || phase.index() >= c.from_phase
+            } else {
+                phase.index() >= c.from_phase
+            };
+            if hand_over {
+                network_acts = false;
+                take_over(&mut scene);
+                match phase {
+                    // The network touched the ball, but need not be over it: the teacher's own
+                    // approach centres the palm before it closes the fingers.
+                    Phase::Close { .. } => {
+                        phase = Phase::Approach;
+                        scene.set_finger_closure(0.0);
+                    }
+                    Phase::Approach | Phase::Release => {}
+                    // Past the grasp the teacher's hand holds the fingers around the ball.
+                    _ => scene.set_finger_closure(GRASP_CLOSURE),
+                }
+            } else {
+                act(c.network, &x, &mut input, &mut y, &mut scene);
+            }
         }
-        if teaching.wave {
-            force.y += (std::f64::consts::PI * f64::from(t) / 40.0).sin();
+        if !network_acts {
+            // Move: the carry must bring the ball over the goal by the time the table comes back
+            // (by default step 220 of 370), so the teacher's hand is firmer while carrying.
+            let k = if phase == Phase::Carry {
+                CARRY_PUSH * teaching.force
+            } else {
+                teaching.force
+            } * if correction.is_some() { CORRECTION_PUSH } else { 1.0 };
+            let mut force = teacher_push(&target, &palm, k);
+            if matches!(
+                phase,
+                Phase::Lift { .. } | Phase::Carry | Phase::Lower | Phase::Hold
+            ) {
+                // The teacher carries the ball's weight too, as the robot's own weight is compensated:
+                // the push then moves the arm as fast with the ball as without it.
+                force.z += config.ball_mass * 9.81;
+            }
+            if teaching.wave {
+                force.y += (std::f64::consts::PI * f64::from(t) / 40.0).sin();
+            }
+            let torque = aligning_torque(&scene);
+            scene.push_palm(&force, &torque);
         }
-        let torque = aligning_torque(&scene);
-        scene.push_palm(&force, &torque);
         if !score.before_step(t, &mut scene) {
             break;
         }
@@ -265,6 +356,31 @@ pub fn demonstrate_observed(
             TaskKind::Move => held && (scene.ball_position() - goal).norm() < SET_DOWN_DISTANCE,
         };
     demo
+}
+
+/// The teacher takes the arm: motors off, the robot's weight carried.
+fn take_over(scene: &mut Scene) {
+    scene.compensate_gravity(JOINT_DAMPING);
+    scene.set_arm_free(true);
+}
+
+/// One control step of the network, as a trial makes it: the sensors `x` and the phase units
+/// fed back in `input`, the joint set-points and the finger closure to the motors.
+fn act(network: &mut Network, x: &[f64; SENSOR_INPUTS], input: &mut [f64], y: &mut [f64], scene: &mut Scene) {
+    let shape = *network.shape();
+    input[..SENSOR_INPUTS].copy_from_slice(x);
+    network.forward(input, y);
+    let mut targets = [0.0; ARM_DOF];
+    for (i, target) in targets.iter_mut().enumerate() {
+        let l = &RIGHT_ARM[ARM_JOINTS[i]];
+        *target = l.min + y[i] * (l.max - l.min);
+    }
+    scene.set_arm_targets(&targets);
+    let control = shape.control_outputs();
+    if control > ARM_OUTPUTS {
+        scene.set_finger_closure(y[ARM_OUTPUTS]);
+    }
+    input[SENSOR_INPUTS..].copy_from_slice(&y[control..]);
 }
 
 /// `k·(t − p)/|t − p|`, falling off linearly inside 2 cm.

@@ -379,6 +379,29 @@ pub struct EvolutionConfig {
     pub mixed_bitflip_probability: f64,
     #[serde(default)]
     pub trials: TrialScheduleConfig,
+    /// Alternating teaching and evolution (thesis ch. 5); absent: evolution only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alternate: Option<AlternateConfig>,
+}
+
+/// `[evolution] alternate = { every = N, ... }`: every N generations the best individual is
+/// watched on fresh placements, the teacher corrects it on the sub-task it fails first, and the
+/// kinesthetic weights are re-fitted on the old and the new demonstrations (the thesis' chapter-5
+/// "intelligent teacher"; `kinevo_sim::teaching::reteach`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AlternateConfig {
+    /// Generations between two teaching phases: one comes before generations N, 2N, ...
+    pub every: u32,
+    /// Fresh placements the best individual is watched on. Default 8.
+    #[serde(default = "defaults::alternate_watch")]
+    pub watch: u32,
+    /// Corrected demonstrations added per teaching phase. Default 4.
+    #[serde(default = "defaults::alternate_demonstrations")]
+    pub demonstrations: u32,
+    /// Levenberg–Marquardt iterations of each re-fit, from the weights in force. Default 20.
+    #[serde(default = "defaults::alternate_iterations")]
+    pub iterations: usize,
 }
 
 impl Default for EvolutionConfig {
@@ -393,6 +416,7 @@ impl Default for EvolutionConfig {
             small: SmallConfig::default(),
             mixed_bitflip_probability: defaults::mixed_bitflip_probability(),
             trials: TrialScheduleConfig::default(),
+            alternate: None,
         }
     }
 }
@@ -588,6 +612,15 @@ mod defaults {
     }
     pub fn teacher_force() -> f64 {
         4.0
+    }
+    pub fn alternate_watch() -> u32 {
+        8
+    }
+    pub fn alternate_demonstrations() -> u32 {
+        4
+    }
+    pub fn alternate_iterations() -> usize {
+        20
     }
     pub fn lm_iterations() -> usize {
         100
@@ -831,6 +864,26 @@ impl Experiment {
                 return Err(self.invalid("taught mode needs network.kinesthetic_hidden >= 1"));
             }
             _ => {}
+        }
+        if let Some(a) = &ev.alternate {
+            if ev.mode != Mode::Combined {
+                return Err(self.invalid(
+                    "evolution.alternate re-teaches the kinesthetic group while the genetic one \
+                     evolves: it needs mode = \"combined\"",
+                ));
+            }
+            if a.every == 0 || a.watch == 0 || a.demonstrations == 0 || a.iterations == 0 {
+                return Err(self.invalid(
+                    "evolution.alternate's every, watch, demonstrations and iterations must be at \
+                     least 1",
+                ));
+            }
+            if u64::from(a.watch) > MAX_TRIALS
+                || u64::from(a.demonstrations) > MAX_DEMONSTRATIONS
+                || a.iterations as u64 > MAX_DEMONSTRATIONS
+            {
+                return Err(self.invalid("evolution.alternate asks for too much work per phase"));
+            }
         }
         Ok(())
     }

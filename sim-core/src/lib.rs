@@ -5,18 +5,21 @@
 //! placements are seeded ([`placement`]), the simulated scene in rapier3d ([`scene`],
 //! [`kinematics`], [`sensors`]), one trial ([`trial`]), and kinesthetic teaching: the teacher's
 //! demonstrations ([`demonstration`]), Levenberg–Marquardt ([`training`]) and the teaching file
-//! ([`teaching`]). The master uses the plain-data half (schema, components, shape, placements)
-//! and never steps the physics.
+//! ([`teaching`]); the chapter-5 extensions: teaching phases between generations
+//! ([`reteaching`]) and the distance to the taught network ([`demo_distance`]). The master uses
+//! the plain-data half (schema, components, shape, placements) and never steps the physics.
 //!
 //! sim-core knows nothing of tokio, gRPC or protobuf.
 
 pub mod components;
+pub mod demo_distance;
 pub mod demonstration;
 pub mod experiment;
 pub mod fitness;
 pub mod kinematics;
 pub mod network;
 pub mod placement;
+pub mod reteaching;
 pub mod scene;
 pub mod sensors;
 pub mod teaching;

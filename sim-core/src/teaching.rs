@@ -109,33 +109,46 @@ pub enum TeachingError {
          do this task in this scene (check scene.areas and the teaching settings)"
     )]
     NoDemonstration { experiment: String, tried: u32 },
+    #[error("{experiment} has no [evolution] alternate: there is no teaching phase to run")]
+    NotAlternating { experiment: String },
+    #[error("cannot re-teach {experiment}: {message}")]
+    Invalid { experiment: String, message: String },
 }
 
-/// Kinesthetic teaching of `experiment`: demonstrations, anticipation pairs, Nguyen–Widrow and
-/// Levenberg–Marquardt. Only demonstrations that did the task are fitted — a teacher repeats a
-/// demonstration that went wrong rather than teach the failure — so up to three times the
-/// configured number are tried until that many succeeded. `progress` hears each demonstration
-/// and each LM iteration (iteration, MSE, λ).
-pub fn teach(
+/// The demonstrations teaching fits, as training pairs, and how the teacher fared.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemonstrationSet {
+    /// Every succeeded demonstration's anticipation pairs (teacher-forced phase inputs included).
+    pub data: crate::training::Dataset,
+    /// The fitted demonstrations, scored as trials of the task.
+    pub summary: Summary,
+    /// Demonstrations that failed and were replaced by the next seed.
+    pub failed: u32,
+}
+
+/// The demonstrations of `experiment`'s teaching settings: only those that did the task — a
+/// teacher repeats a demonstration that went wrong rather than teach the failure — so up to three
+/// times the configured number are tried until that many succeeded. The same experiment always
+/// gives the same set (workers rebuild it for `demo_dist`). `progress` hears each demonstration.
+pub fn demonstration_set(
     experiment: &crate::Experiment,
     mut progress: impl FnMut(TeachingProgress),
-) -> Result<Taught, TeachingError> {
+) -> Result<DemonstrationSet, TeachingError> {
     use crate::demonstration::demonstrate;
-    use crate::network::Network;
-    use crate::training::{Dataset, levenberg_marquardt, nguyen_widrow};
+    use crate::training::Dataset;
 
     let kind = experiment.task.kind;
     let config = &experiment.teaching;
-    let shape = NetworkShape::of(experiment);
+    let phase_units = NetworkShape::of(experiment).phase_units;
     let mut data = Dataset::default();
     let wanted = config.demonstrations(kind);
-    let mut demonstrations = Summary::default();
+    let mut summary = Summary::default();
     let (mut fitted, mut failed, mut index) = (0u32, 0u32, 0u32);
     while fitted < wanted && index < wanted.saturating_mul(DEMONSTRATION_ATTEMPTS) {
         let demo = demonstrate(experiment, index);
         if demo.succeeded {
-            demonstrations.add(&demo.components);
-            data.add(&demo, config.anticipation(kind) as usize, shape.phase_units);
+            summary.add(&demo.components);
+            data.add(&demo, config.anticipation(kind) as usize, phase_units);
             fitted += 1;
         } else {
             failed += 1;
@@ -154,6 +167,30 @@ pub fn teach(
             tried: index,
         });
     }
+    Ok(DemonstrationSet {
+        data,
+        summary,
+        failed,
+    })
+}
+
+/// Kinesthetic teaching of `experiment`: the [`demonstration_set`], Nguyen–Widrow and
+/// Levenberg–Marquardt. `progress` hears each demonstration and each LM iteration (iteration,
+/// MSE, λ).
+pub fn teach(
+    experiment: &crate::Experiment,
+    mut progress: impl FnMut(TeachingProgress),
+) -> Result<Taught, TeachingError> {
+    use crate::network::Network;
+    use crate::training::{levenberg_marquardt, nguyen_widrow};
+
+    let config = &experiment.teaching;
+    let shape = NetworkShape::of(experiment);
+    let DemonstrationSet {
+        data,
+        summary: demonstrations,
+        failed,
+    } = demonstration_set(experiment, &mut progress)?;
     let kinesthetic = nguyen_widrow(&shape, experiment.seed);
     let mut network = Network::new(shape, kinesthetic, vec![0.0; shape.genetic_weights()])
         .expect("Nguyen–Widrow gives the shape's weight count");

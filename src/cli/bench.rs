@@ -119,6 +119,7 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
         lease: Duration::from_secs(60),
         keep_checkpoints: 2,
         hedging: !args.no_hedging,
+        teacher: None,
     };
     let start = kinevo_master::Start::New {
         experiment,

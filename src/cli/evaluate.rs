@@ -12,6 +12,7 @@ use kinevo_master::formula::individual_fitness;
 use kinevo_master::history::read_history_file;
 use kinevo_master::run_dir::{history_path, stored_experiment, stored_teaching};
 use kinevo_sim::experiment::Mode;
+use kinevo_sim::demo_distance::TaughtReference;
 use kinevo_sim::network::Network;
 use kinevo_sim::placement::held_out_placement_seed;
 use kinevo_sim::trial::{TrialOutcome, placement, run_trial};
@@ -247,7 +248,11 @@ pub fn evaluate_run(
     let seeds: Vec<u64> = (0..placements)
         .map(|k| held_out_placement_seed(experiment.seed, k))
         .collect();
-    let outcomes = simulate(&experiment, &network, &seeds, threads);
+    let demo_dist = demo_dist_of(&experiment, &network)?;
+    let mut outcomes = simulate(&experiment, &network, &seeds, threads);
+    for o in &mut outcomes {
+        set_demo_dist(o, demo_dist);
+    }
     let mut e = summarise(&formula, individual, placements, &outcomes);
     e.trials = seeds
         .iter()
@@ -354,12 +359,33 @@ fn chosen_network(
     };
     let ind = &record.individuals[index];
     let genes = hex::decode(&ind.genes).context("the history holds malformed genes")?;
-    let net = Network::from_genes(shape, taught()?, &genes)?;
+    // An alternating run re-taught the kinesthetic group: the weights in force at generation g.
+    let kinesthetic =
+        kinevo_master::run::weights_at(run_dir, g, taught()?).map_err(anyhow::Error::msg)?;
+    let net = Network::from_genes(shape, kinesthetic, &genes)?;
     let description = format!(
         "generation {g}, candidate {index} (id {}), recorded fitness {:.4}",
         ind.id, ind.fitness
     );
     Ok((net, description))
+}
+
+/// `network`'s `demo_dist` when the experiment's formula uses it (as workers measure it: they
+/// report 0 otherwise), for replays and evaluations to score trials as the run did.
+pub fn demo_dist_of(experiment: &Experiment, network: &Network) -> anyhow::Result<Option<f64>> {
+    let formula = kinevo_master::run::check_experiment(experiment)?;
+    if !formula.components().contains(&Component::DemoDist) {
+        return Ok(None);
+    }
+    let reference = TaughtReference::of_experiment(experiment, network.kinesthetic())?;
+    Ok(Some(reference.demo_dist(&mut network.clone())))
+}
+
+/// Sets `demo_dist` in every trial that did not fail.
+pub fn set_demo_dist(outcome: &mut TrialOutcome, demo_dist: Option<f64>) {
+    if let (Some(d), None) = (demo_dist, &outcome.failure) {
+        outcome.components.set(Component::DemoDist, d);
+    }
 }
 
 /// One trial per placement seed, spread over `threads` threads; the outcomes in seed order.

@@ -318,6 +318,7 @@ mod tests {
             component_names: vec!["dist".into()],
             component_means: vec![mean],
             failed_trials: 0,
+            teaching: None,
             individuals: vec![],
         };
         let history = vec![

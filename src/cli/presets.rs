@@ -39,6 +39,14 @@ pub const PRESETS: &[(&str, &str)] = &[
         "move-recurrent",
         include_str!("../../experiments/move-recurrent.toml"),
     ),
+    (
+        "move-alternating",
+        include_str!("../../experiments/move-alternating.toml"),
+    ),
+    (
+        "grasp-demo-distance",
+        include_str!("../../experiments/grasp-demo-distance.toml"),
+    ),
 ];
 
 /// An experiment named by a file path or a preset name, and the folder its relative paths
@@ -104,7 +112,7 @@ mod tests {
             files, listed,
             "every file in experiments/ is a built-in preset"
         );
-        assert_eq!(PRESETS.len(), 8);
+        assert_eq!(PRESETS.len(), 10);
     }
 
     #[test]

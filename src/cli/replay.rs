@@ -82,9 +82,15 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let individual = &record.individuals[candidate];
     let genes = hex::decode(&individual.genes).context("the history holds malformed genes")?;
     let shape = NetworkShape::of(&experiment);
-    let kinesthetic = teaching
-        .map(|t| t.kinesthetic_weights)
-        .unwrap_or_else(|| vec![0.0; shape.kinesthetic_weights()]);
+    // An alternating run re-taught the kinesthetic group: the weights in force at `generation`.
+    let kinesthetic = kinevo_master::run::weights_at(
+        &args.run_dir,
+        generation,
+        teaching
+            .map(|t| t.kinesthetic_weights)
+            .unwrap_or_else(|| vec![0.0; shape.kinesthetic_weights()]),
+    )
+    .map_err(anyhow::Error::msg)?;
     let network = Network::from_genes(shape, kinesthetic, &genes)?;
     let out_dir = args.out_dir.unwrap_or_else(|| args.run_dir.join("replay"));
     std::fs::create_dir_all(&out_dir)
@@ -124,6 +130,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         Some(k) => format!("g{generation}-c{candidate}-t{k}.html"),
         None => format!("g{generation}-c{candidate}.html"),
     });
+    let demo_dist = super::evaluate::demo_dist_of(&experiment, &network)?;
     for k in trials.iter().copied() {
         let mut net = network.clone();
         let mut csv = csv_header(shape.phase_units);
@@ -172,6 +179,8 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
                 csv.push('\n');
             },
         );
+        let mut outcome = outcome;
+        super::evaluate::set_demo_dist(&mut outcome, demo_dist);
         let path = out_dir.join(format!("g{generation}-c{candidate}-t{k}.csv"));
         std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
         let plot = out_dir.join(format!(

@@ -63,6 +63,8 @@ pub struct SeedRun {
     pub rises: Vec<u32>,
     pub wall_time_s: f64,
     pub held_out: Option<Evaluation>,
+    /// Teaching phases (`[evolution] alternate`): the generation each came before, and what it did.
+    pub teaching: Vec<(u32, kinevo_master::history::TeachingRecord)>,
 }
 
 /// A sweep: the runs of one experiment over seeds.
@@ -287,6 +289,10 @@ fn load_sweep(dir: &Path, placements: u32, threads: usize) -> anyhow::Result<Swe
             rises,
             wall_time_s: stored_timings(&run_dir, history.len()).iter().sum(),
             held_out,
+            teaching: history
+                .iter()
+                .filter_map(|r| r.teaching.clone().map(|t| (r.generation, t)))
+                .collect(),
             dir: run_dir,
         });
     }
@@ -341,6 +347,19 @@ fn print_table(sweeps: &[Sweep], thresholds: &[f64]) {
                 fitness.mean,
                 fitness.sd
             );
+        }
+        for r in s.runs.iter().filter(|r| !r.teaching.is_empty()) {
+            let phases: Vec<String> = r
+                .teaching
+                .iter()
+                .map(|(g, t)| {
+                    format!(
+                        "before {g}: {} (+{}/{} demonstrations)",
+                        t.subtask, t.demonstrations, t.tried
+                    )
+                })
+                .collect();
+            say!("  seed {} teaching phases: {}", r.seed, phases.join("; "));
         }
     }
 }
@@ -410,6 +429,17 @@ fn to_json(sweeps: &[Sweep], thresholds: &[f64]) -> serde_json::Value {
                         "final_best": r.best.last(),
                         "trial_rises": r.rises,
                         "held_out": r.held_out.as_ref().map(|e| e.to_json(&r.dir)),
+                        "teaching_phases": r.teaching.iter().map(|(g, t)| serde_json::json!({
+                            "before_generation": g,
+                            "subtask": t.subtask,
+                            "watched_held": t.watched_held,
+                            "watched_trials": t.watched_trials,
+                            "demonstrations": t.demonstrations,
+                            "tried": t.tried,
+                            "pairs": t.pairs,
+                            "mse_before": t.mse_before,
+                            "mse_after": t.mse_after,
+                        })).collect::<Vec<_>>(),
                     })
                 })
                 .collect();

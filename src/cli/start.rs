@@ -75,6 +75,7 @@ impl ServiceArgs {
             lease: Duration::from_secs(self.lease_secs),
             keep_checkpoints: self.keep_checkpoints,
             hedging: !self.no_hedging,
+            teacher: Some(super::teach::teacher()),
         })
     }
 }

@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::Context;
 use kinevo_sim::Experiment;
 use kinevo_sim::demonstration::demonstrate_observed;
+use kinevo_master::run::TeachingRequest;
 use kinevo_sim::teaching::{Taught, TeachingProgress, evaluate_network, teach};
 
 #[derive(Debug, clap::Args)]
@@ -159,4 +160,19 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
         started.elapsed().as_secs_f64()
     );
     Ok(taught)
+}
+
+/// The teacher of alternating runs (`[evolution] alternate`): sim-core's teaching phase, run by
+/// the master's process between two generations.
+pub fn teacher() -> kinevo_master::run::Teacher {
+    kinevo_master::run::Teacher(std::sync::Arc::new(|r: &TeachingRequest| {
+        kinevo_sim::reteaching::reteach(
+            &r.experiment,
+            &r.initial,
+            &r.earlier,
+            r.generation,
+            &r.genes,
+        )
+        .map_err(|e| e.to_string())
+    }))
 }

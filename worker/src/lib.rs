@@ -14,8 +14,9 @@ use std::time::{Duration, Instant};
 use kinevo_proto::auth::{AttachToken, ClientSecurity};
 use kinevo_proto::v1::{self as pb, work_queue_client::WorkQueueClient};
 use kinevo_sim::network::Network;
+use kinevo_sim::demo_distance::TaughtReference;
 use kinevo_sim::trial::{TrialOutcome, run_trial};
-use kinevo_sim::{Experiment, NetworkShape};
+use kinevo_sim::{Component, Experiment, NetworkShape};
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 
@@ -73,6 +74,35 @@ struct Definition {
     experiment: Experiment,
     shape: NetworkShape,
     kinesthetic: Vec<f64>,
+    /// What `demo_dist` compares with, when the formula uses it.
+    taught: Option<TaughtReference>,
+}
+
+impl Definition {
+    /// The experiment of a `GetExperiment` reply, with the demonstrations rebuilt (seconds of
+    /// simulation) when the formula uses `demo_dist`.
+    fn of(reply: &pb::GetExperimentResponse) -> Result<Self, String> {
+        let experiment =
+            Experiment::from_toml_str(&reply.experiment_toml).map_err(|e| e.to_string())?;
+        let shape = NetworkShape::of(&experiment);
+        let demo_dist = Component::DemoDist.name();
+        let taught = if reply.formula_components.iter().any(|c| c == demo_dist)
+            && !reply.kinesthetic_weights.is_empty()
+        {
+            Some(
+                TaughtReference::of_experiment(&experiment, &reply.kinesthetic_weights)
+                    .map_err(|e| e.to_string())?,
+            )
+        } else {
+            None
+        };
+        Ok(Definition {
+            experiment,
+            shape,
+            kinesthetic: reply.kinesthetic_weights.clone(),
+            taught,
+        })
+    }
 }
 
 fn identity(config: &WorkerConfig) -> Option<pb::WorkerIdentity> {
@@ -465,25 +495,17 @@ impl Worker {
                 reply.component_names, ours
             )));
         }
-        if !self.cache.contains_key(&reply.experiment_hash) {
-            let experiment = Experiment::from_toml_str(&reply.experiment_toml)
-                .map_err(|e| Status::invalid_argument(e.to_string()))?;
-            let shape = NetworkShape::of(&experiment);
-            self.cache.insert(
-                reply.experiment_hash.clone(),
-                Arc::new(Definition {
-                    experiment,
-                    shape,
-                    kinesthetic: reply.kinesthetic_weights,
-                }),
-            );
-            tracing::info!(
-                "running experiment {}",
-                &reply.experiment_hash[..12.min(reply.experiment_hash.len())]
-            );
+        let hash = reply.experiment_hash.clone();
+        if !self.cache.contains_key(&hash) {
+            let definition = tokio::task::spawn_blocking(move || Definition::of(&reply))
+                .await
+                .map_err(|e| Status::internal(format!("reading the experiment panicked: {e}")))?
+                .map_err(Status::invalid_argument)?;
+            self.cache.insert(hash.clone(), Arc::new(definition));
+            tracing::info!("running experiment {}", &hash[..12.min(hash.len())]);
         }
-        self.current = Some(reply.experiment_hash.clone());
-        Ok(reply.experiment_hash)
+        self.current = Some(hash.clone());
+        Ok(hash)
     }
 
     /// Runs the jobs' trials on the worker's threads, renewing their leases while they run.
@@ -604,21 +626,36 @@ fn simulate_jobs(
             }
         }
     });
+    // demo_dist depends on the genotype alone: one value per job, the same in each trial.
+    let demo_dists: Vec<Option<f64>> = networks
+        .iter()
+        .map(|network| {
+            let (Some(taught), Ok(network)) = (&definition.taught, network) else {
+                return None;
+            };
+            Some(taught.demo_dist(&mut network.clone()))
+        })
+        .collect();
     jobs.iter()
         .zip(outcomes)
-        .zip(&networks)
-        .map(|(((_, trials), outcomes), network)| {
+        .zip(networks.iter().zip(demo_dists))
+        .map(|(((_, trials), outcomes), (network, demo_dist))| {
             trials
                 .iter()
                 .zip(outcomes)
                 .map(|(&(index, _), outcome)| match (network, outcome) {
                     (Err(e), _) => failed_trial(index, e),
-                    (Ok(_), Some(o)) => pb::TrialResult {
-                        index,
-                        components: o.components.as_slice().to_vec(),
-                        failed: o.failure.is_some(),
-                        failure: o.failure.unwrap_or_default(),
-                    },
+                    (Ok(_), Some(mut o)) => {
+                        if let (Some(d), None) = (demo_dist, &o.failure) {
+                            o.components.set(Component::DemoDist, d);
+                        }
+                        pb::TrialResult {
+                            index,
+                            components: o.components.as_slice().to_vec(),
+                            failed: o.failure.is_some(),
+                            failure: o.failure.unwrap_or_default(),
+                        }
+                    }
                     (Ok(_), None) => failed_trial(index, "the simulation thread panicked"),
                 })
                 .collect()

@@ -3,8 +3,10 @@
 
 use std::path::Path;
 
+use kinevo_sim::reteaching::Reteaching;
 use kinevo_sim::teaching::TeachingFile;
-use kinevo_sim::{Experiment, NetworkShape};
+use kinevo_sim::experiment::Mode;
+use kinevo_sim::{Component, Experiment, NetworkShape};
 
 use super::{ExperimentDefinition, ResumeReport, Run, RunOptions};
 use crate::error::RunError;
@@ -17,10 +19,28 @@ use crate::run_dir::{RunDirectory, stored_timings};
 
 /// Checks an experiment the way the master needs it: formula names and the teaching file.
 pub fn check_experiment(experiment: &Experiment) -> Result<FitnessFormula, RunError> {
-    FitnessFormula::parse(&experiment.fitness.formula).map_err(|source| RunError::Formula {
-        name: experiment.name.clone(),
-        source,
-    })
+    let formula =
+        FitnessFormula::parse(&experiment.fitness.formula).map_err(|source| RunError::Formula {
+            name: experiment.name.clone(),
+            source,
+        })?;
+    if experiment.evolution.mode == Mode::Pure && formula.components().contains(&Component::DemoDist)
+    {
+        return Err(RunError::NothingTaught {
+            name: experiment.name.clone(),
+        });
+    }
+    Ok(formula)
+}
+
+/// An alternating experiment needs a master that can run its teaching phases.
+fn check_teacher(experiment: &Experiment, options: &RunOptions) -> Result<(), RunError> {
+    if experiment.evolution.alternate.is_some() && options.teacher.is_none() {
+        return Err(RunError::NoTeacher {
+            name: experiment.name.clone(),
+        });
+    }
+    Ok(())
 }
 
 impl Run {
@@ -32,6 +52,7 @@ impl Run {
         options: RunOptions,
     ) -> Result<Run, RunError> {
         let formula = check_experiment(&experiment)?;
+        check_teacher(&experiment, &options)?;
         let dir = RunDirectory::create(
             dir,
             &experiment,
@@ -48,6 +69,7 @@ impl Run {
             options,
             Vec::new(),
             Vec::new(),
+            Vec::new(),
         );
         run.dir.checkpoints.write(&run.checkpoint())?;
         Ok(run)
@@ -62,6 +84,7 @@ impl Run {
         options: RunOptions,
     ) -> Result<(Run, ResumeReport), RunError> {
         let formula = check_experiment(&experiment)?;
+        check_teacher(&experiment, &options)?;
         let mut files = RunDirectory::open(dir, options.keep_checkpoints)?;
         let Some(restored) = files.checkpoints.newest_valid()? else {
             return Err(RunError::NothingToResume {
@@ -127,12 +150,19 @@ impl Run {
             jobs_done: ck.finished_jobs.len(),
             skipped: restored.skipped.iter().map(ToString::to_string).collect(),
         };
+        let phases = ck.teaching_phases.clone();
         let mut run = Self::assemble(
-            experiment, teaching, formula, evolution, files, options, history, timings,
+            experiment, teaching, formula, evolution, files, options, history, timings, phases,
         );
         for (candidate, outcomes) in finished {
             run.board.restore(candidate, outcomes);
         }
+        run.write_teaching_phases().map_err(|source| RunError::Io {
+            path: dir.join(super::TEACHING_PHASES_FILE),
+            source,
+        })?;
+        // A phase the run stopped in is run again (to the same weights).
+        run.start_teaching_if_due();
         Ok((run, report))
     }
 
@@ -146,13 +176,15 @@ impl Run {
         options: RunOptions,
         history: Vec<GenerationRecord>,
         timings: Vec<f64>,
+        teaching_phases: Vec<Reteaching>,
     ) -> Run {
-        let kinesthetic_weights = teaching.map(|t| t.kinesthetic_weights).unwrap_or_default();
-        let definition = ExperimentDefinition {
-            hash: experiment.content_hash(&kinesthetic_weights),
-            toml: experiment.to_toml(),
-            kinesthetic_weights,
-        };
+        let initial_kinesthetic = teaching.map(|t| t.kinesthetic_weights).unwrap_or_default();
+        let base_hash = experiment.content_hash(&initial_kinesthetic);
+        let in_force = teaching_phases
+            .last()
+            .map_or(&initial_kinesthetic, |p| &p.kinesthetic_weights)
+            .clone();
+        let definition = ExperimentDefinition::of(&experiment, in_force, &formula);
         let board = JobBoard::new(
             evolution.generation(),
             evolution.candidates().len(),
@@ -176,6 +208,10 @@ impl Run {
             result_mismatches: 0,
             sessions: Default::default(),
             pending: None,
+            base_hash,
+            initial_kinesthetic,
+            teaching_phases,
+            teaching: None,
         }
     }
 }

@@ -26,6 +26,17 @@ pub(super) fn generation_record(s: &GenerationSummary) -> pb::GenerationRecord {
         mutation_rate: r.mutation_rate,
         wall_time_s: s.wall_time_s,
         failed_trials: r.failed_trials,
+        teaching: r.teaching.as_ref().map(|t| pb::TeachingPhase {
+            subtask: t.subtask.clone(),
+            watched_id: t.watched_id,
+            watched_trials: t.watched_trials,
+            watched_held: t.watched_held,
+            demonstrations: t.demonstrations,
+            tried: t.tried,
+            pairs: t.pairs as u64,
+            mse_before: t.mse_before,
+            mse_after: t.mse_after,
+        }),
     }
 }
 

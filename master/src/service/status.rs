@@ -27,6 +27,8 @@ impl From<RunError> for Status {
             | RunError::Formula { .. }
             | RunError::Teaching(_)
             | RunError::NoTeachingFile { .. }
+            | RunError::NothingTaught { .. }
+            | RunError::NoTeacher { .. }
             | RunError::AlreadyStarted { .. }
             | RunError::Locked { .. }
             | RunError::NothingToResume { .. }

@@ -65,6 +65,11 @@ impl WorkQueue for WorkQueueService {
                 .iter()
                 .map(|n| n.to_string())
                 .collect(),
+            formula_components: d
+                .formula_components
+                .iter()
+                .map(|c| c.name().to_owned())
+                .collect(),
         }))
     }
 

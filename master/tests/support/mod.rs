@@ -29,6 +29,7 @@ pub fn options(lease: Duration) -> RunOptions {
         keep_checkpoints: 3,
         // The lease tests hold jobs on purpose; hedging is tested on its own.
         hedging: false,
+        teacher: None,
     }
 }
 
@@ -73,6 +74,7 @@ pub fn stand_in_components(genes: &[u8], placement_seed: u64) -> Vec<f64> {
         if first > 0.5 { 1.0 } else { 0.0 },
         mean * noise,
         noise * noise,
+        1.0 - mean,
     ]
 }
 
