@@ -304,9 +304,9 @@ fn a_replay_page_draws_the_table_and_the_ball_where_they_are_and_its_slider_move
     );
 
     // The table (the default scene's: x −0.676..−0.276, y ±0.35, top at z −0.0826): on at step 0
-    // (its colour at points of its top away from the ball and the arm), off at the last step (the
-    // grasp test), where the same points show no table.
-    let table_points: Vec<[f64; 3]> = [(-0.62, -0.28), (-0.33, -0.28), (-0.62, 0.0)]
+    // (its colour at points of its top away from the ball, the arm and the information panel at
+    // the top right), off at the last step (the grasp test), where the same points show no table.
+    let table_points: Vec<[f64; 3]> = [(-0.62, 0.28), (-0.33, -0.28), (-0.62, 0.0)]
         .iter()
         .map(|&(x, y)| [x, y, -0.0826])
         .collect();
