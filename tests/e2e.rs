@@ -199,10 +199,14 @@ fn teaching_and_demo_dist(history: &[u8]) -> (Vec<u64>, Vec<f64>) {
 
 #[test]
 fn alternating_teaching_gives_the_same_history_with_one_worker_or_two_and_after_a_resume_in_a_phase()
-{
+ {
     let (_one_dir, one) = full_run_of(ALTERNATING, 1);
     let (taught, demo_dist) = teaching_and_demo_dist(&one);
-    assert_eq!(taught, vec![2, 4], "a teaching phase before generations 2 and 4");
+    assert_eq!(
+        taught,
+        vec![2, 4],
+        "a teaching phase before generations 2 and 4"
+    );
     assert!(
         demo_dist.iter().all(|d| (0.0..=1.0).contains(d)) && demo_dist.iter().any(|&d| d < 0.999),
         "demo_dist measured, in [0, 1], below 1 for mutated individuals"
@@ -228,7 +232,10 @@ fn alternating_teaching_gives_the_same_history_with_one_worker_or_two_and_after_
     let mut resumed = start_master(None, &run_dir, &addr, true);
     assert!(wait_exit(&mut resumed, Duration::from_secs(180)).success());
     let history = std::fs::read(run_dir.join("history.jsonl")).unwrap();
-    assert!(history == one, "the resumed run differs from the uninterrupted one");
+    assert!(
+        history == one,
+        "the resumed run differs from the uninterrupted one"
+    );
     let phases = std::fs::read_to_string(run_dir.join("teaching-phases.jsonl")).unwrap();
     assert_eq!(phases.lines().count(), 2, "each phase stored once");
 }

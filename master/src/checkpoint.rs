@@ -469,8 +469,14 @@ mod tests {
         assert_eq!(read, c);
         // Written before demo_dist existed: that component reads 0.
         let outcomes = read.finished_jobs[0].outcomes().unwrap();
-        assert_eq!(outcomes[0].components.get(kinevo_sim::Component::Force), 0.5);
-        assert_eq!(outcomes[0].components.get(kinevo_sim::Component::DemoDist), 0.0);
+        assert_eq!(
+            outcomes[0].components.get(kinevo_sim::Component::Force),
+            0.5
+        );
+        assert_eq!(
+            outcomes[0].components.get(kinevo_sim::Component::DemoDist),
+            0.0
+        );
     }
 
     #[test]

@@ -33,8 +33,8 @@ mod alternation;
 mod open;
 #[cfg(test)]
 mod tests;
-pub use alternation::{TEACHING_PHASES_FILE, Teacher, TeachingRequest, weights_at};
 pub use crate::work::{JobSpec, LeaseGrant, ReportOutcome, ReportedTrial};
+pub use alternation::{TEACHING_PHASES_FILE, Teacher, TeachingRequest, weights_at};
 pub use open::check_experiment;
 
 /// Operational settings of a run: they change nothing of its results.
@@ -78,7 +78,11 @@ pub struct ExperimentDefinition {
 
 impl ExperimentDefinition {
     /// What workers receive of `experiment` with these kinesthetic weights in force.
-    pub fn of(experiment: &Experiment, kinesthetic_weights: Vec<f64>, formula: &FitnessFormula) -> Self {
+    pub fn of(
+        experiment: &Experiment,
+        kinesthetic_weights: Vec<f64>,
+        formula: &FitnessFormula,
+    ) -> Self {
         ExperimentDefinition {
             hash: experiment.content_hash(&kinesthetic_weights),
             toml: experiment.to_toml(),

@@ -37,7 +37,10 @@ async fn lease_report_round_trip() {
         .await
         .unwrap()
         .into_inner();
-    assert_eq!(definition.component_names.len(), kinevo_sim::Component::COUNT);
+    assert_eq!(
+        definition.component_names.len(),
+        kinevo_sim::Component::COUNT
+    );
     assert!(definition.experiment_toml.contains("stand-in"));
     let hash = definition.experiment_hash;
 

@@ -12,7 +12,11 @@ fn main() {
     let taught = teach(&e, |_| {}).unwrap().file.kinesthetic_weights;
     let started = Instant::now();
     let set = demonstration_set(&e, |_| {}).unwrap();
-    println!("demonstrations rebuilt in {:.2} s ({} pairs)", started.elapsed().as_secs_f64(), set.data.len());
+    println!(
+        "demonstrations rebuilt in {:.2} s ({} pairs)",
+        started.elapsed().as_secs_f64(),
+        set.data.len()
+    );
     let reference = TaughtReference::new(shape, &taught, set.data.inputs).unwrap();
     let mut net = Network::from_genes(shape, taught, &vec![140; shape.genetic_weights()]).unwrap();
     let n = 200;
@@ -21,5 +25,9 @@ fn main() {
     for _ in 0..n {
         d += reference.demo_dist(&mut net);
     }
-    println!("demo_dist {:.4}: {:.3} ms per individual", d / n as f64, started.elapsed().as_secs_f64() * 1e3 / n as f64);
+    println!(
+        "demo_dist {:.4}: {:.3} ms per individual",
+        d / n as f64,
+        started.elapsed().as_secs_f64() * 1e3 / n as f64
+    );
 }

@@ -151,8 +151,7 @@ mod tests {
     fn nothing_to_compare_on_scores_zero() {
         let (shape, kinesthetic, _) = reference();
         let empty = TaughtReference::new(shape, &kinesthetic, Vec::new()).unwrap();
-        let mut net =
-            Network::new(shape, kinesthetic, vec![0.0; shape.genetic_weights()]).unwrap();
+        let mut net = Network::new(shape, kinesthetic, vec![0.0; shape.genetic_weights()]).unwrap();
         assert_eq!(empty.demo_dist(&mut net), 0.0);
     }
 }

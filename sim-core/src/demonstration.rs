@@ -310,7 +310,11 @@ fn guide(
                 CARRY_PUSH * teaching.force
             } else {
                 teaching.force
-            } * if correction.is_some() { CORRECTION_PUSH } else { 1.0 };
+            } * if correction.is_some() {
+                CORRECTION_PUSH
+            } else {
+                1.0
+            };
             let mut force = teacher_push(&target, &palm, k);
             if matches!(
                 phase,
@@ -366,7 +370,13 @@ fn take_over(scene: &mut Scene) {
 
 /// One control step of the network, as a trial makes it: the sensors `x` and the phase units
 /// fed back in `input`, the joint set-points and the finger closure to the motors.
-fn act(network: &mut Network, x: &[f64; SENSOR_INPUTS], input: &mut [f64], y: &mut [f64], scene: &mut Scene) {
+fn act(
+    network: &mut Network,
+    x: &[f64; SENSOR_INPUTS],
+    input: &mut [f64],
+    y: &mut [f64],
+    scene: &mut Scene,
+) {
     let shape = *network.shape();
     input[..SENSOR_INPUTS].copy_from_slice(x);
     network.forward(input, y);

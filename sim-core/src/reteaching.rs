@@ -199,15 +199,11 @@ pub fn reteach(
     phase.tried = tried;
     phase.pairs = data.len();
     // The taught network: the kinesthetic group alone, as teaching fits it.
-    let mut taught = Network::new(
-        shape,
-        in_force.to_vec(),
-        vec![0.0; shape.genetic_weights()],
-    )
-    .map_err(|e| TeachingError::Invalid {
-        experiment: experiment.name.clone(),
-        message: e.to_string(),
-    })?;
+    let mut taught = Network::new(shape, in_force.to_vec(), vec![0.0; shape.genetic_weights()])
+        .map_err(|e| TeachingError::Invalid {
+            experiment: experiment.name.clone(),
+            message: e.to_string(),
+        })?;
     phase.mse_before = mse(&mut taught, &data);
     let fit = levenberg_marquardt(
         &mut taught,

@@ -36,7 +36,10 @@ fn a_teaching_phase_adds_demonstrations_and_changes_only_the_kinesthetic_weights
         base_pairs + phase.demonstrations as usize * steps
     );
     assert_eq!(phase.kinesthetic_weights.len(), initial.len());
-    assert_ne!(phase.kinesthetic_weights, initial, "the re-fit moved the weights");
+    assert_ne!(
+        phase.kinesthetic_weights, initial,
+        "the re-fit moved the weights"
+    );
     assert!(phase.mse_after <= phase.mse_before);
 
     // Deterministic, and the next phase builds on this one.
@@ -57,7 +60,10 @@ fn an_experiment_that_does_not_alternate_has_no_teaching_phase() {
     ))
     .unwrap();
     let err = reteach(&e, &[], &[], 2, &[]).unwrap_err();
-    assert!(err.to_string().contains("no [evolution] alternate"), "{err}");
+    assert!(
+        err.to_string().contains("no [evolution] alternate"),
+        "{err}"
+    );
 }
 
 fn components(values: &[(Component, f64)]) -> FitnessComponents {
@@ -98,5 +104,8 @@ fn the_sub_task_taught_is_the_first_most_watched_trials_fail() {
     );
     // A task's last sub-task is taught when it does them all.
     assert_eq!(SubTask::weakest(TaskKind::Grasp, &[held]), SubTask::Lift);
-    assert_eq!(SubTask::weakest(TaskKind::Reach, &[touched]), SubTask::Reach);
+    assert_eq!(
+        SubTask::weakest(TaskKind::Reach, &[touched]),
+        SubTask::Reach
+    );
 }

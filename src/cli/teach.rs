@@ -7,9 +7,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
+use kinevo_master::run::TeachingRequest;
 use kinevo_sim::Experiment;
 use kinevo_sim::demonstration::demonstrate_observed;
-use kinevo_master::run::TeachingRequest;
 use kinevo_sim::teaching::{Taught, TeachingProgress, evaluate_network, teach};
 
 #[derive(Debug, clap::Args)]

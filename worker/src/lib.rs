@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use kinevo_proto::auth::{AttachToken, ClientSecurity};
 use kinevo_proto::v1::{self as pb, work_queue_client::WorkQueueClient};
-use kinevo_sim::network::Network;
 use kinevo_sim::demo_distance::TaughtReference;
+use kinevo_sim::network::Network;
 use kinevo_sim::trial::{TrialOutcome, run_trial};
 use kinevo_sim::{Component, Experiment, NetworkShape};
 use tonic::service::interceptor::InterceptedService;

@@ -63,7 +63,7 @@ impl Run {
         let ev = &self.experiment.evolution;
         ev.alternate
             .as_ref()
-            .is_some_and(|a| g > 0 && g % a.every == 0 && g < ev.generations)
+            .is_some_and(|a| g > 0 && g.is_multiple_of(a.every) && g < ev.generations)
     }
 
     /// The teaching phases so far, oldest first.

@@ -3,9 +3,9 @@
 
 use std::path::Path;
 
+use kinevo_sim::experiment::Mode;
 use kinevo_sim::reteaching::Reteaching;
 use kinevo_sim::teaching::TeachingFile;
-use kinevo_sim::experiment::Mode;
 use kinevo_sim::{Component, Experiment, NetworkShape};
 
 use super::{ExperimentDefinition, ResumeReport, Run, RunOptions};
@@ -24,7 +24,8 @@ pub fn check_experiment(experiment: &Experiment) -> Result<FitnessFormula, RunEr
             name: experiment.name.clone(),
             source,
         })?;
-    if experiment.evolution.mode == Mode::Pure && formula.components().contains(&Component::DemoDist)
+    if experiment.evolution.mode == Mode::Pure
+        && formula.components().contains(&Component::DemoDist)
     {
         return Err(RunError::NothingTaught {
             name: experiment.name.clone(),

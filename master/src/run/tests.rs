@@ -340,7 +340,10 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
     let test_teacher = Teacher(std::sync::Arc::new(move |r: &TeachingRequest| {
         // Until the test's word, or until the test is over (then it simply finishes).
         let _ = wait.lock().map(|w| w.recv());
-        let in_force = r.earlier.last().map_or(&r.initial, |p| &p.kinesthetic_weights);
+        let in_force = r
+            .earlier
+            .last()
+            .map_or(&r.initial, |p| &p.kinesthetic_weights);
         Ok(Reteaching {
             generation: r.generation,
             genes: r.genes.clone(),
@@ -362,11 +365,21 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
         hedging: false,
         teacher: Some(test_teacher),
     };
-    let mut run = Run::create(e.clone(), Some(teaching.clone()), dir.path(), options.clone()).unwrap();
+    let mut run = Run::create(
+        e.clone(),
+        Some(teaching.clone()),
+        dir.path(),
+        options.clone(),
+    )
+    .unwrap();
     let first = run.definition().clone();
     let t0 = Instant::now();
     finish_generation(&mut run, &first.hash, 0.5, t0);
-    let genotypes: Vec<_> = run.candidates().iter().map(|c| c.genotype.clone()).collect();
+    let genotypes: Vec<_> = run
+        .candidates()
+        .iter()
+        .map(|c| c.genotype.clone())
+        .collect();
 
     // Generation 1 waits for the phase.
     for _ in 0..3 {
@@ -376,7 +389,11 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
         ));
     }
     go.send(()).unwrap();
-    while run.teaching.as_ref().is_some_and(|t| !t.handle.is_finished()) {
+    while run
+        .teaching
+        .as_ref()
+        .is_some_and(|t| !t.handle.is_finished())
+    {
         std::thread::sleep(Duration::from_millis(5));
     }
     // The old experiment is refused; the new one has the new weights and nothing else changed.
@@ -391,7 +408,11 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
         second.kinesthetic_weights,
         initial.iter().map(|w| w + 1.0).collect::<Vec<_>>()
     );
-    let now: Vec<_> = run.candidates().iter().map(|c| c.genotype.clone()).collect();
+    let now: Vec<_> = run
+        .candidates()
+        .iter()
+        .map(|c| c.genotype.clone())
+        .collect();
     assert_eq!(now, genotypes, "the population is the one evolution made");
     assert_eq!(run.teaching_phases().len(), 1);
 
@@ -404,8 +425,14 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert!(lines[0].teaching.is_none());
-    let record = lines[1].teaching.as_ref().expect("the phase is in the history");
-    assert_eq!((record.subtask.as_str(), record.demonstrations, record.tried), ("lift", 3, 5));
+    let record = lines[1]
+        .teaching
+        .as_ref()
+        .expect("the phase is in the history");
+    assert_eq!(
+        (record.subtask.as_str(), record.demonstrations, record.tried),
+        ("lift", 3, 5)
+    );
     assert_eq!(
         weights_at(dir.path(), 1, initial.clone()).unwrap(),
         second.kinesthetic_weights
@@ -416,7 +443,10 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
     drop(run);
     let (resumed, _) = Run::resume(e, Some(teaching), dir.path(), options).unwrap();
     assert_eq!(resumed.teaching_phases().len(), 1);
-    assert!(resumed.teaching.is_some(), "the phase before generation 2 is under way again");
+    assert!(
+        resumed.teaching.is_some(),
+        "the phase before generation 2 is under way again"
+    );
     assert_eq!(resumed.definition().hash, second.hash);
     drop(go);
 }
