@@ -344,7 +344,7 @@ fn teach_prints_the_thesis_jacobian_shapes_and_writes_a_teaching_file() {
 }
 
 /// `kinevo teach` says how the teacher fared and how the taught network does alone: one line
-/// each with every component, how many touched and how many held the ball.
+/// each with every component a trial measures, how many touched and how many held the ball.
 #[test]
 fn teach_reports_the_demonstrations_and_the_taught_network_on_fresh_placements() {
     let dir = tempfile::tempdir().unwrap();
@@ -382,8 +382,10 @@ fn teach_reports_the_demonstrations_and_the_taught_network_on_fresh_placements()
         line("taught network, 3 fresh placements: "),
         line("zero-weight network, 3 fresh placements: "),
     ] {
-        for name in kinevo_sim::Component::names()
+        for name in kinevo_sim::Component::ALL
             .into_iter()
+            .filter(|c| c.measured_in_trial())
+            .map(|c| c.name())
             .chain(["touched", "held"])
         {
             assert!(l.contains(&format!("{name} ")), "{name} in {l}");

@@ -83,6 +83,12 @@ impl Component {
         value.is_finite() && (0.0..=Self::MAX + SLACK).contains(&value)
     }
 
+    /// Whether a trial measures this component on its own. `demo_dist` depends on the genotype
+    /// only and is measured by the worker beside the trials, when the formula uses it.
+    pub const fn measured_in_trial(self) -> bool {
+        !matches!(self, Component::DemoDist)
+    }
+
     /// All names, in order.
     pub fn names() -> Vec<&'static str> {
         Self::ALL.iter().map(|c| c.name()).collect()

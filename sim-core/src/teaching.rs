@@ -273,11 +273,13 @@ impl Summary {
         FitnessComponents(self.sums.0.map(|s| s / n))
     }
 
-    /// `dist 0.99 touch 1.00 … force 0.12, touched 10/10, held 9/10`.
+    /// `dist 0.99 touch 1.00 … force 0.12, touched 10/10, held 9/10` (the components a trial
+    /// measures).
     pub fn line(&self) -> String {
         let means = self.means();
         let parts: Vec<String> = Component::ALL
             .iter()
+            .filter(|c| c.measured_in_trial())
             .map(|&c| format!("{c} {:.2}", means.get(c)))
             .collect();
         format!(

@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use kinevo_master::history::GenerationRecord;
+use kinevo_master::run_dir::stored_experiment;
 use kinevo_master::{Run, RunningMaster};
+use kinevo_sim::Component;
 
 use super::start::{Begin, Overrides, ServiceArgs, requested_experiment, save_on_stop, start};
 use super::terminate;
@@ -186,10 +188,20 @@ pub fn summarise(name: &str, dir: &Path, history: &[GenerationRecord]) {
         last.mean_fitness
     );
     if let Some((candidate, best)) = last.best_candidate() {
+        // demo_dist only when the formula uses it: otherwise the workers did not measure it.
+        let used = stored_experiment(dir)
+            .ok()
+            .and_then(|e| kinevo_master::run::check_experiment(&e).ok())
+            .map(|f| f.components())
+            .unwrap_or_default();
+        let shown = |name: &str| {
+            Component::from_name(name).is_none_or(|c| c.measured_in_trial() || used.contains(&c))
+        };
         let means: Vec<String> = last
             .component_names
             .iter()
             .enumerate()
+            .filter(|(_, c)| shown(c))
             .map(|(k, c)| {
                 let mean = best.trials.iter().map(|t| t.components[k]).sum::<f64>()
                     / best.trials.len().max(1) as f64;
