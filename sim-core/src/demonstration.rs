@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 use crate::components::{Component, FitnessComponents};
 use crate::experiment::{Experiment, TaskKind};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
-use crate::network::{ARM_OUTPUTS, Network, PHASES, SENSOR_INPUTS, phase_code};
+use crate::network::{ARM_OUTPUTS, Network, PHASES, SENSOR_INPUTS, arm_set_points, phase_code};
 use crate::placement::placement_seed;
 use crate::scene::Scene;
 use crate::sensors::{Neck, Reading, sense};
@@ -31,13 +31,13 @@ const ALIGN_DAMPING: f64 = 0.6;
 /// limit squeezed its ball out (§4.6.1); here the output range already ends where the grip
 /// holds — `finger_closure`, 20–30° past the angle at which the fingers meet the ball — and 2/3
 /// of it stops at that contact angle with no grip (the demonstrations then fail to lift).
-const GRASP_CLOSURE: f64 = 1.0;
+pub(crate) const GRASP_CLOSURE: f64 = 1.0;
 
 /// Move: the ball is carried this far above where it was grasped (m) — enough to clear the
 /// table, low enough to be set down soon after the table comes back.
 const CARRY_HEIGHT: f64 = 0.05;
 /// Steps the teacher keeps pushing onto the ball while the fingers close (they close in about 10).
-const CLOSE_STEPS: u32 = 30;
+pub(crate) const CLOSE_STEPS: u32 = 30;
 /// Move: the push while carrying, as a multiple of `teaching.force`.
 const CARRY_PUSH: f64 = 2.0;
 /// Move: a demonstration succeeded if the ball, held through the table-off window, ends this
@@ -183,7 +183,7 @@ fn guide(
         Some(c) => {
             let shape = c.network.shape();
             let mut input = vec![0.0; shape.inputs];
-            phase_code(shape.phase_units, 0, &mut input[SENSOR_INPUTS..]);
+            phase_code(shape.phase_units, 0, &mut input[shape.robot_inputs()..]);
             (input, vec![0.0; shape.outputs])
         }
         None => (Vec::new(), Vec::new()),
@@ -300,7 +300,14 @@ fn guide(
                     _ => scene.set_finger_closure(GRASP_CLOSURE),
                 }
             } else {
-                act(c.network, &x, &mut input, &mut y, &mut scene);
+                act(
+                    c.network,
+                    experiment.network.arm_offset,
+                    &x,
+                    &mut input,
+                    &mut y,
+                    &mut scene,
+                );
             }
         }
         if !network_acts {
@@ -363,7 +370,7 @@ fn guide(
 }
 
 /// The teacher takes the arm: motors off, the robot's weight carried.
-fn take_over(scene: &mut Scene) {
+pub(crate) fn take_over(scene: &mut Scene) {
     scene.compensate_gravity(JOINT_DAMPING);
     scene.set_arm_free(true);
 }
@@ -372,40 +379,37 @@ fn take_over(scene: &mut Scene) {
 /// fed back in `input`, the joint set-points and the finger closure to the motors.
 fn act(
     network: &mut Network,
+    arm_offset: Option<f64>,
     x: &[f64; SENSOR_INPUTS],
     input: &mut [f64],
     y: &mut [f64],
     scene: &mut Scene,
 ) {
     let shape = *network.shape();
-    input[..SENSOR_INPUTS].copy_from_slice(x);
+    shape.set_robot_inputs(x, scene.commanded_closure(), input);
     network.forward(input, y);
-    let mut targets = [0.0; ARM_DOF];
-    for (i, target) in targets.iter_mut().enumerate() {
-        let l = &RIGHT_ARM[ARM_JOINTS[i]];
-        *target = l.min + y[i] * (l.max - l.min);
-    }
+    let targets = arm_set_points(arm_offset, y, &scene.arm_set_points());
     scene.set_arm_targets(&targets);
     let control = shape.control_outputs();
     if control > ARM_OUTPUTS {
         scene.set_finger_closure(y[ARM_OUTPUTS]);
     }
-    input[SENSOR_INPUTS..].copy_from_slice(&y[control..]);
+    input[shape.robot_inputs()..].copy_from_slice(&y[control..]);
 }
 
 /// `k·(t − p)/|t − p|`, falling off linearly inside 2 cm.
-fn teacher_push(target: &Vector3<f64>, palm: &Vector3<f64>, k: f64) -> Vector3<f64> {
+pub(crate) fn teacher_push(target: &Vector3<f64>, palm: &Vector3<f64>, k: f64) -> Vector3<f64> {
     let d = target - palm;
     k * d / d.norm().max(0.02)
 }
 
 /// Whether the palm faces the table, within about 20°.
-fn palm_faces_down(scene: &Scene) -> bool {
+pub(crate) fn palm_faces_down(scene: &Scene) -> bool {
     (scene.palm_pose().rotation * Vector3::z()).z < -0.94
 }
 
 /// Keeps the palm facing down (palm frame z → −z) with the fingers forward (x → −x).
-fn aligning_torque(scene: &Scene) -> Vector3<f64> {
+pub(crate) fn aligning_torque(scene: &Scene) -> Vector3<f64> {
     let r = scene.palm_pose().rotation;
     let x = r * Vector3::x();
     let z = r * Vector3::z();
@@ -414,7 +418,7 @@ fn aligning_torque(scene: &Scene) -> Vector3<f64> {
 }
 
 /// The controlled joints in output space.
-fn posture(arm: &[f64; ARM_DOF], closure: f64, kind: TaskKind) -> Vec<f64> {
+pub(crate) fn posture(arm: &[f64; ARM_DOF], closure: f64, kind: TaskKind) -> Vec<f64> {
     let mut p: Vec<f64> = arm
         .iter()
         .enumerate()

@@ -301,6 +301,24 @@ pub struct NetworkConfig {
     /// the content hash of every experiment without them is what it was before they existed.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub phase_units: usize,
+    /// Arm outputs as offsets (not in the thesis): absent, each arm output is the set-point as a
+    /// posture in its joint's range (the thesis); with `r`, the set-point is the one the motor
+    /// holds now plus `(y − 0.5)·2r` of the joint's range, and teaching's targets become the
+    /// demonstrated change over τ steps. A posture output must reproduce the current posture
+    /// from its 11 proprioceptive inputs to within millimetres of palm position before it can
+    /// say where to go; an offset is 0.5 where the arm should stay, so the network's error is
+    /// a share of the move instead of a share of the joint's range, and it cannot drift by
+    /// copying the posture it reads (the "copycat" shortcut, Wen et al. 2020). Range (0, 1].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arm_offset: Option<f64>,
+    /// An efference copy of the finger command as a 23rd input (not in the thesis): the closure
+    /// the network (or the teacher) commanded in the step before. Without it, the end of closing
+    /// and the start of lifting give nearly the same 22 inputs (no finger sensor; the same touch
+    /// pattern), and the teacher's decisions that depend on whether the hand is closing — go on
+    /// closing, or open it and centre the palm first — cannot be told apart from the inputs
+    /// (thesis §4.7: "the discrimination of similar sensory inputs"). Default false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub finger_input: bool,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -313,6 +331,8 @@ impl Default for NetworkConfig {
             kinesthetic_hidden: defaults::kinesthetic_hidden(),
             genetic_hidden: defaults::genetic_hidden(),
             phase_units: 0,
+            arm_offset: None,
+            finger_input: false,
         }
     }
 }
@@ -530,6 +550,45 @@ pub struct TeachingConfig {
     /// ... or once the mean squared error is below this. Default 1e-4.
     #[serde(default = "defaults::lm_tolerance")]
     pub tolerance: f64,
+    /// Rounds of teacher labels on the network's own states after the first fit (DAgger; not in
+    /// the thesis): see [`DaggerConfig`]. Absent: the thesis' teaching, demonstrations only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dagger: Option<DaggerConfig>,
+}
+
+/// `[teaching.dagger]`: the taught network drives the robot on fresh placements, and at the
+/// states it reaches the teacher is asked what it would do — a copy of the world is taken there,
+/// the teacher takes the arm in the copy and pushes it for τ steps from where it is, and the
+/// posture it reaches is the label of the network's inputs in that state (Ross, Gordon & Bagnell
+/// 2011, "DAgger"). The labels of every round join the demonstrations and Levenberg–Marquardt
+/// re-fits the kinesthetic weights from those in force. The demonstrations show the teacher's
+/// states only; the network, a few millimetres off, leaves them in closed loop and has never seen
+/// a label where it goes (covariate shift): DAgger labels exactly those states, with the
+/// teacher's answer, never the network's own motion.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaggerConfig {
+    /// Rounds of rollouts, labels and re-fit (1 to 20).
+    pub rounds: u32,
+    /// Rollouts of the network per round, each on a fresh placement of its own seed stream.
+    #[serde(default = "defaults::dagger_rollouts")]
+    pub rollouts: u32,
+    /// A state is labelled every this many steps of a rollout (the teacher runs τ steps for each).
+    #[serde(default = "defaults::dagger_label_every")]
+    pub label_every: u32,
+    /// Levenberg–Marquardt iterations per round's re-fit.
+    #[serde(default = "defaults::dagger_iterations")]
+    pub iterations: usize,
+    /// Steps the teacher pushes the arm in the copy of the world before its posture is read as
+    /// the label. Default: the teaching's anticipation τ, the thesis' label.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<u32>,
+    /// Steps ahead of the labelled state at which the teacher's finger command is read (0: the
+    /// command it gives at once; at most τ, which is the thesis' label). The fingers close in
+    /// about 10 steps, so a finger label τ = 50 steps ahead closes the hand before the palm is on
+    /// the ball.
+    #[serde(default = "defaults::dagger_finger_anticipation")]
+    pub finger_anticipation: u32,
 }
 
 impl Default for TeachingConfig {
@@ -543,6 +602,7 @@ impl Default for TeachingConfig {
             wave: false,
             max_iterations: defaults::lm_iterations(),
             tolerance: defaults::lm_tolerance(),
+            dagger: None,
         }
     }
 }
@@ -565,6 +625,18 @@ impl TeachingConfig {
 
 mod defaults {
     use super::{Init, Mode, MutationKind};
+    pub fn dagger_rollouts() -> u32 {
+        20
+    }
+    pub fn dagger_label_every() -> u32 {
+        4
+    }
+    pub fn dagger_iterations() -> usize {
+        30
+    }
+    pub fn dagger_finger_anticipation() -> u32 {
+        10
+    }
     pub fn seed() -> u64 {
         1
     }
@@ -710,6 +782,51 @@ impl Experiment {
         }
     }
 
+    /// `[teaching.dagger]`: every count in range, the finger's anticipation within τ.
+    fn validate_dagger(&self, d: &DaggerConfig) -> Result<(), ExperimentError> {
+        let kind = self.task.kind;
+        let tau = self.teaching.anticipation(kind);
+        for (name, value, range) in [
+            ("rounds", u64::from(d.rounds), 1..=MAX_DAGGER_ROUNDS),
+            ("rollouts", u64::from(d.rollouts), 1..=MAX_DEMONSTRATIONS),
+            (
+                "label_every",
+                u64::from(d.label_every),
+                1..=u64::from(self.task.steps()),
+            ),
+            ("iterations", d.iterations as u64, 1..=1000),
+            (
+                "horizon",
+                u64::from(d.horizon.unwrap_or(tau)),
+                1..=u64::from(self.task.steps()),
+            ),
+            (
+                "finger_anticipation",
+                u64::from(d.finger_anticipation),
+                0..=u64::from(d.horizon.unwrap_or(tau)),
+            ),
+        ] {
+            if !range.contains(&value) {
+                return Err(self.invalid(format!(
+                    "teaching.dagger.{name} is {value}; it must be in {}..={}",
+                    range.start(),
+                    range.end()
+                )));
+            }
+        }
+        if self.evolution.mode == Mode::Pure {
+            return Err(self
+                .invalid("teaching.dagger needs a taught network: evolution.mode = \"combined\""));
+        }
+        if kind != TaskKind::Grasp {
+            return Err(self.invalid("teaching.dagger's teacher labels the grasp only (approach, close, lift): it needs task.kind = \"grasp\""));
+        }
+        if self.network.phase_units > 0 {
+            return Err(self.invalid("teaching.dagger and network.phase_units cannot be combined: the teacher gives no phase labels for the network's own states; set one of them to 0"));
+        }
+        Ok(())
+    }
+
     /// Checks what serde cannot: ranges and consistency. Formula names are checked by the master,
     /// which owns the formula grammar.
     pub fn validate(&self) -> Result<(), ExperimentError> {
@@ -786,6 +903,21 @@ impl Experiment {
             return Err(self.invalid(
                 "teaching needs steps >= 1 and anticipation < steps (teaching.steps defaults to task.steps)",
             ));
+        }
+        if let Some(r) = self.network.arm_offset
+            && !(r > 0.0 && r <= 1.0)
+        {
+            return Err(self.invalid(format!(
+                "network.arm_offset is {r}; it must be in (0, 1] (a share of each joint's range)"
+            )));
+        }
+        if self.network.finger_input && t.kind == TaskKind::Reach {
+            return Err(self.invalid(
+                "network.finger_input needs a finger output: task.kind = \"grasp\" or \"move\"",
+            ));
+        }
+        if let Some(d) = &te.dagger {
+            self.validate_dagger(d)?;
         }
         let ev = &self.evolution;
         if ev.parents == 0 {
@@ -895,6 +1027,8 @@ const MAX_TRIALS: u64 = 10_000;
 const MAX_STEPS: u64 = 1_000_000;
 const MAX_HIDDEN: u64 = 10_000;
 const MAX_DEMONSTRATIONS: u64 = 100_000;
+/// DAgger rounds beyond this only add labels where the network already goes.
+const MAX_DAGGER_ROUNDS: u64 = 20;
 
 fn positive(x: f64) -> bool {
     x.is_finite() && x > 0.0

@@ -12,6 +12,7 @@
 //! sim-core knows nothing of tokio, gRPC or protobuf.
 
 pub mod components;
+pub mod dagger;
 pub mod demo_distance;
 pub mod demonstration;
 pub mod experiment;

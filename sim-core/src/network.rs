@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::experiment::{Experiment, Mode, TaskKind};
+use crate::kinematics::{ARM_DOF, ARM_JOINTS, RIGHT_ARM};
 
 /// Network inputs: image offset (2), proprioception (11), touch (9), each in [0, 1].
 pub const SENSOR_INPUTS: usize = 22;
@@ -44,6 +45,32 @@ pub fn phase_code(units: usize, index: usize, out: &mut [f64]) {
     }
 }
 
+/// The 9 arm set-points (radians) that arm outputs `y` command. With `offset` absent (the
+/// thesis) an output is a posture in its joint's range; with `offset = r` it moves the set-point
+/// the motor holds now, `held`, by `(y − 0.5)·2r` of the joint's range (`[network] arm_offset`).
+pub fn arm_set_points(offset: Option<f64>, y: &[f64], held: &[f64; ARM_DOF]) -> [f64; ARM_DOF] {
+    let mut q = [0.0; ARM_DOF];
+    for (i, q) in q.iter_mut().enumerate() {
+        let l = &RIGHT_ARM[ARM_JOINTS[i]];
+        let range = l.max - l.min;
+        *q = match offset {
+            None => l.min + y[i] * range,
+            Some(r) => held[i] + (y[i] - 0.5) * 2.0 * r * range,
+        };
+    }
+    q
+}
+
+/// The arm output that takes joint `i` from `now` to `to` (both scaled to [0, 1] by the joint's
+/// range): `to` itself for posture outputs, the offset clamped to the output's range otherwise —
+/// what teaching fits.
+pub fn arm_output_target(offset: Option<f64>, now: f64, to: f64) -> f64 {
+    match offset {
+        None => to,
+        Some(r) => (0.5 + (to - now) / (2.0 * r)).clamp(0.0, 1.0),
+    }
+}
+
 /// Sizes of the network's layers and groups.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct NetworkShape {
@@ -61,10 +88,18 @@ pub struct NetworkShape {
     /// `phase_units` inputs at the next step (counted in `inputs` and `outputs`).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub phase_units: usize,
+    /// The finger input (`[network] finger_input`): one input after the 22 sensors, the finger
+    /// closure the motors were commanded in the step before (counted in `inputs`).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub finger_input: bool,
 }
 
 fn is_zero(n: &usize) -> bool {
     *n == 0
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl NetworkShape {
@@ -83,13 +118,30 @@ impl NetworkShape {
             Mode::Pure | Mode::Combined => experiment.network.genetic_hidden,
         };
         let phase_units = experiment.network.phase_units;
+        let finger_input = experiment.network.finger_input;
         NetworkShape {
-            inputs: SENSOR_INPUTS + phase_units,
+            inputs: SENSOR_INPUTS + usize::from(finger_input) + phase_units,
             kinesthetic_hidden,
             genetic_hidden,
             outputs: outputs + phase_units,
             output_bias_in_genetic: kinesthetic_hidden == 0,
             phase_units,
+            finger_input,
+        }
+    }
+
+    /// The inputs read from the robot — the 22 sensors and the finger input — before the fed-back
+    /// phase units.
+    pub fn robot_inputs(&self) -> usize {
+        self.inputs - self.phase_units
+    }
+
+    /// Fills the robot's part of the network's `input`: the sensors `x`, then (with the finger
+    /// input) the closure the fingers were commanded in the step before.
+    pub fn set_robot_inputs(&self, x: &[f64; SENSOR_INPUTS], closure: f64, input: &mut [f64]) {
+        input[..SENSOR_INPUTS].copy_from_slice(x);
+        if self.finger_input {
+            input[SENSOR_INPUTS] = closure;
         }
     }
 

@@ -248,7 +248,13 @@ fn corrections(
             phase.subtask.first_phase(),
         );
         if demo.succeeded {
-            data.add(&demo, tau, shape.phase_units);
+            data.add(
+                &demo,
+                tau,
+                shape.phase_units,
+                experiment.network.arm_offset,
+                shape.finger_input,
+            );
             added += 1;
         }
         tried += 1;

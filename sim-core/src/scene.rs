@@ -137,7 +137,7 @@ fn vec3(v: Vector) -> Vector3<f64> {
 }
 
 /// One finger: its joints (base first) and phalanx colliders (tip last).
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 struct Finger {
     joints: Vec<ImpulseJointHandle>,
     colliders: Vec<ColliderHandle>,
@@ -189,6 +189,46 @@ impl std::fmt::Debug for Scene {
             .field("bodies", &self.world.bodies.len())
             .field("closure", &self.closure)
             .finish_non_exhaustive()
+    }
+}
+
+/// A copy of the world as it is now, to run on from this step without touching the original: a
+/// teacher asked what it would do from a state the network reached runs on a clone
+/// (`crate::dagger`). The pipelines are workspaces rebuilt fresh; warm-start impulses live in
+/// the narrow phase's manifolds and are copied with it.
+impl Clone for Scene {
+    fn clone(&self) -> Scene {
+        let w = &self.world;
+        let world = PhysicsWorld {
+            gravity: w.gravity,
+            integration_parameters: w.integration_parameters,
+            islands: w.islands.clone(),
+            broad_phase: w.broad_phase.clone(),
+            narrow_phase: w.narrow_phase.clone(),
+            bodies: w.bodies.clone(),
+            colliders: w.colliders.clone(),
+            impulse_joints: w.impulse_joints.clone(),
+            multibody_joints: w.multibody_joints.clone(),
+            soft_bodies: w.soft_bodies.clone(),
+            ..PhysicsWorld::default()
+        };
+        Scene {
+            world,
+            config: self.config.clone(),
+            arm: self.arm,
+            free_damping: self.free_damping,
+            links: self.links,
+            arm_colliders: self.arm_colliders.clone(),
+            hand: self.hand,
+            palm: self.palm,
+            fingers: self.fingers.clone(),
+            ball: self.ball,
+            ball_collider: self.ball_collider,
+            table: self.table,
+            closure: self.closure,
+            set_points: self.set_points,
+            arm_free: self.arm_free,
+        }
     }
 }
 
@@ -544,6 +584,24 @@ impl Scene {
                         .data,
                     joint_damping,
                 );
+            }
+        }
+    }
+
+    /// The set-points the arm motors hold now (radians; slewing towards the last targets).
+    pub fn arm_set_points(&self) -> [f64; ARM_DOF] {
+        self.set_points
+    }
+
+    /// Stops every robot body where it is (velocities to zero), the ball untouched: a teacher
+    /// taking hold of a moving arm (`crate::dagger`), so that what follows is the teacher's push
+    /// rather than the momentum the motors gave the arm.
+    pub fn stop_robot(&mut self) {
+        let ball = self.ball;
+        for (h, body) in self.world.bodies.iter_mut() {
+            if h != ball && body.is_dynamic() {
+                body.set_linvel(Vector::ZERO, true);
+                body.set_angvel(Vector::ZERO, true);
             }
         }
     }

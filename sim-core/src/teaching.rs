@@ -28,7 +28,28 @@ pub struct TeachingFile {
     pub jacobian_shape: [usize; 2],
     /// Training pairs in the dataset.
     pub dataset_pairs: usize,
+    /// `[teaching.dagger]`'s rounds, in order (absent for the thesis' teaching).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dagger_rounds: Vec<DaggerRound>,
 }
+
+/// One round of teacher labels on the network's own states and the re-fit that followed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaggerRound {
+    /// Labelled states this round added.
+    pub pairs_added: usize,
+    /// Pairs fitted after it: the demonstrations' and every round's labels so far.
+    pub pairs: usize,
+    /// Mean squared error after each LM iteration of the re-fit.
+    pub mse_per_iteration: Vec<f64>,
+    /// The re-fitted network alone on [`CLOSED_LOOP_TRIALS`] fresh placements.
+    pub touched: u32,
+    pub held: u32,
+}
+
+/// Fresh placements a taught network is scored on after each re-fit round.
+pub const CLOSED_LOOP_TRIALS: u32 = 20;
 
 /// Why a teaching file could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -148,7 +169,13 @@ pub fn demonstration_set(
         let demo = demonstrate(experiment, index);
         if demo.succeeded {
             summary.add(&demo.components);
-            data.add(&demo, config.anticipation(kind) as usize, phase_units);
+            data.add(
+                &demo,
+                config.anticipation(kind) as usize,
+                phase_units,
+                experiment.network.arm_offset,
+                experiment.network.finger_input,
+            );
             fitted += 1;
         } else {
             failed += 1;
@@ -210,14 +237,51 @@ pub fn teach(
             })
         },
     );
+    let mut data = data;
+    let mut jacobian_shape = fit.jacobian_shape;
+    let mut dagger_rounds = Vec::new();
+    if let Some(dagger) = &config.dagger {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        for round in 0..dagger.rounds {
+            let added = crate::dagger::label_rollouts(experiment, &network, round, dagger, threads);
+            let pairs_added = added.len();
+            data.inputs.extend(added.inputs);
+            data.targets.extend(added.targets);
+            let refit = levenberg_marquardt(
+                &mut network,
+                &data,
+                dagger.iterations,
+                config.tolerance,
+                |_, _, _| {},
+            );
+            jacobian_shape = refit.jacobian_shape;
+            let closed_loop =
+                evaluate_network(experiment, network.kinesthetic(), CLOSED_LOOP_TRIALS);
+            let record = DaggerRound {
+                pairs_added,
+                pairs: data.len(),
+                mse_per_iteration: refit.mse,
+                touched: closed_loop.touched,
+                held: closed_loop.held,
+            };
+            progress(TeachingProgress::Round {
+                round: round + 1,
+                of: dagger.rounds,
+                record: &record,
+                closed_loop: &closed_loop,
+            });
+            dagger_rounds.push(record);
+        }
+    }
     let file = TeachingFile {
         format: TEACHING_FORMAT,
         experiment: experiment.name.clone(),
         shape,
         kinesthetic_weights: network.kinesthetic().to_vec(),
         mse_per_iteration: fit.mse,
-        jacobian_shape: fit.jacobian_shape,
+        jacobian_shape,
         dataset_pairs: data.len(),
+        dagger_rounds,
     };
     Ok(Taught {
         file,
@@ -228,7 +292,7 @@ pub fn teach(
 
 /// What [`teach`] reports while it works.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum TeachingProgress {
+pub enum TeachingProgress<'a> {
     /// Demonstration `index` (from 0) ran; `fitted` of the `of` wanted have succeeded so far.
     Demonstration {
         index: u32,
@@ -243,6 +307,14 @@ pub enum TeachingProgress {
         iteration: usize,
         mse: f64,
         lambda: f64,
+    },
+    /// `[teaching.dagger]` round `round` of `of` labelled and re-fitted; the network alone on
+    /// [`CLOSED_LOOP_TRIALS`] fresh placements.
+    Round {
+        round: u32,
+        of: u32,
+        record: &'a DaggerRound,
+        closed_loop: &'a Summary,
     },
 }
 

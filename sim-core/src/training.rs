@@ -9,7 +9,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::demonstration::Demonstration;
-use crate::network::{Network, NetworkShape, phase_code};
+use crate::network::{ARM_OUTPUTS, Network, NetworkShape, arm_output_target, phase_code};
 
 /// Training pairs: inputs at t, the posture the network should command.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -28,7 +28,17 @@ impl Dataset {
     /// code of the teacher's phase at t + τ (the step the posture target comes from), and the
     /// phase inputs at t are given what the outputs were taught at t − 1 — the code of phase
     /// 0 (approach) at t = 0, where a trial starts — so the fit stays a feed-forward map.
-    pub fn add(&mut self, demo: &Demonstration, tau: usize, phase_units: usize) {
+    ///
+    /// With `arm_offset` (`[network] arm_offset`) the arm targets are the offsets that take the
+    /// posture at t to the one at t + τ ([`arm_output_target`]).
+    pub fn add(
+        &mut self,
+        demo: &Demonstration,
+        tau: usize,
+        phase_units: usize,
+        arm_offset: Option<f64>,
+        finger_input: bool,
+    ) {
         let n = demo.inputs.len();
         if n == 0 {
             return;
@@ -46,9 +56,18 @@ impl Dataset {
         phase_code(phase_units, 0, &mut fed_back);
         for t in 0..n {
             let mut input = demo.inputs[t].to_vec();
+            if finger_input {
+                // What the fingers were commanded when the inputs were read: the recorded posture.
+                input.push(demo.postures[t].get(ARM_OUTPUTS).copied().unwrap_or(0.0));
+            }
             input.extend_from_slice(&fed_back);
             self.inputs.push(input);
             let mut target = demo.postures[(t + tau).min(n - 1)].clone();
+            if arm_offset.is_some() {
+                for (i, v) in target.iter_mut().take(ARM_OUTPUTS).enumerate() {
+                    *v = arm_output_target(arm_offset, demo.postures[t][i], *v);
+                }
+            }
             if phase_units > 0 {
                 fed_back = code(t + tau);
                 target.extend_from_slice(&fed_back);
@@ -326,6 +345,7 @@ mod tests {
             outputs: 2,
             output_bias_in_genetic: false,
             phase_units: 0,
+            finger_input: false,
         }
     }
 
@@ -457,8 +477,8 @@ mod tests {
             succeeded: true,
         };
         let mut data = Dataset::default();
-        data.add(&demo(0.0, 6), 2, 0);
-        data.add(&demo(100.0, 4), 2, 0);
+        data.add(&demo(0.0, 6), 2, 0, None, false);
+        data.add(&demo(100.0, 4), 2, 0, None, false);
         let targets: Vec<f64> = data.targets.iter().map(|t| t[0]).collect();
         // t → t + 2 inside each trial; the last τ inputs map to the trial's last posture, never to
         // the next trial's first.
@@ -490,7 +510,7 @@ mod tests {
         let (units, tau) = (3, 2);
         let phases = [0, 0, 0, 1, 1, 2, 2, 2];
         let mut data = Dataset::default();
-        data.add(&phased_demo(&phases), tau, units);
+        data.add(&phased_demo(&phases), tau, units, None, false);
         let code = |i: usize| {
             let mut c = vec![0.0; units];
             phase_code(units, i, &mut c);
@@ -533,7 +553,7 @@ mod tests {
         };
         let phases: Vec<u8> = (0..60).map(|t| (t / 20) as u8).collect();
         let mut data = Dataset::default();
-        data.add(&phased_demo(&phases), 1, units);
+        data.add(&phased_demo(&phases), 1, units, None, false);
         let mut net = network(shape, 3);
         let fit = levenberg_marquardt(&mut net, &data, 60, 0.0, |_, _, _| {});
         assert_eq!(fit.jacobian_shape, [60 * 3, shape.kinesthetic_weights()]);

@@ -18,8 +18,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::components::FitnessComponents;
 use crate::experiment::{Experiment, MoveStart, SceneConfig, TaskKind};
 use crate::fitness::{ComponentMeter, StepObservation, grasp_success};
-use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
-use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, phase_code};
+use crate::kinematics::HOME_POSTURE;
+use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points, phase_code};
 use crate::scene::{Contacts, FINGERS, Scene};
 use crate::sensors::{Neck, sense};
 
@@ -63,6 +63,9 @@ pub struct StepView<'a> {
     pub inputs: &'a [f64; SENSOR_INPUTS],
     /// The phase units' values fed back into the network at this step (empty without them).
     pub fed_back: &'a [f64],
+    /// Everything the network acted on at this step: the sensors, the finger input, the phase
+    /// units.
+    pub network_inputs: &'a [f64],
     /// Every output: the joint set-points, then the phase units.
     pub outputs: &'a [f64],
     pub scene: &'a Scene,
@@ -94,21 +97,19 @@ pub fn run_trial_observed(
     // The network's inputs: the sensors, then the phase units' outputs of the step before
     // (at the first step, phase 0's code, as teaching starts every demonstration).
     let mut input = vec![0.0; shape.inputs];
-    phase_code(shape.phase_units, 0, &mut input[SENSOR_INPUTS..]);
+    let fed_back = shape.robot_inputs();
+    phase_code(shape.phase_units, 0, &mut input[fed_back..]);
     let mut y = vec![0.0; shape.outputs];
     let control = shape.control_outputs();
-    let mut targets = [0.0; ARM_DOF];
+    let arm_offset = experiment.network.arm_offset;
     let mut contacts = scene.contacts();
     let mut failure = None;
 
     for t in 0..steps {
         sense(&scene, &mut neck, &contacts, &mut x);
-        input[..SENSOR_INPUTS].copy_from_slice(&x);
+        shape.set_robot_inputs(&x, scene.commanded_closure(), &mut input);
         network.forward(&input, &mut y);
-        for (i, target) in targets.iter_mut().enumerate() {
-            let l = &RIGHT_ARM[ARM_JOINTS[i]];
-            *target = l.min + y[i] * (l.max - l.min);
-        }
+        let targets = arm_set_points(arm_offset, &y, &scene.arm_set_points());
         scene.set_arm_targets(&targets);
         scene.set_finger_closure(if control > ARM_OUTPUTS {
             y[ARM_OUTPUTS]
@@ -128,11 +129,12 @@ pub fn run_trial_observed(
         observe(&StepView {
             step: t,
             inputs: &x,
-            fed_back: &input[SENSOR_INPUTS..],
+            fed_back: &input[fed_back..],
+            network_inputs: &input,
             outputs: &y,
             scene: &scene,
         });
-        input[SENSOR_INPUTS..].copy_from_slice(&y[control..]);
+        input[fed_back..].copy_from_slice(&y[control..]);
     }
     let components = if failure.is_none() {
         score.finish(&scene)

@@ -28,10 +28,17 @@ pub struct TeachArgs {
     /// teacher moved the arm (one self-contained HTML file).
     #[arg(long, value_name = "DIR")]
     pub replay_html: Option<PathBuf>,
+    /// Replace the experiment's seed (the demonstrations' placements, the fit's initial weights,
+    /// the DAgger rollouts and the fresh placements of the scores).
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
-    let (experiment, _) = super::presets::resolve(&args.experiment)?;
+    let (mut experiment, _) = super::presets::resolve(&args.experiment)?;
+    if let Some(seed) = args.seed {
+        experiment.seed = seed;
+    }
     let taught = teach_now(experiment.clone()).await?;
     let file = &taught.file;
     file.save(&args.out)
@@ -138,6 +145,25 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
             lambda,
         } => {
             tracing::info!("iteration {iteration}: MSE {mse:.3e}, λ {lambda:.0e}");
+        }
+        TeachingProgress::Round {
+            round,
+            of,
+            record,
+            closed_loop,
+        } => {
+            say!(
+                "DAgger round {round}/{of}: {} states labelled by the teacher, {} pairs, MSE {:.3e}; \
+                 the network alone on {} fresh placements: touched {}/{n}, held {}/{n}, grasp {:.2}",
+                record.pairs_added,
+                record.pairs,
+                record.mse_per_iteration.last().copied().unwrap_or(f64::NAN),
+                closed_loop.trials,
+                closed_loop.touched,
+                closed_loop.held,
+                closed_loop.means().get(kinevo_sim::Component::Grasp),
+                n = closed_loop.trials,
+            );
         }
     })?;
     let Taught {

@@ -1,0 +1,61 @@
+//! The DAgger labeller as a controller: every `every` steps the teacher is asked, in a copy of
+//! the world, where it would take the arm in τ steps, and the position-controlled arm is sent
+//! there. If this does not grasp, no network fitted to its labels can.
+use kinevo_sim::Experiment;
+use kinevo_sim::dagger::teacher_label;
+use kinevo_sim::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
+use kinevo_sim::scene::Scene;
+use kinevo_sim::teaching::{Summary, evaluation_seed};
+use kinevo_sim::trial::{TaskScore, placement};
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let e = Experiment::load(args.next().expect("experiment").as_ref()).unwrap();
+    let tau: u32 = args.next().map_or(50, |a| a.parse().unwrap());
+    let finger_tau: u32 = args.next().map_or(10, |a| a.parse().unwrap());
+    let every: u32 = args.next().map_or(4, |a| a.parse().unwrap());
+    let n: u32 = args.next().map_or(10, |a| a.parse().unwrap());
+    let mut summary = Summary::default();
+    for i in 0..n {
+        let seed = evaluation_seed(e.seed, i);
+        let steps = e.task.steps();
+        let mut scene = Scene::new(&e.scene, &HOME_POSTURE, placement(&e.scene, seed));
+        let mut score = TaskScore::new(&e, &scene, steps);
+        let mut contacts = scene.contacts();
+        let mut label = vec![0.0; 10];
+        for t in 0..steps {
+            if t % every == 0 {
+                label = teacher_label(&e, &scene, tau, finger_tau);
+            }
+            let mut q = [0.0; ARM_DOF];
+            for (k, q) in q.iter_mut().enumerate() {
+                let l = &RIGHT_ARM[ARM_JOINTS[k]];
+                *q = l.min + label[k] * (l.max - l.min);
+            }
+            scene.set_arm_targets(&q);
+            scene.set_finger_closure(label[9]);
+            if !score.before_step(t, &mut scene) {
+                break;
+            }
+            scene.step();
+            contacts = scene.contacts();
+            score.after_step(t, &scene, &contacts);
+            if i == 0 && t % 10 == 0 {
+                let (p, b) = (scene.palm_position(), scene.ball_position());
+                println!(
+                    "t {t:3} palm-ball {:+.3} {:+.3} {:+.3} closure cmd {:.2} tips {} palm {}",
+                    p.x - b.x,
+                    p.y - b.y,
+                    p.z - b.z,
+                    scene.commanded_closure(),
+                    contacts.fingertips_on_ball.iter().filter(|&&c| c).count(),
+                    contacts.palm_on_ball
+                );
+            }
+        }
+        let c = score.finish(&scene);
+        println!("placement {i}: {:?}", c);
+        summary.add(&c);
+    }
+    println!("{}", summary.line());
+}

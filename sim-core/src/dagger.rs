@@ -1,0 +1,214 @@
+//! Teacher labels on the network's own states (`[teaching.dagger]`; DAgger, Ross, Gordon &
+//! Bagnell, AISTATS 2011; not in the thesis).
+//!
+//! Demonstrations show the network only the states the teacher passes through. In closed loop
+//! the taught network is a few millimetres off, reaches states it never saw a label for, and its
+//! errors compound until the palm lands beside the ball with the fingers already closed. DAgger
+//! asks the teacher about exactly those states: the taught network drives the robot on fresh
+//! placements ([`label_rollouts`]); every few steps the world is copied as it is, the teacher
+//! takes the arm in the copy — motors off, weight compensated, as in its own demonstrations — and
+//! pushes it for τ steps from where it is ([`teacher_label`]); the posture the copy reaches is the
+//! label of the network's inputs in that state. The network's own motion is never a target.
+//!
+//! A teacher asked in the middle of a task cannot rely on its own history (when it closed, where
+//! it grasped), so it reads its phase from the state, from cues the network senses too: fingers
+//! commanded closed with two fingertips on the ball — lift; commanded closed with the palm on the
+//! ball — go on closing; anything else — open the hand and approach, over the ball first, then
+//! down onto it, as [`crate::demonstration`]'s teacher does.
+
+use nalgebra::Vector3;
+
+use crate::demonstration::{
+    CLOSE_STEPS, GRASP_CLOSURE, aligning_torque, palm_faces_down, posture, take_over, teacher_push,
+};
+use crate::experiment::{DaggerConfig, Experiment};
+use crate::kinematics::{ARM_JOINTS, RIGHT_ARM};
+use crate::network::{ARM_OUTPUTS, Network, arm_output_target};
+use crate::placement::placement_seed;
+use crate::scene::Scene;
+use crate::training::Dataset;
+use crate::trial::run_trial_observed;
+
+/// The lift: the teacher raises the ball this far above where it rests (m), as its
+/// demonstrations raise the palm 10 cm from where it grasped.
+const LIFT_HEIGHT: f64 = 0.10;
+/// Fingers commanded at least this closed count as closing or holding.
+const CLOSED: f64 = 0.5;
+/// Fingertips on the ball that make a grip the teacher lifts.
+const GRIP_FINGERTIPS: usize = 2;
+
+/// Seed of rollout `index` of DAgger round `round`: placements of their own, apart from every
+/// generation's, the demonstrations', the fresh evaluations' and the teaching phases'.
+pub fn rollout_seed(seed: u64, round: u32, index: u32) -> u64 {
+    placement_seed(placement_seed(seed, u32::MAX - 3, round), 0, index)
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    Approach,
+    Close { since: u32 },
+    Lift { from: f64 },
+}
+
+/// The posture (output space) the teacher takes the arm to in `tau` steps from the state of
+/// `scene`, and its finger command `finger_tau` steps on, run in a copy of the world.
+pub fn teacher_label(
+    experiment: &Experiment,
+    scene: &Scene,
+    tau: u32,
+    finger_tau: u32,
+) -> Vec<f64> {
+    let config = &experiment.scene;
+    let r = config.ball_diameter / 2.0;
+    let rest = scene.table_top() + r;
+    let mut s = scene.clone();
+    take_over(&mut s);
+    s.stop_robot();
+    let contacts = s.contacts();
+    let on_ball = contacts.fingertips_on_ball.iter().filter(|&&c| c).count();
+    let closed = s.commanded_closure() >= CLOSED;
+    let mut phase = if closed && on_ball >= GRIP_FINGERTIPS {
+        s.set_finger_closure(GRASP_CLOSURE);
+        Phase::Lift {
+            from: s.palm_position().z - (s.ball_position().z - rest).max(0.0),
+        }
+    } else if closed && contacts.palm_on_ball {
+        s.set_finger_closure(GRASP_CLOSURE);
+        Phase::Close { since: 0 }
+    } else {
+        s.set_finger_closure(0.0);
+        Phase::Approach
+    };
+    let mut lift_xy = [0.0; 2];
+    if let Phase::Lift { .. } = phase {
+        let p = s.palm_position();
+        lift_xy = [p.x, p.y];
+    }
+    let mut finger = s.commanded_closure();
+    let mut contacts = contacts;
+    for t in 0..tau {
+        let palm = s.palm_position();
+        let top = s.ball_position() + Vector3::new(0.0, 0.0, r);
+        let horizontal = ((palm.x - top.x).powi(2) + (palm.y - top.y).powi(2)).sqrt();
+        let onto = top - Vector3::new(0.0, 0.0, 0.004);
+        let target = match phase {
+            Phase::Approach => {
+                let over = horizontal < 0.015 && palm_faces_down(&s);
+                if over && (contacts.palm_on_ball || palm.z - top.z < 0.003) {
+                    s.set_finger_closure(GRASP_CLOSURE);
+                    phase = Phase::Close { since: t };
+                }
+                // A funnel over the ball rather than the demonstrations' two steps (3 cm above
+                // it, then down once centred): the height to aim at grows smoothly with the
+                // palm's distance off the ball's axis, so the label is a smooth function of the
+                // state, one a small network can fit.
+                let lift = (2.0 * (horizontal - 0.01)).clamp(0.0, 0.03);
+                onto + Vector3::new(0.0, 0.0, lift)
+            }
+            Phase::Close { since } => {
+                if t - since > CLOSE_STEPS {
+                    phase = Phase::Lift { from: palm.z };
+                    lift_xy = [palm.x, palm.y];
+                }
+                onto
+            }
+            Phase::Lift { from } => Vector3::new(lift_xy[0], lift_xy[1], from + LIFT_HEIGHT),
+        };
+        if t == finger_tau {
+            finger = s.commanded_closure();
+        }
+        let mut force = teacher_push(&target, &palm, experiment.teaching.force);
+        if let Phase::Lift { .. } = phase {
+            // As in the demonstrations: the teacher carries the ball's weight with the arm's.
+            force.z += config.ball_mass * 9.81;
+        }
+        let torque = aligning_torque(&s);
+        s.push_palm(&force, &torque);
+        s.step();
+        if s.explosion().is_some() {
+            break;
+        }
+        contacts = s.contacts();
+    }
+    if finger_tau >= tau {
+        finger = s.commanded_closure();
+    }
+    posture(&s.arm_angles(), finger, experiment.task.kind)
+}
+
+/// Round `round`'s labels: `network` drives the robot on `rollouts` fresh placements as in a
+/// trial, and every `label_every` steps the state it reached is labelled by the teacher. The
+/// rollouts run on up to `threads` threads; the pairs come in rollout order, so the result does
+/// not depend on the thread count.
+pub fn label_rollouts(
+    experiment: &Experiment,
+    network: &Network,
+    round: u32,
+    dagger: &DaggerConfig,
+    threads: usize,
+) -> Dataset {
+    let tau = dagger
+        .horizon
+        .unwrap_or_else(|| experiment.teaching.anticipation(experiment.task.kind));
+    let finger_tau = dagger.finger_anticipation.min(tau);
+    let every = dagger.label_every.max(1);
+    let offset = experiment.network.arm_offset;
+    let rollout = |index: u32| {
+        let mut data = Dataset::default();
+        let mut net = network.clone();
+        let steps = experiment.task.steps();
+        // The label of the state after step t pairs with the inputs sensed from that state, which
+        // the observer sees with step t + 1.
+        let mut pending: Option<Vec<f64>> = None;
+        run_trial_observed(
+            experiment,
+            &mut net,
+            rollout_seed(experiment.seed, round, index),
+            |view| {
+                if let Some(label) = pending.take() {
+                    data.inputs.push(view.network_inputs.to_vec());
+                    data.targets.push(label);
+                }
+                if (view.step + 1) % every == 0 && view.step + 1 < steps {
+                    let mut label = teacher_label(experiment, view.scene, tau, finger_tau);
+                    if offset.is_some() {
+                        let held = view.scene.arm_set_points();
+                        for (i, v) in label.iter_mut().take(ARM_OUTPUTS).enumerate() {
+                            let l = &RIGHT_ARM[ARM_JOINTS[i]];
+                            let now = (held[i] - l.min) / (l.max - l.min);
+                            *v = arm_output_target(offset, now, *v);
+                        }
+                    }
+                    pending = Some(label);
+                }
+            },
+        );
+        data
+    };
+    let n = dagger.rollouts;
+    let threads = threads.clamp(1, n.max(1) as usize);
+    let mut parts: Vec<(u32, Dataset)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|k| {
+                let rollout = &rollout;
+                s.spawn(move || {
+                    (k as u32..n)
+                        .step_by(threads)
+                        .map(|i| (i, rollout(i)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("a rollout thread panicked"))
+            .collect()
+    });
+    parts.sort_by_key(|(i, _)| *i);
+    let mut data = Dataset::default();
+    for (_, part) in parts {
+        data.inputs.extend(part.inputs);
+        data.targets.extend(part.targets);
+    }
+    data
+}
