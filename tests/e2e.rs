@@ -163,6 +163,60 @@ fn a_recurrent_network_gives_the_same_history_with_one_worker_or_two() {
     assert!(one != reference(), "the phase units change the network");
 }
 
+/// DAgger teaching with the finger input (`[teaching.dagger]`, `[network] finger_input`): the
+/// master teaches with rollouts on its own threads before the first generation; the workers
+/// feed the network the finger command it gave the step before.
+const DAGGER: &str = "name = \"e2e-dagger\"\nseed = 5\n[task]\nkind = \"grasp\"\n\
+                      [teaching]\ndemonstrations = 2\nmax_iterations = 3\n\
+                      [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\niterations = 2\n\
+                      horizon = 30\nfinger_anticipation = 0\n\
+                      [network]\nfinger_input = true\n\
+                      [evolution]\nmode = \"combined\"\ninit = \"zero\"\nparents = 3\ngenerations = 4\n\
+                      [evolution.trials]\ninitial = 2\nthresholds = []\n\
+                      [fitness]\nformula = \"0.1*dist + 0.5*grasp + 0.2*grasp_succ\"\n";
+
+#[test]
+fn dagger_teaching_gives_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
+ {
+    let (one_dir, one) = full_run_of(DAGGER, 1);
+    let teaching = |dir: &Path| std::fs::read(dir.join("run/teaching.json")).unwrap();
+    let file: serde_json::Value = serde_json::from_slice(&teaching(one_dir.path())).unwrap();
+    assert_eq!(file["dagger_rounds"].as_array().unwrap().len(), 1);
+    assert_eq!(
+        file["shape"]["inputs"], 23,
+        "22 sensors and the finger input"
+    );
+    let (two_dir, two) = full_run_of(DAGGER, 2);
+    assert!(one == two, "1 and 2 workers gave different histories");
+    assert_eq!(teaching(one_dir.path()), teaching(two_dir.path()));
+
+    // The master killed after two generations, resumed: the same history.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("dagger.toml");
+    std::fs::write(&path, DAGGER).unwrap();
+    let run_dir = dir.path().join("run");
+    let mut master = start_master(Some(&path), &run_dir, "127.0.0.1:0", false);
+    let addr = master_addr(&run_dir);
+    let _workers = Processes(vec![start_worker(&addr)]);
+    wait_until(Duration::from_secs(120), || {
+        (generations_done(&run_dir) >= 2).then_some(())
+    });
+    master.kill().unwrap();
+    master.wait().unwrap();
+    std::fs::remove_file(run_dir.join("master.addr")).unwrap();
+    let mut resumed = start_master(None, &run_dir, &addr, true);
+    assert!(wait_exit(&mut resumed, Duration::from_secs(180)).success());
+    let history = std::fs::read(run_dir.join("history.jsonl")).unwrap();
+    assert!(
+        history == one,
+        "the resumed run differs from the uninterrupted one"
+    );
+    assert_eq!(
+        std::fs::read(run_dir.join("teaching.json")).unwrap(),
+        teaching(one_dir.path())
+    );
+}
+
 /// Alternating teaching and evolution (phases before generations 2 and 4) with `demo_dist` in
 /// the formula: teaching in the master, corrections on the grasp, workers that fetch the
 /// re-taught experiment and rebuild the demonstrations.

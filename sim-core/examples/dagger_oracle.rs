@@ -15,22 +15,28 @@ fn main() {
     let finger_tau: u32 = args.next().map_or(10, |a| a.parse().unwrap());
     let every: u32 = args.next().map_or(4, |a| a.parse().unwrap());
     let n: u32 = args.next().map_or(10, |a| a.parse().unwrap());
+    let push: f64 = args.next().map_or(1.0, |a| a.parse().unwrap());
+    // A constant error on every arm output, of this size and a sign per joint and placement:
+    // how precise must a network be that imitates this teacher?
+    let bias: f64 = args.next().map_or(0.0, |a| a.parse().unwrap());
     let mut summary = Summary::default();
     for i in 0..n {
         let seed = evaluation_seed(e.seed, i);
         let steps = e.task.steps();
         let mut scene = Scene::new(&e.scene, &HOME_POSTURE, placement(&e.scene, seed));
         let mut score = TaskScore::new(&e, &scene, steps);
-        let mut contacts = scene.contacts();
         let mut label = vec![0.0; 10];
+        let signs: Vec<f64> = (0..9)
+            .map(|k| if (seed >> k) & 1 == 1 { bias } else { -bias })
+            .collect();
         for t in 0..steps {
             if t % every == 0 {
-                label = teacher_label(&e, &scene, tau, finger_tau);
+                label = teacher_label(&e, &scene, tau, finger_tau, push);
             }
             let mut q = [0.0; ARM_DOF];
             for (k, q) in q.iter_mut().enumerate() {
                 let l = &RIGHT_ARM[ARM_JOINTS[k]];
-                *q = l.min + label[k] * (l.max - l.min);
+                *q = l.min + (label[k] + signs[k]) * (l.max - l.min);
             }
             scene.set_arm_targets(&q);
             scene.set_finger_closure(label[9]);
@@ -38,7 +44,7 @@ fn main() {
                 break;
             }
             scene.step();
-            contacts = scene.contacts();
+            let contacts = scene.contacts();
             score.after_step(t, &scene, &contacts);
             if i == 0 && t % 10 == 0 {
                 let (p, b) = (scene.palm_position(), scene.ball_position());

@@ -51,12 +51,14 @@ enum Phase {
 }
 
 /// The posture (output space) the teacher takes the arm to in `tau` steps from the state of
-/// `scene`, and its finger command `finger_tau` steps on, run in a copy of the world.
+/// `scene`, pushing `push` times as firmly as in its demonstrations, and its finger command
+/// `finger_tau` steps on, run in a copy of the world.
 pub fn teacher_label(
     experiment: &Experiment,
     scene: &Scene,
     tau: u32,
     finger_tau: u32,
+    push: f64,
 ) -> Vec<f64> {
     let config = &experiment.scene;
     let r = config.ball_diameter / 2.0;
@@ -117,7 +119,7 @@ pub fn teacher_label(
         if t == finger_tau {
             finger = s.commanded_closure();
         }
-        let mut force = teacher_push(&target, &palm, experiment.teaching.force);
+        let mut force = teacher_push(&target, &palm, push * experiment.teaching.force);
         if let Phase::Lift { .. } = phase {
             // As in the demonstrations: the teacher carries the ball's weight with the arm's.
             force.z += config.ball_mass * 9.81;
@@ -170,15 +172,9 @@ pub fn label_rollouts(
                     data.targets.push(label);
                 }
                 if (view.step + 1) % every == 0 && view.step + 1 < steps {
-                    let mut label = teacher_label(experiment, view.scene, tau, finger_tau);
-                    if offset.is_some() {
-                        let held = view.scene.arm_set_points();
-                        for (i, v) in label.iter_mut().take(ARM_OUTPUTS).enumerate() {
-                            let l = &RIGHT_ARM[ARM_JOINTS[i]];
-                            let now = (held[i] - l.min) / (l.max - l.min);
-                            *v = arm_output_target(offset, now, *v);
-                        }
-                    }
+                    let mut label =
+                        teacher_label(experiment, view.scene, tau, finger_tau, dagger.push);
+                    relative_to_held(offset, view.scene, &mut label);
                     pending = Some(label);
                 }
             },
@@ -211,4 +207,63 @@ pub fn label_rollouts(
         data.targets.extend(part.targets);
     }
     data
+}
+
+/// The demonstrations' own states labelled by the same teacher as the rollouts
+/// (`relabel_demonstrations`): the states of every demonstration that did the task, every
+/// `label_every` steps, paired as the rollouts' are. The demonstrations' labels — where the
+/// teacher's arm was τ steps on, moving with the momentum of its own push — then no longer
+/// disagree with the rollouts' labels, which start from an arm held still, at nearly the same
+/// inputs.
+pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> Dataset {
+    use crate::demonstration::demonstrate_observed;
+    use crate::teaching::DEMONSTRATION_ATTEMPTS;
+    let shape = crate::NetworkShape::of(experiment);
+    let tau = dagger
+        .horizon
+        .unwrap_or_else(|| experiment.teaching.anticipation(experiment.task.kind));
+    let finger_tau = dagger.finger_anticipation.min(tau);
+    let every = dagger.label_every.max(1);
+    let offset = experiment.network.arm_offset;
+    let wanted = experiment.teaching.demonstrations(experiment.task.kind);
+    let mut data = Dataset::default();
+    let (mut fitted, mut index) = (0, 0);
+    while fitted < wanted && index < wanted.saturating_mul(DEMONSTRATION_ATTEMPTS) {
+        let mut part = Dataset::default();
+        let mut pending: Option<(Vec<f64>, f64)> = None;
+        let demo = demonstrate_observed(experiment, index, |view| {
+            if let Some((label, closure)) = pending.take() {
+                let mut input = vec![0.0; shape.inputs];
+                shape.set_robot_inputs(view.inputs, closure, &mut input);
+                part.inputs.push(input);
+                part.targets.push(label);
+            }
+            if (view.step + 1) % every == 0 {
+                let mut label = teacher_label(experiment, view.scene, tau, finger_tau, dagger.push);
+                relative_to_held(offset, view.scene, &mut label);
+                pending = Some((label, view.scene.commanded_closure()));
+            }
+        });
+        if demo.succeeded {
+            data.inputs.extend(part.inputs);
+            data.targets.extend(part.targets);
+            fitted += 1;
+        }
+        index += 1;
+    }
+    data
+}
+
+/// With `[network] arm_offset`, a posture label made an offset from the set-points the arm
+/// motors hold in `scene`.
+fn relative_to_held(offset: Option<f64>, scene: &Scene, label: &mut [f64]) {
+    if offset.is_none() {
+        return;
+    }
+    let held = scene.arm_set_points();
+    for (i, v) in label.iter_mut().take(ARM_OUTPUTS).enumerate() {
+        let l = &RIGHT_ARM[ARM_JOINTS[i]];
+        let now = (held[i] - l.min) / (l.max - l.min);
+        *v = arm_output_target(offset, now, *v);
+    }
 }

@@ -583,6 +583,13 @@ pub struct DaggerConfig {
     /// the label. Default: the teaching's anticipation τ, the thesis' label.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub horizon: Option<u32>,
+    /// Label the demonstrations' own states with this teacher too, in place of the thesis'
+    /// pairs (the posture τ steps on), so that the fit hears one teacher. Default false.
+    #[serde(default)]
+    pub relabel_demonstrations: bool,
+    /// The teacher's push while labelling, as a multiple of `teaching.force`. Default 1.
+    #[serde(default = "defaults::dagger_push")]
+    pub push: f64,
     /// Steps ahead of the labelled state at which the teacher's finger command is read (0: the
     /// command it gives at once; at most τ, which is the thesis' label). The fingers close in
     /// about 10 steps, so a finger label τ = 50 steps ahead closes the hand before the palm is on
@@ -633,6 +640,9 @@ mod defaults {
     }
     pub fn dagger_iterations() -> usize {
         30
+    }
+    pub fn dagger_push() -> f64 {
+        1.0
     }
     pub fn dagger_finger_anticipation() -> u32 {
         10
@@ -813,6 +823,12 @@ impl Experiment {
                     range.end()
                 )));
             }
+        }
+        if !(d.push > 0.0 && d.push <= 10.0) {
+            return Err(self.invalid(format!(
+                "teaching.dagger.push is {}; it must be in (0, 10] (a multiple of teaching.force)",
+                d.push
+            )));
         }
         if self.evolution.mode == Mode::Pure {
             return Err(self
@@ -1127,6 +1143,85 @@ pub(crate) mod tests {
             let err = Experiment::from_toml_str(&text).unwrap_err().to_string();
             assert!(err.contains(mentions), "{line}: {err}");
         }
+    }
+
+    #[test]
+    fn teaching_levers_out_of_range_or_combined_wrongly_are_refused_naming_the_field() {
+        for (kind, extra, mentions) in [
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 0\n",
+                "teaching.dagger.rounds is 0",
+            ),
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 2\nrollouts = 0\n",
+                "teaching.dagger.rollouts",
+            ),
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 2\nlabel_every = 0\n",
+                "label_every",
+            ),
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 2\nhorizon = 400\n",
+                "teaching.dagger.horizon is 400",
+            ),
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 2\nhorizon = 20\nfinger_anticipation = 30\n",
+                "finger_anticipation is 30; it must be in 0..=20",
+            ),
+            (
+                "move",
+                "[teaching.dagger]\nrounds = 2\n",
+                "task.kind = \"grasp\"",
+            ),
+            (
+                "grasp",
+                "[network]\nphase_units = 2\n[teaching.dagger]\nrounds = 2\n",
+                "network.phase_units",
+            ),
+            (
+                "grasp",
+                "[network]\narm_offset = -0.1\n",
+                "network.arm_offset is -0.1",
+            ),
+            (
+                "grasp",
+                "[network]\narm_offset = 1.5\n",
+                "network.arm_offset",
+            ),
+            (
+                "reach",
+                "[network]\nfinger_input = true\n",
+                "network.finger_input",
+            ),
+        ] {
+            let text = format!(
+                "name = \"t\"\n[task]\nkind = \"{kind}\"\n[evolution]\nmode = \"combined\"\n\
+                 {extra}[fitness]\nformula = \"dist\"\n"
+            );
+            let err = Experiment::from_toml_str(&text).unwrap_err().to_string();
+            assert!(err.contains(mentions), "{extra}: {err}");
+            assert!(!err.contains('\n'), "one line: {err}");
+        }
+    }
+
+    #[test]
+    fn the_new_teaching_levers_leave_the_thesis_experiments_hash_alone() {
+        // Absent, they are left out of the canonical text, so every earlier run keeps its hash.
+        let e = minimal("grasp", "combined");
+        assert!(!e.to_toml().contains("dagger") && !e.to_toml().contains("finger_input"));
+        let with = Experiment::from_toml_str(
+            "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
+             [network]\nfinger_input = true\n[teaching.dagger]\nrounds = 2\n\
+             [fitness]\nformula = \"dist\"\n",
+        )
+        .unwrap();
+        assert_ne!(e.content_hash(&[]), with.content_hash(&[]));
+        assert_eq!(Experiment::from_toml_str(&with.to_toml()).unwrap(), with);
     }
 
     #[test]

@@ -240,6 +240,9 @@ pub fn teach(
     let mut data = data;
     let mut jacobian_shape = fit.jacobian_shape;
     let mut dagger_rounds = Vec::new();
+    if let Some(dagger) = config.dagger.as_ref().filter(|d| d.relabel_demonstrations) {
+        data = crate::dagger::label_demonstrations(experiment, dagger);
+    }
     if let Some(dagger) = &config.dagger {
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         for round in 0..dagger.rounds {

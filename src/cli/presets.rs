@@ -47,6 +47,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         "grasp-demo-distance",
         include_str!("../../experiments/grasp-demo-distance.toml"),
     ),
+    (
+        "grasp-dagger",
+        include_str!("../../experiments/grasp-dagger.toml"),
+    ),
 ];
 
 /// An experiment named by a file path or a preset name, and the folder its relative paths
@@ -112,7 +116,7 @@ mod tests {
             files, listed,
             "every file in experiments/ is a built-in preset"
         );
-        assert_eq!(PRESETS.len(), 10);
+        assert_eq!(PRESETS.len(), 11);
     }
 
     #[test]

@@ -1,0 +1,128 @@
+//! Teacher labels on the network's own states (`[teaching.dagger]`) and the finger input.
+
+use kinevo_sim::dagger::{label_rollouts, teacher_label};
+use kinevo_sim::kinematics::HOME_POSTURE;
+use kinevo_sim::network::{Network, SENSOR_INPUTS};
+use kinevo_sim::scene::Scene;
+use kinevo_sim::teaching::{demonstration_set, teach};
+use kinevo_sim::trial::placement;
+use kinevo_sim::{Experiment, NetworkShape};
+
+/// Grasping with few, short demonstrations and rollouts, so that the test is quick.
+const GRASP: &str = "name = \"dagger\"\nseed = 5\n[task]\nkind = \"grasp\"\n\
+                     [teaching]\ndemonstrations = 2\nmax_iterations = 4\n\
+                     [teaching.dagger]\nrounds = 2\nrollouts = 2\nlabel_every = 40\n\
+                     iterations = 3\nhorizon = 30\nfinger_anticipation = 0\n\
+                     [network]\nfinger_input = true\n\
+                     [evolution]\nmode = \"combined\"\ninit = \"zero\"\n\
+                     [fitness]\nformula = \"grasp\"\n";
+
+#[test]
+fn a_copy_of_the_scene_runs_on_exactly_as_the_original_would() {
+    let e = Experiment::from_toml_str(GRASP).unwrap();
+    let mut scene = Scene::new(&e.scene, &HOME_POSTURE, placement(&e.scene, 11));
+    let mut q = HOME_POSTURE;
+    q[3] += 0.3;
+    for _ in 0..30 {
+        scene.set_arm_targets(&q);
+        scene.step();
+    }
+    let mut copy = scene.clone();
+    for _ in 0..40 {
+        scene.set_arm_targets(&q);
+        scene.step();
+        copy.set_arm_targets(&q);
+        copy.step();
+    }
+    assert_eq!(scene.arm_angles(), copy.arm_angles());
+    assert_eq!(scene.ball_position(), copy.ball_position());
+}
+
+#[test]
+fn the_teacher_asked_at_home_takes_the_arm_towards_the_ball_with_open_fingers() {
+    let e = Experiment::from_toml_str(GRASP).unwrap();
+    let xy = placement(&e.scene, 11);
+    let scene = Scene::new(&e.scene, &HOME_POSTURE, xy);
+    let before = (scene.palm_position() - scene.ball_position()).norm();
+    let angles = scene.arm_angles();
+    let label = teacher_label(&e, &scene, 30, 0, 1.0);
+    assert_eq!(label.len(), 10);
+    assert_eq!(label[9], 0.0, "the hand stays open far from the ball");
+    // Asking does not move the robot: the teacher acts in a copy of the world.
+    assert_eq!(scene.arm_angles(), angles);
+    // The arm sent to the label comes nearer the ball.
+    let mut driven = Scene::new(&e.scene, &HOME_POSTURE, xy);
+    let mut q = [0.0; kinevo_sim::kinematics::ARM_DOF];
+    let targets = kinevo_sim::network::arm_set_points(None, &label, &q);
+    q.copy_from_slice(&targets);
+    for _ in 0..60 {
+        driven.set_arm_targets(&q);
+        driven.step();
+    }
+    let after = (driven.palm_position() - driven.ball_position()).norm();
+    assert!(after < before - 0.03, "{before} → {after}");
+}
+
+#[test]
+fn rollout_labels_carry_the_finger_input_and_do_not_depend_on_the_thread_count() {
+    let e = Experiment::from_toml_str(GRASP).unwrap();
+    let shape = NetworkShape::of(&e);
+    assert_eq!(shape.inputs, SENSOR_INPUTS + 1);
+    let taught = teach(
+        &Experiment::from_toml_str(&GRASP.replace("rounds = 2", "rounds = 1")).unwrap(),
+        |_| {},
+    )
+    .unwrap();
+    let net = Network::new(
+        shape,
+        taught.file.kinesthetic_weights,
+        vec![0.0; shape.genetic_weights()],
+    )
+    .unwrap();
+    let dagger = e.teaching.dagger.as_ref().unwrap();
+    let one = label_rollouts(&e, &net, 0, dagger, 1);
+    let two = label_rollouts(&e, &net, 0, dagger, 2);
+    assert_eq!(one, two);
+    // 320 steps, a label every 40: states 40, 80, …, 280 of each rollout.
+    assert_eq!(one.len(), 2 * 7);
+    assert!(one.inputs.iter().all(|x| x.len() == shape.inputs));
+    assert!(one.targets.iter().all(|y| y.len() == shape.outputs));
+    // Another round labels other placements.
+    assert_ne!(label_rollouts(&e, &net, 1, dagger, 2), one);
+}
+
+#[test]
+fn dagger_teaching_adds_the_rounds_labels_and_gives_the_same_file_twice() {
+    let e = Experiment::from_toml_str(GRASP).unwrap();
+    let base = demonstration_set(&e, |_| {}).unwrap().data.len();
+    let mut rounds = Vec::new();
+    let taught = teach(&e, |p| {
+        if let kinevo_sim::teaching::TeachingProgress::Round {
+            round, closed_loop, ..
+        } = p
+        {
+            rounds.push((round, closed_loop.trials));
+        }
+    })
+    .unwrap();
+    assert_eq!(
+        rounds,
+        vec![(1, 20), (2, 20)],
+        "a closed-loop score after every round"
+    );
+    let file = &taught.file;
+    assert_eq!(file.dagger_rounds.len(), 2);
+    assert_eq!(file.dagger_rounds[0].pairs, base + 14);
+    assert_eq!(file.dagger_rounds[1].pairs, base + 28);
+    assert_eq!(file.dataset_pairs, base + 28);
+    assert_eq!(
+        file.jacobian_shape,
+        [(base + 28) * 10, file.kinesthetic_weights.len()]
+    );
+    let again = teach(&e, |_| {}).unwrap().file;
+    assert_eq!(
+        serde_json::to_string(file).unwrap(),
+        serde_json::to_string(&again).unwrap(),
+        "same experiment, same teaching file bytes"
+    );
+}
