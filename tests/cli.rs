@@ -393,6 +393,75 @@ fn teach_reports_the_demonstrations_and_the_taught_network_on_fresh_placements()
     }
 }
 
+/// `--seed` replaces the experiment's seed; DAgger teaching prints one closed-loop line per
+/// round; `--replay-html` pages the taught network's fresh placements beside the demonstrations.
+#[test]
+fn teach_takes_a_seed_reports_every_dagger_round_and_pages_the_taught_network() {
+    let dir = tempfile::tempdir().unwrap();
+    let experiment = dir.path().join("dagger.toml");
+    std::fs::write(
+        &experiment,
+        "name = \"cli-dagger\"\nseed = 4\n[task]\nkind = \"grasp\"\n\
+         [teaching]\ndemonstrations = 2\nmax_iterations = 3\n\
+         [teaching.dagger]\nrounds = 2\nrollouts = 2\nlabel_every = 40\niterations = 2\n\
+         [network]\nfinger_input = true\n\
+         [evolution]\nmode = \"combined\"\ninit = \"zero\"\n\
+         [fitness]\nformula = \"grasp\"\n",
+    )
+    .unwrap();
+    let teach = |seed: Option<&str>, out: &str, pages: bool| {
+        let mut cmd = kinevo();
+        cmd.args(["teach", "--evaluate", "2", "-e"])
+            .arg(&experiment)
+            .arg("-o")
+            .arg(dir.path().join(out));
+        if let Some(seed) = seed {
+            cmd.args(["--seed", seed]);
+        }
+        if pages {
+            cmd.arg("--replay-html").arg(dir.path().join("pages"));
+        }
+        let out = cmd.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let stdout = teach(None, "own.json", true);
+    for round in ["DAgger round 1/2: ", "DAgger round 2/2: "] {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(round))
+            .unwrap_or_else(|| panic!("no {round:?} line: {stdout}"));
+        assert!(
+            line.contains("states labelled by the teacher")
+                && line.contains("the network alone on 20 fresh placements: touched ")
+                && line.contains(", held "),
+            "{line}"
+        );
+    }
+    let page = dir.path().join("pages/cli-dagger-taught.html");
+    assert!(
+        std::fs::metadata(&page).unwrap().len() > 100_000,
+        "a page with its renderer"
+    );
+    let read = |f: &str| std::fs::read(dir.path().join(f)).unwrap();
+    teach(Some("4"), "same.json", false);
+    assert_eq!(
+        read("own.json"),
+        read("same.json"),
+        "--seed 4 is the file's own seed"
+    );
+    teach(Some("5"), "other.json", false);
+    assert_ne!(
+        read("own.json"),
+        read("other.json"),
+        "another seed, other demonstrations"
+    );
+}
+
 #[test]
 fn output_into_a_closed_pipe_stops_quietly() {
     // `kinevo … | head -1`: the reader goes away after one line.

@@ -10,7 +10,9 @@ use anyhow::Context;
 use kinevo_master::run::TeachingRequest;
 use kinevo_sim::Experiment;
 use kinevo_sim::demonstration::demonstrate_observed;
-use kinevo_sim::teaching::{Taught, TeachingProgress, evaluate_network, teach};
+use kinevo_sim::network::{ARM_OUTPUTS, Network};
+use kinevo_sim::teaching::{Taught, TeachingProgress, evaluate_network, evaluation_seed, teach};
+use kinevo_sim::trial::run_trial_observed;
 
 #[derive(Debug, clap::Args)]
 pub struct TeachArgs {
@@ -24,8 +26,9 @@ pub struct TeachArgs {
     /// network (0 to skip).
     #[arg(long, default_value_t = 20)]
     pub evaluate: u32,
-    /// Also write a web page to this folder that animates every demonstration in 3-D, as the
-    /// teacher moved the arm (one self-contained HTML file).
+    /// Also write web pages to this folder that animate in 3-D every demonstration, as the
+    /// teacher moved the arm, and the taught network alone on the `--evaluate` fresh placements
+    /// (one self-contained HTML file each).
     #[arg(long, value_name = "DIR")]
     pub replay_html: Option<PathBuf>,
     /// Replace the experiment's seed (the demonstrations' placements, the fit's initial weights,
@@ -59,6 +62,17 @@ pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
     if args.evaluate > 0 {
         let n = args.evaluate;
         let weights = file.kinesthetic_weights.clone();
+        if let Some(dir) = &args.replay_html {
+            let (experiment, dir, weights) = (experiment.clone(), dir.clone(), weights.clone());
+            let page =
+                tokio::task::spawn_blocking(move || taught_page(&experiment, &weights, n, &dir))
+                    .await
+                    .context("recording the taught network panicked")??;
+            say!(
+                "replay page of the taught network on {n} fresh placements: {}",
+                page.display()
+            );
+        }
         let (taught, zero) = tokio::task::spawn_blocking(move || {
             let zero = vec![0.0; weights.len()];
             (
@@ -101,6 +115,55 @@ fn demonstrations_page(experiment: &Experiment, tried: u32, dir: &Path) -> anyho
         ));
     }
     let path = dir.join(format!("{}-demonstrations.html", experiment.name));
+    page.write(&path)?;
+    Ok(path)
+}
+
+/// The taught network alone (genetic weights 0) on fresh placements `0..trials` — those
+/// `kinevo teach` scores it on — recorded from the scene, as one page in `dir`.
+fn taught_page(
+    experiment: &Experiment,
+    kinesthetic: &[f64],
+    trials: u32,
+    dir: &Path,
+) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let shape = kinevo_sim::NetworkShape::of(experiment);
+    let network = Network::new(
+        shape,
+        kinesthetic.to_vec(),
+        vec![0.0; shape.genetic_weights()],
+    )?;
+    let mut page = Replay::new(
+        format!("{}: the taught network alone", experiment.name),
+        experiment,
+    );
+    let series = ["closure command".to_owned()];
+    for index in 0..trials {
+        let mut recorder = None;
+        let outcome = run_trial_observed(
+            experiment,
+            &mut network.clone(),
+            evaluation_seed(experiment.seed, index),
+            |v| {
+                let closure = v.outputs.get(ARM_OUTPUTS).copied().unwrap_or(0.0);
+                recorder
+                    .get_or_insert_with(|| Recorder::new(v.scene, &series))
+                    .record(v.scene, v.inputs, &[closure]);
+            },
+        );
+        let Some(recorder) = recorder else { continue };
+        let held = if outcome.components.get(kinevo_sim::Component::GraspSucc) > 0.0 {
+            "held the ball"
+        } else {
+            "did not hold it"
+        };
+        page.push(recorder.finish(
+            format!("fresh placement {index} ({held})"),
+            &outcome.components,
+        ));
+    }
+    let path = dir.join(format!("{}-taught.html", experiment.name));
     page.write(&path)?;
     Ok(path)
 }
