@@ -31,7 +31,7 @@ fn main() {
             .collect();
         for t in 0..steps {
             if t % every == 0 {
-                label = teacher_label(&e, &scene, tau, finger_tau, push);
+                label = teacher_label(&e, &scene, tau, finger_tau, push).unwrap_or(label);
             }
             let mut q = [0.0; ARM_DOF];
             for (k, q) in q.iter_mut().enumerate() {

@@ -52,14 +52,15 @@ enum Phase {
 
 /// The posture (output space) the teacher takes the arm to in `tau` steps from the state of
 /// `scene`, pushing `push` times as firmly as in its demonstrations, and its finger command
-/// `finger_tau` steps on, run in a copy of the world.
+/// `finger_tau` steps on, run in a copy of the world; `None` when the copy's simulation blew up
+/// (such a state gets no label).
 pub fn teacher_label(
     experiment: &Experiment,
     scene: &Scene,
     tau: u32,
     finger_tau: u32,
     push: f64,
-) -> Vec<f64> {
+) -> Option<Vec<f64>> {
     let config = &experiment.scene;
     let r = config.ball_diameter / 2.0;
     let rest = scene.table_top() + r;
@@ -128,14 +129,14 @@ pub fn teacher_label(
         s.push_palm(&force, &torque);
         s.step();
         if s.explosion().is_some() {
-            break;
+            return None;
         }
         contacts = s.contacts();
     }
     if finger_tau >= tau {
         finger = s.commanded_closure();
     }
-    posture(&s.arm_angles(), finger, experiment.task.kind)
+    Some(posture(&s.arm_angles(), finger, experiment.task.kind))
 }
 
 /// Round `round`'s labels: `network` drives the robot on `rollouts` fresh placements as in a
@@ -149,10 +150,8 @@ pub fn label_rollouts(
     dagger: &DaggerConfig,
     threads: usize,
 ) -> Dataset {
-    let tau = dagger
-        .horizon
-        .unwrap_or_else(|| experiment.teaching.anticipation(experiment.task.kind));
-    let finger_tau = dagger.finger_anticipation.min(tau);
+    let tau = dagger.horizon(&experiment.teaching, experiment.task.kind);
+    let finger_tau = dagger.finger_anticipation(tau);
     let every = dagger.label_every.max(1);
     let offset = experiment.network.arm_offset;
     let rollout = |index: u32| {
@@ -172,10 +171,11 @@ pub fn label_rollouts(
                     data.targets.push(label);
                 }
                 if (view.step + 1) % every == 0 && view.step + 1 < steps {
-                    let mut label =
-                        teacher_label(experiment, view.scene, tau, finger_tau, dagger.push);
-                    relative_to_held(offset, view.scene, &mut label);
-                    pending = Some(label);
+                    pending = teacher_label(experiment, view.scene, tau, finger_tau, dagger.push)
+                        .map(|mut label| {
+                            relative_to_encoders(offset, view.scene, &mut label);
+                            label
+                        });
                 }
             },
         );
@@ -219,10 +219,8 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
     use crate::demonstration::demonstrate_observed;
     use crate::teaching::DEMONSTRATION_ATTEMPTS;
     let shape = crate::NetworkShape::of(experiment);
-    let tau = dagger
-        .horizon
-        .unwrap_or_else(|| experiment.teaching.anticipation(experiment.task.kind));
-    let finger_tau = dagger.finger_anticipation.min(tau);
+    let tau = dagger.horizon(&experiment.teaching, experiment.task.kind);
+    let finger_tau = dagger.finger_anticipation(tau);
     let every = dagger.label_every.max(1);
     let offset = experiment.network.arm_offset;
     let wanted = experiment.teaching.demonstrations(experiment.task.kind);
@@ -239,9 +237,11 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
                 part.targets.push(label);
             }
             if (view.step + 1) % every == 0 {
-                let mut label = teacher_label(experiment, view.scene, tau, finger_tau, dagger.push);
-                relative_to_held(offset, view.scene, &mut label);
-                pending = Some((label, view.scene.commanded_closure()));
+                pending = teacher_label(experiment, view.scene, tau, finger_tau, dagger.push)
+                    .map(|mut label| {
+                        relative_to_encoders(offset, view.scene, &mut label);
+                        (label, view.scene.commanded_closure())
+                    });
             }
         });
         if demo.succeeded {
@@ -254,16 +254,17 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
     data
 }
 
-/// With `[network] arm_offset`, a posture label made an offset from the set-points the arm
-/// motors hold in `scene`.
-fn relative_to_held(offset: Option<f64>, scene: &Scene, label: &mut [f64]) {
+/// With `[network] arm_offset`, a posture label made the offset from the arm's encoder angles in
+/// `scene` — the posture the demonstrations' targets are measured from too (`Dataset::add`), and
+/// the one the network senses; a free arm's motors hold no set-point to measure from.
+fn relative_to_encoders(offset: Option<f64>, scene: &Scene, label: &mut [f64]) {
     if offset.is_none() {
         return;
     }
-    let held = scene.arm_set_points();
+    let now_angles = scene.arm_angles();
     for (i, v) in label.iter_mut().take(ARM_OUTPUTS).enumerate() {
         let l = &RIGHT_ARM[ARM_JOINTS[i]];
-        let now = (held[i] - l.min) / (l.max - l.min);
+        let now = ((now_angles[i] - l.min) / (l.max - l.min)).clamp(0.0, 1.0);
         *v = arm_output_target(offset, now, *v);
     }
 }

@@ -213,8 +213,10 @@ fn guide(
         // The fingers are recorded as the teacher commanded them, not as their encoders read: a
         // PD finger grips by the error it is left with at contact, so a network taught the
         // encoder's contact angle would command a grip with no force (see GRASP_CLOSURE).
-        demo.postures
-            .push(posture(&arm, scene.commanded_closure(), kind));
+        // The finger input is this too: the command of the step before, read before the
+        // teacher's decisions of this step change it.
+        let closure_before = scene.commanded_closure();
+        demo.postures.push(posture(&arm, closure_before, kind));
 
         let top = ball + Vector3::new(0.0, 0.0, r);
         let above = top + Vector3::new(0.0, 0.0, 0.03);
@@ -304,6 +306,7 @@ fn guide(
                     c.network,
                     experiment.network.arm_offset,
                     &x,
+                    closure_before,
                     &mut input,
                     &mut y,
                     &mut scene,
@@ -381,12 +384,13 @@ fn act(
     network: &mut Network,
     arm_offset: Option<f64>,
     x: &[f64; SENSOR_INPUTS],
+    closure_before: f64,
     input: &mut [f64],
     y: &mut [f64],
     scene: &mut Scene,
 ) {
     let shape = *network.shape();
-    shape.set_robot_inputs(x, scene.commanded_closure(), input);
+    shape.set_robot_inputs(x, closure_before, input);
     network.forward(input, y);
     let targets = arm_set_points(arm_offset, y, &scene.arm_set_points());
     scene.set_arm_targets(&targets);

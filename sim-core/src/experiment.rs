@@ -594,8 +594,9 @@ pub struct DaggerConfig {
     /// command it gives at once; at most τ, which is the thesis' label). The fingers close in
     /// about 10 steps, so a finger label τ = 50 steps ahead closes the hand before the palm is on
     /// the ball.
-    #[serde(default = "defaults::dagger_finger_anticipation")]
-    pub finger_anticipation: u32,
+    /// Default: 10, or the horizon when it is shorter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finger_anticipation: Option<u32>,
 }
 
 impl Default for TeachingConfig {
@@ -611,6 +612,18 @@ impl Default for TeachingConfig {
             tolerance: defaults::lm_tolerance(),
             dagger: None,
         }
+    }
+}
+
+impl DaggerConfig {
+    /// Steps the teacher runs in the copy: `horizon`, by default the teaching's anticipation τ.
+    pub fn horizon(&self, teaching: &TeachingConfig, kind: TaskKind) -> u32 {
+        self.horizon.unwrap_or_else(|| teaching.anticipation(kind))
+    }
+
+    /// Steps on at which the teacher's finger command is read: by default 10, at most the horizon.
+    pub fn finger_anticipation(&self, horizon: u32) -> u32 {
+        self.finger_anticipation.unwrap_or(10).min(horizon)
     }
 }
 
@@ -643,9 +656,6 @@ mod defaults {
     }
     pub fn dagger_push() -> f64 {
         1.0
-    }
-    pub fn dagger_finger_anticipation() -> u32 {
-        10
     }
     pub fn seed() -> u64 {
         1
@@ -802,7 +812,7 @@ impl Experiment {
             (
                 "label_every",
                 u64::from(d.label_every),
-                1..=u64::from(self.task.steps()),
+                1..=u64::from(self.task.steps().saturating_sub(1)),
             ),
             ("iterations", d.iterations as u64, 1..=1000),
             (
@@ -812,7 +822,7 @@ impl Experiment {
             ),
             (
                 "finger_anticipation",
-                u64::from(d.finger_anticipation),
+                u64::from(d.finger_anticipation.unwrap_or(0)),
                 0..=u64::from(d.horizon.unwrap_or(tau)),
             ),
         ] {
@@ -829,6 +839,16 @@ impl Experiment {
                 "teaching.dagger.push is {}; it must be in (0, 10] (a multiple of teaching.force)",
                 d.push
             )));
+        }
+        if self.evolution.alternate.is_some() {
+            return Err(self.invalid(
+                "teaching.dagger and evolution.alternate cannot be combined: a teaching phase re-fits from the demonstrations alone and would drop the DAgger labels; remove one of them",
+            ));
+        }
+        if self.teaching.file.is_some() {
+            return Err(self.invalid(
+                "teaching.dagger is a way to teach, but teaching.file names a network already taught: remove one of them",
+            ));
         }
         if self.evolution.mode == Mode::Pure {
             return Err(self
@@ -1177,6 +1197,16 @@ pub(crate) mod tests {
                 "move",
                 "[teaching.dagger]\nrounds = 2\n",
                 "task.kind = \"grasp\"",
+            ),
+            (
+                "grasp",
+                "[teaching]\nfile = \"t.json\"\n[teaching.dagger]\nrounds = 2\n",
+                "teaching.file",
+            ),
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 2\nlabel_every = 320\n",
+                "label_every is 320",
             ),
             (
                 "grasp",

@@ -45,7 +45,7 @@ fn the_teacher_asked_at_home_takes_the_arm_towards_the_ball_with_open_fingers() 
     let scene = Scene::new(&e.scene, &HOME_POSTURE, xy);
     let before = (scene.palm_position() - scene.ball_position()).norm();
     let angles = scene.arm_angles();
-    let label = teacher_label(&e, &scene, 30, 0, 1.0);
+    let label = teacher_label(&e, &scene, 30, 0, 1.0).expect("the copy ran");
     assert_eq!(label.len(), 10);
     assert_eq!(label[9], 0.0, "the hand stays open far from the ball");
     // Asking does not move the robot: the teacher acts in a copy of the world.
@@ -81,6 +81,23 @@ fn rollout_labels_carry_the_finger_input_and_do_not_depend_on_the_thread_count()
     .unwrap();
     let dagger = e.teaching.dagger.as_ref().unwrap();
     let one = label_rollouts(&e, &net, 0, dagger, 1);
+    // The label of the state after step t pairs with what the network sensed in that state, at
+    // step t + 1, and its finger input is the command it gave at step t.
+    let mut sensed = Vec::new();
+    let mut commands = Vec::new();
+    kinevo_sim::trial::run_trial_observed(
+        &e,
+        &mut net.clone(),
+        kinevo_sim::dagger::rollout_seed(e.seed, 0, 0),
+        |v| {
+            sensed.push(v.network_inputs.to_vec());
+            commands.push(v.outputs[9]);
+        },
+    );
+    for (k, step) in (40..320).step_by(40).enumerate() {
+        assert_eq!(one.inputs[k], sensed[step], "label {k} pairs with step {step}");
+        assert_eq!(one.inputs[k][SENSOR_INPUTS], commands[step - 1]);
+    }
     let two = label_rollouts(&e, &net, 0, dagger, 2);
     assert_eq!(one, two);
     // 320 steps, a label every 40: states 40, 80, …, 280 of each rollout.
