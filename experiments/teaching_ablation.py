@@ -21,7 +21,7 @@ def main():
     order = ["thesis", "finger", "dagger", "dagger-h30", "dagger-finger-h30", "dagger-finger-h30-offset"]
     for variant in sorted(p for p in root.iterdir() if p.is_dir()):
         per_seed = []
-        for seed in sorted(variant.glob("seed-*")):
+        for seed in sorted(p for p in variant.glob("seed-*") if (p / "taught-50.json").exists()):
             e = json.loads((seed / "taught-50.json").read_text())
             trials = e["placements"]
             cost = float((seed / "teaching-seconds").read_text() or "nan")
@@ -34,7 +34,8 @@ def main():
                 "fitness": e["fitness"]["mean"],
                 "seconds": cost,
             })
-        rows[variant.name] = per_seed
+        if per_seed:
+            rows[variant.name] = per_seed
     names = [n for n in order if n in rows] + [n for n in rows if n not in order]
     print("| teaching | seeds | touched (of 50) | held (of 50) | held % | grasp | fitness | teaching s |")
     print("|---|---|---|---|---|---|---|---|")
