@@ -237,11 +237,12 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
                 part.targets.push(label);
             }
             if (view.step + 1) % every == 0 {
-                pending = teacher_label(experiment, view.scene, tau, finger_tau, dagger.push)
-                    .map(|mut label| {
+                pending = teacher_label(experiment, view.scene, tau, finger_tau, dagger.push).map(
+                    |mut label| {
                         relative_to_encoders(offset, view.scene, &mut label);
                         (label, view.scene.commanded_closure())
-                    });
+                    },
+                );
             }
         });
         if demo.succeeded {

@@ -95,7 +95,10 @@ fn rollout_labels_carry_the_finger_input_and_do_not_depend_on_the_thread_count()
         },
     );
     for (k, step) in (40..320).step_by(40).enumerate() {
-        assert_eq!(one.inputs[k], sensed[step], "label {k} pairs with step {step}");
+        assert_eq!(
+            one.inputs[k], sensed[step],
+            "label {k} pairs with step {step}"
+        );
         assert_eq!(one.inputs[k][SENSOR_INPUTS], commands[step - 1]);
     }
     let two = label_rollouts(&e, &net, 0, dagger, 2);
