@@ -98,7 +98,7 @@ impl Evolution {
                 parent: None,
                 origin: Origin::Initial,
                 genotype: match (ev.mode, ev.init) {
-                    (Mode::Combined, Init::Zero) => Genotype::zero(genes),
+                    (Mode::Combined, Init::Zero) => Genotype::zero(genes, ev.gene_map),
                     _ => Genotype::random(genes, &mut rng),
                 },
             })
@@ -333,6 +333,7 @@ fn with_offspring(
 mod tests {
     use super::*;
     use kinevo_sim::FitnessComponents;
+    use kinevo_sim::experiment::GeneMap;
 
     fn experiment(extra: &str) -> Experiment {
         Experiment::from_toml_str(&format!(
@@ -424,19 +425,30 @@ mod tests {
     }
 
     #[test]
-    fn zero_init_starts_at_the_zero_gene() {
-        let e = Evolution::new(
-            &Experiment::from_toml_str(
-                "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\ninit = \"zero\"\nparents = 2\n\
-                 mutation = \"small\"\n[fitness]\nformula = \"dist\"\n",
-            )
-            .unwrap(),
-        );
-        assert!(
-            e.candidates()[..2]
-                .iter()
-                .all(|c| c.genotype == Genotype::zero(c.genotype.len()))
-        );
-        assert_eq!(e.candidates()[0].genotype.len(), 23 * 8 + 8 * 10);
+    fn zero_init_starts_at_the_zero_gene_of_the_gene_map() {
+        for (map, spelling, gene) in [
+            (GeneMap::Thesis, "", 127u8),
+            (GeneMap::Centred, "gene_map = \"centred\"\n", 128),
+        ] {
+            let e = Evolution::new(
+                &Experiment::from_toml_str(&format!(
+                    "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\ninit = \"zero\"\n\
+                     parents = 2\n{spelling}mutation = \"small\"\n[fitness]\nformula = \"dist\"\n"
+                ))
+                .unwrap(),
+            );
+            let first = &e.candidates()[..2];
+            assert!(
+                first
+                    .iter()
+                    .all(|c| c.genotype.0.iter().all(|&g| g == gene))
+            );
+            assert!(
+                first
+                    .iter()
+                    .all(|c| c.genotype == Genotype::zero(c.genotype.len(), map))
+            );
+            assert_eq!(e.candidates()[0].genotype.len(), 23 * 8 + 8 * 10);
+        }
     }
 }

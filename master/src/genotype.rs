@@ -3,10 +3,8 @@
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
+use kinevo_sim::experiment::GeneMap;
 pub use kinevo_sim::network::gene_weight;
-
-/// The gene whose weight is closest to 0. Genes 127 and 128 tie (∓0.0196); the lower is taken.
-pub const ZERO_GENE: u8 = 127;
 
 /// The evolved genes of one individual. Serialised as bytes: the same encoding as a `Vec<u8>` in
 /// postcard and JSON (tested), but written at once instead of gene by gene — a checkpoint holds
@@ -55,14 +53,15 @@ impl Genotype {
         Genotype((0..len).map(|_| rng.random::<u8>()).collect())
     }
 
-    /// Every gene at [`ZERO_GENE`]: the network behaves as taught.
-    pub fn zero(len: usize) -> Self {
-        Genotype(vec![ZERO_GENE; len])
+    /// Every gene at the map's gene closest to weight 0: the network behaves as taught (exactly
+    /// so under the `centred` map).
+    pub fn zero(len: usize, map: GeneMap) -> Self {
+        Genotype(vec![map.zero_gene(); len])
     }
 
     /// The phenotype: one weight per gene.
-    pub fn weights(&self) -> Vec<f64> {
-        self.0.iter().copied().map(gene_weight).collect()
+    pub fn weights(&self, map: GeneMap) -> Vec<f64> {
+        self.0.iter().map(|&g| map.weight(g)).collect()
     }
 
     /// The genes as lower-case hex, two digits each (the history's spelling). `hex::encode_to_slice`
@@ -118,7 +117,11 @@ mod tests {
     fn gene_range_maps_to_plus_minus_five() {
         assert_eq!(gene_weight(0), -5.0);
         assert_eq!(gene_weight(255), 5.0);
-        assert!(gene_weight(ZERO_GENE).abs() < 0.02);
-        assert!(gene_weight(ZERO_GENE).abs() <= gene_weight(128).abs());
+        let zero = Genotype::zero(3, GeneMap::Thesis);
+        assert!(zero.weights(GeneMap::Thesis).iter().all(|w| w.abs() < 0.02));
+        assert_eq!(
+            Genotype::zero(3, GeneMap::Centred).weights(GeneMap::Centred),
+            [0.0; 3]
+        );
     }
 }

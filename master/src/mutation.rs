@@ -252,7 +252,7 @@ mod tests {
     fn mixed_picks_each_kind_about_half_the_time() {
         let m = Mutation::new(&config(MutationKind::Mixed));
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let parent = Genotype::zero(10);
+        let parent = Genotype::zero(10, kinevo_sim::experiment::GeneMap::Thesis);
         let n = 4000;
         let bitflips = (0..n)
             .filter(|_| m.offspring(&parent, 0, &mut rng).1 == Origin::Bitflip)
@@ -264,7 +264,7 @@ mod tests {
     #[test]
     fn pure_kinds_always_use_their_operator() {
         let mut rng = ChaCha8Rng::seed_from_u64(6);
-        let parent = Genotype::zero(10);
+        let parent = Genotype::zero(10, kinevo_sim::experiment::GeneMap::Thesis);
         let b = Mutation::new(&config(MutationKind::Bitflip));
         let s = Mutation::new(&config(MutationKind::Small));
         assert!((0..50).all(|_| b.offspring(&parent, 0, &mut rng).1 == Origin::Bitflip));

@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use crate::error::RunError;
+use crate::genotype::Genotype;
 pub use crate::history::GenerationSummary;
 use crate::jobs::JobCounts;
 use crate::run::Run;
@@ -54,6 +55,8 @@ pub struct IndividualView {
     pub parent: Option<u64>,
     pub origin: &'static str,
     pub genes: Vec<u8>,
+    /// The genes' weights under the experiment's gene map.
+    pub weights: Vec<f64>,
     pub fitness: f64,
     pub selected: bool,
     pub trials: Vec<TrialView>,
@@ -136,13 +139,15 @@ impl Run {
                 candidate: index as u32,
                 count: record.individuals.len(),
             })?;
+        let genes = hex::decode(&ind.genes).unwrap_or_default();
         Ok(IndividualView {
             generation,
             candidate: ind.candidate,
             id: ind.id,
             parent: ind.parent,
             origin: ind.origin.name(),
-            genes: hex::decode(&ind.genes).unwrap_or_default(),
+            genes: genes.clone(),
+            weights: Genotype(genes).weights(self.experiment.evolution.gene_map),
             fitness: ind.fitness,
             selected: ind.selected,
             trials: ind

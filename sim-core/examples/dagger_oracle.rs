@@ -19,6 +19,8 @@ fn main() {
     // A constant error on every arm output, of this size and a sign per joint and placement:
     // how precise must a network be that imitates this teacher?
     let bias: f64 = args.next().map_or(0.0, |a| a.parse().unwrap());
+    // The label's move from the current posture, multiplied: `now + gain·(label − now)`.
+    let gain: f64 = args.next().map_or(1.0, |a| a.parse().unwrap());
     let mut summary = Summary::default();
     for i in 0..n {
         let seed = evaluation_seed(e.seed, i);
@@ -32,6 +34,12 @@ fn main() {
         for t in 0..steps {
             if t % every == 0 {
                 label = teacher_label(&e, &scene, tau, finger_tau, push).unwrap_or(label);
+                let now = scene.arm_angles();
+                for (k, v) in label.iter_mut().take(ARM_DOF).enumerate() {
+                    let l = &RIGHT_ARM[ARM_JOINTS[k]];
+                    let n = (now[k] - l.min) / (l.max - l.min);
+                    *v = (n + gain * (*v - n)).clamp(0.0, 1.0);
+                }
             }
             let mut q = [0.0; ARM_DOF];
             for (k, q) in q.iter_mut().enumerate() {

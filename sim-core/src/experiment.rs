@@ -359,6 +359,27 @@ pub enum Init {
     Zero,
 }
 
+/// `[evolution] gene_map`: the weight each of a gene's 256 values stands for
+/// ([`GeneMap::weight`](crate::network) is the map itself).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GeneMap {
+    /// The thesis' `w = −5 + 10·g/255`: ±5 at the ends, and no gene whose weight is 0 — the
+    /// `zero` genes (127) give −0.0196, which moves a taught network's outputs by about 1.7 %
+    /// of a joint's range (EXPERIMENTS.md, "the 'zero' genes").
+    #[default]
+    Thesis,
+    /// Not in the thesis: `w = 10·(g − 128)/256`, from −5 to +4.96 in steps of 1/25.6, and gene
+    /// 128 is exactly 0 — so `init = "zero"` starts evolution from the taught network itself.
+    Centred,
+}
+
+impl GeneMap {
+    fn is_thesis(&self) -> bool {
+        *self == GeneMap::Thesis
+    }
+}
+
 /// Which mutation operator makes offspring.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -387,6 +408,9 @@ pub struct EvolutionConfig {
     /// Generations a run lasts. Default 100.
     #[serde(default = "defaults::generations")]
     pub generations: u32,
+    /// How a gene becomes a weight. Default `thesis`.
+    #[serde(default, skip_serializing_if = "GeneMap::is_thesis")]
+    pub gene_map: GeneMap,
     /// Default `bitflip`.
     #[serde(default = "defaults::mutation")]
     pub mutation: MutationKind,
@@ -431,6 +455,7 @@ impl Default for EvolutionConfig {
             init: defaults::init(),
             parents: defaults::parents(),
             generations: defaults::generations(),
+            gene_map: GeneMap::Thesis,
             mutation: defaults::mutation(),
             bitflip: BitflipConfig::default(),
             small: SmallConfig::default(),
@@ -959,6 +984,11 @@ impl Experiment {
         if ev.parents == 0 {
             return Err(self.invalid("evolution.parents must be at least 1"));
         }
+        if ev.small.step == 0 && ev.mutation != MutationKind::Bitflip {
+            return Err(self.invalid(
+                "evolution.small.step is 0: small mutations would copy their parent; use 1 to 255",
+            ));
+        }
         if ev.trials.initial == 0 {
             return Err(self.invalid("evolution.trials.initial must be at least 1"));
         }
@@ -1228,6 +1258,11 @@ pub(crate) mod tests {
                 "[network]\nfinger_input = true\n",
                 "network.finger_input",
             ),
+            (
+                "grasp",
+                "mutation = \"small\"\n[evolution.small]\nstep = 0\n",
+                "evolution.small.step is 0",
+            ),
         ] {
             let text = format!(
                 "name = \"t\"\n[task]\nkind = \"{kind}\"\n[evolution]\nmode = \"combined\"\n\
@@ -1243,10 +1278,12 @@ pub(crate) mod tests {
     fn the_new_teaching_levers_leave_the_thesis_experiments_hash_alone() {
         // Absent, they are left out of the canonical text, so every earlier run keeps its hash.
         let e = minimal("grasp", "combined");
-        assert!(!e.to_toml().contains("dagger") && !e.to_toml().contains("finger_input"));
+        for lever in ["dagger", "finger_input", "gene_map"] {
+            assert!(!e.to_toml().contains(lever), "{lever}");
+        }
         let with = Experiment::from_toml_str(
             "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
-             [network]\nfinger_input = true\n[teaching.dagger]\nrounds = 2\n\
+             gene_map = \"centred\"\n[network]\nfinger_input = true\n[teaching.dagger]\nrounds = 2\n\
              [fitness]\nformula = \"dist\"\n",
         )
         .unwrap();

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::experiment::{Experiment, Mode, TaskKind};
+use crate::experiment::{Experiment, GeneMap, Mode, TaskKind};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, RIGHT_ARM};
 
 /// Network inputs: image offset (2), proprioception (11), touch (9), each in [0, 1].
@@ -71,7 +71,7 @@ pub fn arm_output_target(offset: Option<f64>, now: f64, to: f64) -> f64 {
     }
 }
 
-/// Sizes of the network's layers and groups.
+/// Sizes of the network's layers and groups, and how a genotype becomes the genetic weights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct NetworkShape {
     /// Sensor inputs (22).
@@ -92,6 +92,13 @@ pub struct NetworkShape {
     /// closure the motors were commanded in the step before (counted in `inputs`).
     #[serde(default, skip_serializing_if = "is_false")]
     pub finger_input: bool,
+    /// How a gene becomes a genetic weight (`[evolution] gene_map`).
+    #[serde(default, skip_serializing_if = "is_thesis_map")]
+    pub gene_map: GeneMap,
+}
+
+fn is_thesis_map(map: &GeneMap) -> bool {
+    *map == GeneMap::Thesis
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -127,6 +134,7 @@ impl NetworkShape {
             output_bias_in_genetic: kinesthetic_hidden == 0,
             phase_units,
             finger_input,
+            gene_map: experiment.evolution.gene_map,
         }
     }
 
@@ -176,9 +184,31 @@ impl NetworkShape {
 pub const GENE_WEIGHT_MIN: f64 = -5.0;
 pub const GENE_WEIGHT_MAX: f64 = 5.0;
 
-/// The phenotype of one gene: `w = -5 + 10·g/255` (gene 0 → −5, 255 → +5).
+/// The phenotype of one gene under the thesis' map: `w = -5 + 10·g/255` (gene 0 → −5, 255 → +5).
 pub fn gene_weight(gene: u8) -> f64 {
-    GENE_WEIGHT_MIN + (GENE_WEIGHT_MAX - GENE_WEIGHT_MIN) * f64::from(gene) / 255.0
+    GeneMap::Thesis.weight(gene)
+}
+
+impl GeneMap {
+    /// The weight gene `gene` stands for.
+    pub fn weight(self, gene: u8) -> f64 {
+        match self {
+            GeneMap::Thesis => {
+                GENE_WEIGHT_MIN + (GENE_WEIGHT_MAX - GENE_WEIGHT_MIN) * f64::from(gene) / 255.0
+            }
+            // 10/256 is a power of two times 5: every weight is exact in binary.
+            GeneMap::Centred => (f64::from(gene) - 128.0) * (10.0 / 256.0),
+        }
+    }
+
+    /// The gene whose weight is closest to 0 (`init = "zero"`): 127 under the thesis' map, where
+    /// 127 and 128 tie at ∓0.0196 and the lower is taken; 128, exactly 0, under `centred`.
+    pub fn zero_gene(self) -> u8 {
+        match self {
+            GeneMap::Thesis => 127,
+            GeneMap::Centred => 128,
+        }
+    }
 }
 
 fn sigmoid(x: f64) -> f64 {
@@ -248,7 +278,7 @@ impl Network {
         Self::new(
             shape,
             kinesthetic,
-            genes.iter().copied().map(gene_weight).collect(),
+            genes.iter().map(|&g| shape.gene_map.weight(g)).collect(),
         )
     }
 
@@ -350,6 +380,38 @@ mod tests {
     fn genes_map_to_plus_minus_five() {
         assert_eq!(gene_weight(0), -5.0);
         assert_eq!(gene_weight(255), 5.0);
+        assert!(gene_weight(GeneMap::Thesis.zero_gene()).abs() < 0.02);
+        assert!(gene_weight(127).abs() <= gene_weight(128).abs());
+    }
+
+    #[test]
+    fn the_centred_map_has_an_exact_zero_and_even_steps() {
+        let map = GeneMap::Centred;
+        assert_eq!(map.weight(map.zero_gene()), 0.0);
+        assert_eq!(map.weight(0), -5.0);
+        assert_eq!(map.weight(255), 4.9609375);
+        for g in 0..255u8 {
+            assert_eq!(map.weight(g + 1) - map.weight(g), 0.0390625);
+        }
+    }
+
+    #[test]
+    fn zero_genes_under_the_centred_map_leave_the_taught_outputs_exact() {
+        let mut e = minimal("grasp", "combined");
+        e.evolution.gene_map = GeneMap::Centred;
+        let shape = NetworkShape::of(&e);
+        let kin: Vec<f64> = (0..shape.kinesthetic_weights())
+            .map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.1)
+            .collect();
+        let mut taught =
+            Network::new(shape, kin.clone(), vec![0.0; shape.genetic_weights()]).unwrap();
+        let genes = vec![GeneMap::Centred.zero_gene(); shape.genetic_weights()];
+        let mut zero = Network::from_genes(shape, kin, &genes).unwrap();
+        let x = [0.3; SENSOR_INPUTS];
+        let (mut a, mut b) = (vec![0.0; shape.outputs], vec![0.0; shape.outputs]);
+        taught.forward(&x, &mut a);
+        zero.forward(&x, &mut b);
+        assert_eq!(a, b);
     }
 
     #[test]

@@ -346,6 +346,7 @@ mod tests {
             output_bias_in_genetic: false,
             phase_units: 0,
             finger_input: false,
+            gene_map: Default::default(),
         }
     }
 

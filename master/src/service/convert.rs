@@ -2,7 +2,6 @@
 
 use kinevo_proto::v1 as pb;
 
-use crate::genotype::gene_weight;
 use crate::run::{JobSpec, ReportedTrial};
 use crate::views::{GenerationSummary, IndividualView, RunStatus};
 
@@ -73,7 +72,7 @@ pub(super) fn individual(v: IndividualView) -> pb::Individual {
         id: v.id,
         parent: v.parent,
         mutation: v.origin.to_owned(),
-        weights: v.genes.iter().copied().map(gene_weight).collect(),
+        weights: v.weights,
         genes: v.genes,
         fitness: v.fitness,
         component_names: kinevo_sim::Component::names()
