@@ -55,6 +55,12 @@ impl Workers {
         Ok(())
     }
 
+    /// Forgets `worker`: it closed its last session, so it has left (a lost worker's leases are
+    /// requeued at the same moment) and must not be counted as connected until it calls again.
+    pub(crate) fn forget(&mut self, worker: &str) {
+        self.last_seen.remove(worker);
+    }
+
     /// Workers that called within the silence period.
     pub(crate) fn connected(&self, now: Instant) -> usize {
         self.last_seen

@@ -305,8 +305,10 @@ impl Run {
         self.workers.remembered()
     }
 
-    /// Hands out up to `max_jobs` jobs (at least one), or says to wait or stop. Also returns
-    /// the generation record when this call stored a generation whose commit had failed before.
+    /// Hands out up to `max_jobs` jobs (at least one, and no more than a fair share: the
+    /// generation's jobs divided among the workers connected now, rounded up), or says to wait
+    /// or stop. Also returns the generation record when this call stored a generation whose
+    /// commit had failed before.
     pub fn lease(
         &mut self,
         worker: &str,
@@ -325,7 +327,16 @@ impl Run {
         } else {
             None
         };
-        Ok((self.grant(worker, max_jobs.max(1), now), finished))
+        let fair_share = self
+            .evolution
+            .candidates()
+            .len()
+            .div_ceil(self.workers.connected(now).max(1))
+            .max(1);
+        Ok((
+            self.grant(worker, max_jobs.clamp(1, fair_share), now),
+            finished,
+        ))
     }
 
     fn grant(&mut self, worker: &str, max_jobs: usize, now: Instant) -> LeaseGrant {
@@ -511,6 +522,7 @@ impl Run {
             }
             Some(_) => {
                 self.sessions.remove(worker);
+                self.workers.forget(worker);
             }
             None => return Vec::new(),
         }

@@ -157,12 +157,19 @@ pub struct ClientSecurity {
 impl ClientSecurity {
     /// An endpoint for `url` (`http://…`, or `https://…` with a CA).
     pub fn endpoint(&self, url: &str) -> Result<tonic::transport::Endpoint, EndpointError> {
+        let invalid = || EndpointError::InvalidAddress {
+            url: url.to_owned(),
+        };
         let mut endpoint =
-            tonic::transport::Endpoint::from_shared(url.to_owned()).map_err(|_| {
-                EndpointError::InvalidAddress {
-                    url: url.to_owned(),
-                }
-            })?;
+            tonic::transport::Endpoint::from_shared(url.to_owned()).map_err(|_| invalid())?;
+        // `from_shared` takes any URI, "notaurl" and "host:50051" included, and a client would
+        // then retry an address it can never reach: only http(s)://HOST[:PORT] names a master.
+        let uri = endpoint.uri();
+        if !matches!(uri.scheme_str(), Some("http" | "https"))
+            || uri.host().is_none_or(str::is_empty)
+        {
+            return Err(invalid());
+        }
         match (&self.tls_ca, url.starts_with("https://")) {
             (Some(ca), _) => {
                 let mut tls = tonic::transport::ClientTlsConfig::new()
@@ -196,6 +203,33 @@ impl ClientSecurity {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_an_http_or_https_url_with_a_host_names_a_master() {
+        let client = ClientSecurity::default();
+        for bad in [
+            "notaurl",
+            "localhost:50051",
+            "ftp://host:1",
+            "http://",
+            "/path",
+        ] {
+            assert!(
+                matches!(
+                    client.endpoint(bad),
+                    Err(EndpointError::InvalidAddress { .. })
+                ),
+                "{bad}"
+            );
+        }
+        for good in [
+            "http://head-node:50051",
+            "http://127.0.0.1:1",
+            "http://[::1]:50051",
+        ] {
+            assert!(client.endpoint(good).is_ok(), "{good}");
+        }
+    }
 
     #[test]
     fn a_token_file_is_trimmed_and_an_empty_or_missing_one_is_an_error() {

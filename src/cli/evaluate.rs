@@ -36,7 +36,7 @@ pub struct EvaluateArgs {
     #[arg(long, default_value_t = 50)]
     pub placements: u32,
     /// Threads simulating trials (default: every core).
-    #[arg(long, short = 'w')]
+    #[arg(long, short = 'w', value_parser = super::at_least_one)]
     pub threads: Option<usize>,
     /// One JSON object on stdout instead of the table.
     #[arg(long)]
@@ -120,7 +120,7 @@ pub struct Evaluation {
 pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.placements > 0, "--placements must be at least 1");
     let pick = Pick::parse(&args.individual)?;
-    let threads = args.threads.unwrap_or_else(super::default_threads).max(1);
+    let threads = args.threads.unwrap_or_else(super::default_threads);
     let e = evaluate_run(
         &args.run_dir,
         args.generation,

@@ -102,6 +102,16 @@ pub async fn terminate() -> &'static str {
     }
 }
 
+/// Parses a count that must be at least 1 (threads, workers, jobs a lease): 0 is refused rather
+/// than quietly taken as 1.
+pub fn at_least_one(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(0) => Err("0 is not allowed: give at least 1".to_owned()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("{e}: give a whole number of at least 1")),
+    }
+}
+
 /// Threads a command uses by default: every core.
 pub fn default_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())

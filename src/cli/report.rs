@@ -42,7 +42,7 @@ pub struct ReportArgs {
     #[arg(long, default_value_t = 50)]
     pub placements: u32,
     /// Threads simulating the held-out trials (default: every core).
-    #[arg(long, short = 'w')]
+    #[arg(long, short = 'w', value_parser = super::at_least_one)]
     pub threads: Option<usize>,
 }
 
@@ -189,7 +189,7 @@ pub fn first_passing(best: &[f64], threshold: f64) -> Option<u32> {
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
-    let threads = args.threads.unwrap_or_else(super::default_threads).max(1);
+    let threads = args.threads.unwrap_or_else(super::default_threads);
     let mut sweeps = Vec::new();
     for dir in &args.dirs {
         sweeps.push(load_sweep(dir, args.placements, threads)?);

@@ -23,7 +23,7 @@ pub struct RunArgs {
     #[command(flatten)]
     pub overrides: Overrides,
     /// Worker threads simulating trials (default: every core).
-    #[arg(long, short = 'w')]
+    #[arg(long, short = 'w', value_parser = super::at_least_one)]
     pub workers: Option<usize>,
     /// Run directory (default runs/NAME-UNIXTIME).
     #[arg(long)]
@@ -51,7 +51,7 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|| default_run_dir(&experiment.name));
         start(Begin::New { experiment, dir }, &run_dir, options).await?
     };
-    let workers = args.workers.unwrap_or_else(super::default_threads).max(1);
+    let workers = args.workers.unwrap_or_else(super::default_threads);
     let dir = run.run_dir().to_owned();
     let name = run.experiment().name.clone();
     match run_locally(run, workers, &args.service).await? {

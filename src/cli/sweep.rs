@@ -24,7 +24,7 @@ pub struct SweepArgs {
     #[arg(long, short = 'g')]
     pub generations: Option<u32>,
     /// Worker threads simulating trials (default: every core).
-    #[arg(long, short = 'w')]
+    #[arg(long, short = 'w', value_parser = super::at_least_one)]
     pub workers: Option<usize>,
     /// The sweep's folder: one run directory `seed-K` per seed.
     #[arg(long)]
@@ -74,7 +74,7 @@ pub fn seed_dir(sweep: &Path, seed: u64) -> PathBuf {
 
 pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
-    let workers = args.workers.unwrap_or_else(super::default_threads).max(1);
+    let workers = args.workers.unwrap_or_else(super::default_threads);
     // Every seed's experiment is checked before the first one runs: a typo costs nothing.
     let mut planned = Vec::new();
     for &seed in &args.seeds.0 {

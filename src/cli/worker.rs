@@ -11,10 +11,10 @@ pub struct WorkerArgs {
     #[arg(long, env = "KINEVO_MASTER")]
     pub master: String,
     /// Simulation threads (default: every core).
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     pub threads: Option<usize>,
     /// Jobs asked for in one lease; their trials share the threads (default: the thread count).
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     pub batch: Option<usize>,
     /// Name shown in the master's status (default: HOSTNAME-PID).
     #[arg(long)]
@@ -34,11 +34,7 @@ pub fn default_id() -> String {
 }
 
 pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
-    let threads = args.threads.unwrap_or_else(super::default_threads).max(1);
-    anyhow::ensure!(
-        args.batch != Some(0),
-        "--batch 0 asks for no jobs: give at least 1 (default: the thread count, {threads})"
-    );
+    let threads = args.threads.unwrap_or_else(super::default_threads);
     let config = WorkerConfig {
         master: args.master,
         threads,

@@ -451,3 +451,39 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
     assert_eq!(resumed.definition().hash, second.hash);
     drop(go);
 }
+
+#[test]
+fn a_lease_asking_for_every_job_gets_a_fair_share_of_the_generation() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 4, 2); // 8 jobs a generation
+    let t0 = Instant::now();
+    let count = |grant: LeaseGrant| match grant {
+        LeaseGrant::Jobs(jobs) => jobs.len(),
+        other => panic!("expected jobs, got {other:?}"),
+    };
+    // Two workers connected: the greedy one gets half the generation, not all of it.
+    job(run.lease("polite", &hash, 1, t0).unwrap().0);
+    let greedy = count(run.lease("greedy", &hash, u32::MAX as usize, t0).unwrap().0);
+    assert_eq!(greedy, 4);
+    assert_eq!(count(run.lease("polite", &hash, 8, t0).unwrap().0), 3);
+}
+
+#[test]
+fn a_worker_whose_last_session_closed_is_no_longer_connected() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut run, hash) = new_run(dir.path(), 2, 2);
+    let t0 = Instant::now();
+    for w in ["a", "b", "c"] {
+        run.session_opened(w, t0).unwrap();
+    }
+    run.session_opened("a", t0).unwrap(); // a second session of the same worker
+    job(run.lease("leases-only", &hash, 1, t0).unwrap().0);
+    assert_eq!(run.status(t0).connected_workers, 4);
+    run.session_closed("b", true);
+    run.session_closed("c", false);
+    run.session_closed("a", false);
+    // "a" still has a session; "leases-only" called within the silence period.
+    assert_eq!(run.status(t0).connected_workers, 2);
+    run.session_closed("a", true);
+    assert_eq!(run.status(t0).connected_workers, 1);
+}
