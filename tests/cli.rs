@@ -753,3 +753,48 @@ fn tls_mistakes_of_a_worker_are_one_line_naming_the_fix() {
         .unwrap();
     assert!(master.wait().unwrap().success());
 }
+
+#[test]
+fn zero_threads_workers_or_jobs_a_lease_are_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let at = run_dir.to_str().unwrap();
+    for args in [
+        vec!["run", "--run-dir", at, "--workers", "0"],
+        vec![
+            "sweep",
+            "-e",
+            "grasp-pure",
+            "--seeds",
+            "1",
+            "--run-dir",
+            at,
+            "--workers",
+            "0",
+        ],
+        vec!["worker", "--master", "http://127.0.0.1:1", "--threads", "0"],
+        vec!["worker", "--master", "http://127.0.0.1:1", "--batch", "0"],
+        vec!["evaluate", "--run-dir", at, "--threads", "0"],
+    ] {
+        let out = kinevo().args(&args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        let first = stderr.lines().next().unwrap_or_default();
+        assert!(
+            first.starts_with("error: invalid value '0'") && first.contains("at least 1"),
+            "{args:?}: {stderr}"
+        );
+        assert!(!run_dir.exists(), "{args:?} made a run directory");
+    }
+}
+
+#[test]
+fn a_worker_given_an_address_that_is_not_a_url_stops_with_one_line() {
+    for master in ["notaurl", "head-node:50051"] {
+        let out = kinevo()
+            .args(["worker", "--master", master, "--give-up-after", "5"])
+            .output()
+            .unwrap();
+        assert_one_clear_line(&out, "invalid master address");
+    }
+}
