@@ -798,3 +798,73 @@ fn a_worker_given_an_address_that_is_not_a_url_stops_with_one_line() {
         assert_one_clear_line(&out, "invalid master address");
     }
 }
+
+/// The metrics port holds the gRPC port's limits, from a share of the same descriptors: 100
+/// idle connections to it under `ulimit -n 64` used to take every descriptor (gRPC clients then
+/// timed out and the master spun); now they wait or are closed, the master stays idle, workers
+/// and monitors are still served, and a scrape is answered once they are gone.
+#[test]
+fn idle_connections_to_the_metrics_port_leave_the_grpc_port_served() {
+    use std::io::{Read, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let run_dir = dir.path().join("run");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let command = format!(
+        "ulimit -n 64 && exec {} master --listen 127.0.0.1:0 --metrics 127.0.0.1:{port} \
+         --handshake-timeout-secs 1 --experiment {} --run-dir {}",
+        env!("CARGO_BIN_EXE_kinevo"),
+        file.display(),
+        run_dir.display()
+    );
+    let mut master = Command::new("sh")
+        .args(["-c", &command])
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let addr = wait_for_file(&run_dir.join("master.addr"));
+    let idle: Vec<std::net::TcpStream> = (0..100)
+        .filter_map(|_| std::net::TcpStream::connect(("127.0.0.1", port)).ok())
+        .collect();
+    assert!(idle.len() >= 64, "{} connections", idle.len());
+
+    let before = cpu_seconds(master.id());
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_seconds(master.id()) - before;
+    assert!(used < 0.5, "the master used {used:.2} s of CPU in 2 s");
+    let stats = kinevo()
+        .args(["stats", "--master", &format!("http://{addr}")])
+        .output()
+        .unwrap();
+    assert!(
+        stats.status.success(),
+        "{}",
+        String::from_utf8_lossy(&stats.stderr)
+    );
+
+    drop(idle);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let reply = loop {
+        let mut reply = String::new();
+        if let Ok(mut s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+            let _ = write!(s, "GET /metrics HTTP/1.1\r\nHost: localhost\r\n\r\n");
+            let _ = s.read_to_string(&mut reply);
+        }
+        if reply.contains("kinevo_generation") || Instant::now() >= deadline {
+            break reply;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    Command::new("kill")
+        .args(["-TERM", &master.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(master.wait().unwrap().success());
+    assert!(reply.starts_with("HTTP/1.1 200 OK"), "{reply}");
+}

@@ -16,7 +16,7 @@ use tokio::task::JoinHandle;
 use crate::error::RunError;
 use crate::run::{ResumeReport, Run, RunOptions, check_experiment};
 use crate::run_dir::{load_teaching, stored_experiment, stored_teaching};
-use crate::service::{MasterHandle, ServiceConfig, serve};
+use crate::service::{MasterHandle, ServiceConfig, connection_shares, metrics_endpoint, serve};
 use crate::telemetry::{self, MetricsError, RunGauges};
 
 /// How a run starts.
@@ -108,10 +108,37 @@ pub fn no_teaching(
 const SAMPLE_PERIOD: Duration = Duration::from_secs(1);
 
 /// Serves `/metrics` on `addr` and keeps the gauges of `handle`'s run fresh until the run is
-/// finished or the server closes. Must be called inside the tokio runtime.
-pub fn serve_metrics(addr: SocketAddr, handle: MasterHandle) -> Result<(), MetricsError> {
-    telemetry::install_exporter(addr)?;
-    let sample = |handle: &MasterHandle| {
+/// finished or the server closes. The endpoint holds its share of `config.max_connections`
+/// and closes a connection that has not sent its request within `config.handshake_timeout`, as
+/// the gRPC port does. Must be called inside the tokio runtime. A process serves one endpoint:
+/// the runs of a sweep, one after another, call this with the same address and share it.
+pub fn serve_metrics(
+    addr: SocketAddr,
+    handle: MasterHandle,
+    config: &ServiceConfig,
+) -> Result<(), MetricsError> {
+    let recorder = telemetry::install_recorder()?;
+    static SERVING: std::sync::Mutex<Option<SocketAddr>> = std::sync::Mutex::new(None);
+    let mut serving = SERVING.lock().unwrap_or_else(|e| e.into_inner());
+    if *serving != Some(addr) {
+        let bind = |addr| {
+            let listener = std::net::TcpListener::bind(addr)?;
+            listener.set_nonblocking(true)?;
+            TcpListener::from_std(listener)
+        };
+        let listener = bind(addr).map_err(|source| MetricsError::Bind { addr, source })?;
+        metrics_endpoint::spawn(
+            listener,
+            connection_shares(config.max_connections).metrics,
+            config.handshake_timeout,
+            recorder.clone(),
+        );
+        *serving = Some(addr);
+    }
+    drop(serving);
+    let sample = move |handle: &MasterHandle| {
+        // Histograms are kept in buckets only when the recorder's upkeep runs.
+        recorder.run_upkeep();
         let s = handle.lock().status(std::time::Instant::now());
         telemetry::set_run_gauges(RunGauges {
             generation: s.generation,

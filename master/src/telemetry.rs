@@ -8,7 +8,7 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use metrics::{counter, describe_counter, describe_gauge, describe_histogram, gauge, histogram};
-use metrics_exporter_prometheus::{Matcher, PrometheusBuilder};
+use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
 
 pub const EVALUATIONS: &str = "kinevo_evaluations_total";
 pub const TRIALS: &str = "kinevo_trials_total";
@@ -38,25 +38,27 @@ const EVALUATION_BUCKETS: [f64; 12] = [
 
 /// Why metrics cannot be served.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot serve metrics on {addr}: {source}")]
-pub struct MetricsError {
-    pub addr: SocketAddr,
-    pub source: metrics_exporter_prometheus::BuildError,
+pub enum MetricsError {
+    #[error("cannot serve metrics on {addr}: {source}")]
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("cannot record metrics: {0}")]
+    Recorder(#[from] metrics_exporter_prometheus::BuildError),
 }
 
-/// Installs the Prometheus exporter, serving `/metrics` on `addr`, and describes every series.
-/// Must be called inside the tokio runtime; fails when `addr` cannot be bound or an exporter is
-/// already installed in this process.
-pub(crate) fn install_exporter(addr: SocketAddr) -> Result<(), MetricsError> {
-    // One recorder per process: the runs of a sweep, one after another, share it (its counters
-    // then count over the sweep).
-    static INSTALLED: std::sync::Mutex<Option<SocketAddr>> = std::sync::Mutex::new(None);
+/// Installs the Prometheus recorder (once per process: the runs of a sweep, one after another,
+/// share it, and its counters then count over the sweep) and describes every series. The
+/// scrape endpoint is the master's own (`service::metrics_endpoint`), so that it holds the same
+/// connection limits as the gRPC port.
+pub(crate) fn install_recorder() -> Result<PrometheusHandle, MetricsError> {
+    static INSTALLED: std::sync::Mutex<Option<PrometheusHandle>> = std::sync::Mutex::new(None);
     let mut installed = INSTALLED.lock().unwrap_or_else(|e| e.into_inner());
-    if *installed == Some(addr) {
-        return Ok(());
+    if let Some(handle) = installed.as_ref() {
+        return Ok(handle.clone());
     }
-    PrometheusBuilder::new()
-        .with_http_listener(addr)
+    let handle = PrometheusBuilder::new()
         .set_buckets_for_metric(
             Matcher::Full(EVALUATION_SECONDS.into()),
             &EVALUATION_BUCKETS,
@@ -67,11 +69,10 @@ pub(crate) fn install_exporter(addr: SocketAddr) -> Result<(), MetricsError> {
                 &EVALUATION_BUCKETS,
             )
         })
-        .and_then(PrometheusBuilder::install)
-        .map_err(|source| MetricsError { addr, source })?;
-    *installed = Some(addr);
+        .and_then(PrometheusBuilder::install_recorder)?;
+    *installed = Some(handle.clone());
     describe();
-    Ok(())
+    Ok(handle)
 }
 
 fn describe() {

@@ -42,7 +42,8 @@ impl ServiceArgs {
     /// Starts the metrics endpoint, when one was asked for.
     pub fn serve_metrics(&self, handle: &kinevo_master::MasterHandle) -> anyhow::Result<()> {
         if let Some(addr) = self.metrics {
-            kinevo_master::serve_metrics(addr, handle.clone())
+            let config = self.service_config(kinevo_master::ServiceConfig::default())?;
+            kinevo_master::serve_metrics(addr, handle.clone(), &config)
                 .map_err(|e| anyhow::anyhow!("{e}; pick a free port with --metrics"))?;
             tracing::info!("metrics on http://{addr}/metrics");
         }

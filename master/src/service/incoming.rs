@@ -42,6 +42,26 @@ pub(crate) fn connection_limit(configured: usize) -> usize {
     }
 }
 
+/// How the connections the master may hold are shared between its two listeners.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct ConnectionShares {
+    pub grpc: usize,
+    pub metrics: usize,
+}
+
+/// The connections of [`connection_limit`] shared out: a sixteenth (1 to 64) for the metrics
+/// endpoint, the rest for gRPC — so that together they stay within the descriptor limit, and
+/// neither port's clients can take the other's slots (a scrape needs one connection a few times
+/// a minute; workers and monitors need the rest).
+pub(crate) fn connection_shares(configured: usize) -> ConnectionShares {
+    let total = connection_limit(configured);
+    let metrics = (total / 16).clamp(1, 64);
+    ConnectionShares {
+        grpc: total.saturating_sub(metrics).max(1),
+        metrics,
+    }
+}
+
 /// Accepts connections on `listener`: at most `limit` open at once (the next accept waits for a
 /// slot), each closed if it sends nothing within `first_byte`, and accept errors (EMFILE,
 /// ENFILE, ...) answered by backing off instead of retrying at once. Ends when the server drops

@@ -4,6 +4,7 @@
 
 mod convert;
 mod incoming;
+pub(crate) mod metrics_endpoint;
 mod monitor;
 mod status;
 mod work_queue;
@@ -22,6 +23,7 @@ use tonic::transport::{Identity, ServerTlsConfig};
 use crate::run::Run;
 use crate::views::GenerationSummary;
 
+pub(crate) use incoming::connection_shares;
 pub use monitor::MonitorService;
 pub use work_queue::WorkQueueService;
 
@@ -234,7 +236,7 @@ pub async fn serve(
         .serve_with_incoming_shutdown(
             incoming::incoming(
                 listener,
-                incoming::connection_limit(config.max_connections),
+                incoming::connection_shares(config.max_connections).grpc,
                 config.handshake_timeout,
             ),
             shutdown,
