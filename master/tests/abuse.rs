@@ -287,3 +287,63 @@ async fn a_report_from_a_worker_other_than_the_lessee_is_accepted_once() {
     assert_eq!(again.outcome, pb::ReportOutcome::Duplicate as i32);
     master.stop().await.unwrap();
 }
+
+/// Session streams that never say hello are closed at the hello deadline, and no more than
+/// `max_sessions` are held at once: 8,000 silent sessions used to be kept for ever (the master
+/// grew from 23 to 116 MiB). A worker that does say hello is then served as before.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn silent_sessions_are_closed_at_the_hello_deadline_and_capped() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = Run::create(experiment(PARENTS, 2), None, dir.path(), options(LEASE)).unwrap();
+    let config = ServiceConfig {
+        hello_deadline: Duration::from_millis(500),
+        max_sessions: 4,
+        ..config()
+    };
+    let master = RunningMaster::start_with(run, "127.0.0.1:0".parse().unwrap(), config)
+        .await
+        .unwrap();
+    // Each silent session keeps its sender, so the stream stays open without a message.
+    let mut senders = Vec::new();
+    let mut silent = Vec::new();
+    for _ in 0..4 {
+        let (tx, rx) = tokio::sync::mpsc::channel::<pb::SessionMessage>(1);
+        senders.push(tx);
+        let mut c = client(&master).await;
+        silent.push(tokio::spawn(async move {
+            c.session(tokio_stream::wrappers::ReceiverStream::new(rx))
+                .await
+                .map(|_| ())
+        }));
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let (_tx, rx) = tokio::sync::mpsc::channel::<pb::SessionMessage>(1);
+    let refused = client(&master)
+        .await
+        .session(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap_err();
+    assert_eq!(refused.code(), Code::ResourceExhausted, "{refused:?}");
+    for s in silent {
+        let err = s.await.unwrap().unwrap_err();
+        assert_eq!(err.code(), Code::DeadlineExceeded, "{err:?}");
+    }
+    // The slots are free again: a worker that says hello is registered.
+    let hello = pb::SessionMessage {
+        kind: Some(pb::session_message::Kind::Hello(
+            identity("polite").unwrap(),
+        )),
+    };
+    let (tx, rx) = tokio::sync::mpsc::channel(1);
+    tx.send(hello).await.unwrap();
+    let mut events = client(&master)
+        .await
+        .session(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(events.next().await.unwrap().unwrap().registered);
+    drop(senders);
+    drop(tx);
+    master.stop().await.unwrap();
+}

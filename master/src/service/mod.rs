@@ -25,7 +25,10 @@ use crate::views::GenerationSummary;
 
 pub(crate) use incoming::connection_shares;
 pub use monitor::MonitorService;
-pub use work_queue::WorkQueueService;
+pub use work_queue::{HELLO_DEADLINE, MAX_SESSIONS, WorkQueueService};
+
+/// Concurrent HTTP/2 streams a client may open on one connection.
+pub const MAX_STREAMS_PER_CONNECTION: u32 = 32;
 
 /// Largest request accepted: a report of 64 trials is a few kilobytes, so anything near this
 /// is abuse, refused before it is decoded.
@@ -54,6 +57,11 @@ pub struct ServiceConfig {
     pub max_connections: usize,
     /// A new connection that sends nothing for this long is closed (it holds a descriptor).
     pub handshake_timeout: Duration,
+    /// A `WorkQueue/Session` stream that has not said hello within this long is closed.
+    pub hello_deadline: Duration,
+    /// Sessions held at once over every connection (those waiting for their hello included);
+    /// one more is refused with RESOURCE_EXHAUSTED.
+    pub max_sessions: usize,
 }
 
 /// A server certificate chain and its private key, PEM-encoded.
@@ -80,6 +88,8 @@ impl Default for ServiceConfig {
             tls: None,
             max_connections: 4096,
             handshake_timeout: Duration::from_secs(10),
+            hello_deadline: HELLO_DEADLINE,
+            max_sessions: MAX_SESSIONS,
         }
     }
 }
@@ -211,8 +221,12 @@ pub async fn serve(
         .expect("kinevo's own descriptors are valid");
     let auth = RequireToken(config.token.clone());
     let work_queue = InterceptedService::new(
-        WorkQueueServer::new(WorkQueueService::new(handle.clone()))
-            .max_decoding_message_size(MAX_REQUEST_BYTES),
+        WorkQueueServer::new(WorkQueueService::with_limits(
+            handle.clone(),
+            config.max_sessions,
+            config.hello_deadline,
+        ))
+        .max_decoding_message_size(MAX_REQUEST_BYTES),
         auth.clone(),
     );
     let monitor = InterceptedService::new(
@@ -226,6 +240,9 @@ pub async fn serve(
         server = server.tls_config(ServerTlsConfig::new().identity(identity))?;
     }
     server
+        // A worker holds one session stream and makes one call at a time; a monitor watches a
+        // stream or two. Far more streams on one connection are someone else.
+        .max_concurrent_streams(Some(MAX_STREAMS_PER_CONNECTION))
         .http2_keepalive_interval(Some(config.keepalive_interval))
         .http2_keepalive_timeout(Some(config.keepalive_timeout))
         .add_service(health)

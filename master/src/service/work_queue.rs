@@ -1,9 +1,11 @@
 //! `kinevo.v1.WorkQueue`: what workers call.
 
 use std::pin::Pin;
+use std::sync::Arc;
+use std::time::Duration;
 
 use kinevo_proto::v1::{self as pb, work_queue_server::WorkQueue};
-use tokio::sync::mpsc;
+use tokio::sync::{Semaphore, mpsc};
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
@@ -22,14 +24,38 @@ fn outcome(outcome: ReportOutcome) -> pb::ReportOutcome {
     }
 }
 
+/// Sessions open at once (or waiting for their hello), over every connection: far more than a
+/// cluster's workers, few enough that streams which never speak cannot grow the master's
+/// memory without bound (8,000 of them took it from 23 to 116 MiB).
+pub const MAX_SESSIONS: usize = 4096;
+
+/// A session must say hello within this long, or it is closed.
+pub const HELLO_DEADLINE: Duration = Duration::from_secs(10);
+
 #[derive(Debug, Clone)]
 pub struct WorkQueueService {
     handle: MasterHandle,
+    sessions: Arc<Semaphore>,
+    hello_deadline: Duration,
 }
 
 impl WorkQueueService {
     pub fn new(handle: MasterHandle) -> Self {
-        WorkQueueService { handle }
+        Self::with_limits(handle, MAX_SESSIONS, HELLO_DEADLINE)
+    }
+
+    /// A service that holds at most `max_sessions` sessions and waits `hello_deadline` for a
+    /// session's hello.
+    pub fn with_limits(
+        handle: MasterHandle,
+        max_sessions: usize,
+        hello_deadline: Duration,
+    ) -> Self {
+        WorkQueueService {
+            handle,
+            sessions: Arc::new(Semaphore::new(max_sessions)),
+            hello_deadline,
+        }
     }
 }
 
@@ -201,8 +227,21 @@ impl WorkQueue for WorkQueueService {
         &self,
         request: Request<Streaming<pb::SessionMessage>>,
     ) -> Result<Response<Self::SessionStream>, Status> {
+        let Ok(slot) = self.sessions.clone().try_acquire_owned() else {
+            return Err(Status::resource_exhausted(
+                "the master holds as many sessions as it accepts; retry later",
+            ));
+        };
         let mut inbound = request.into_inner();
-        let worker = match inbound.message().await? {
+        let hello = tokio::time::timeout(self.hello_deadline, inbound.message())
+            .await
+            .map_err(|_| {
+                Status::deadline_exceeded(format!(
+                    "a session must say hello within {} s",
+                    self.hello_deadline.as_secs_f64()
+                ))
+            })?;
+        let worker = match hello? {
             Some(pb::SessionMessage {
                 kind: Some(pb::session_message::Kind::Hello(identity)),
             }) => identity.worker_id,
@@ -239,6 +278,7 @@ impl WorkQueue for WorkQueueService {
                 }
             }
             drop(events);
+            drop(slot);
         });
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
