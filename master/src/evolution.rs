@@ -381,9 +381,9 @@ mod tests {
                 failure: None,
             }
         };
-        // Finite at every corner, infinite at dist = 0.5.
-        let formula = FitnessFormula::parse("1/(dist-0.5)").unwrap();
-        assert_eq!(individual_fitness(&formula, &[trial(0.5), trial(1.0)]), 1.0);
+        // Finite for every component in [0, 1], infinite for a (corrupt) dist of 1.5.
+        let formula = FitnessFormula::parse("1/(1.5-dist)").unwrap();
+        assert_eq!(individual_fitness(&formula, &[trial(1.5), trial(1.0)]), 1.0);
         let huge = FitnessFormula::parse("1e308*dist").unwrap();
         let f = individual_fitness(&huge, &[trial(1.0), trial(1.0)]);
         assert!(f.is_finite() && f > 9e307, "{f}");

@@ -32,6 +32,14 @@ pub enum FormulaError {
         "fitness formula gives {value} at {at} (a division by zero or an overflow); every component lies in [0, 1], so the formula must be a finite number for all of them"
     )]
     NonFinite { at: String, value: f64 },
+    #[error(
+        "fitness formula can divide by zero: a divisor ranges over [{lo}, {hi}] as the components range over [0, 1]; keep every divisor away from 0 (e.g. 1/(0.5 + dist))"
+    )]
+    DivisorCanBeZero { lo: f64, hi: f64 },
+    #[error(
+        "fitness formula can overflow: it reaches [{lo}, {hi}] as the components range over [0, 1]; keep it within the range of a 64-bit float"
+    )]
+    CanOverflow { lo: f64, hi: f64 },
 }
 
 /// Deepest nesting the parser accepts.
@@ -90,13 +98,61 @@ impl FitnessFormula {
             program: parser.program,
         };
         formula.check_finite_at_the_corners()?;
+        formula.check_finite_inside()?;
         Ok(formula)
     }
 
+    /// Refuses a formula that can be non-finite anywhere in the component cube, by interval
+    /// arithmetic: every component is the interval [0, 1], every step of the program bounds its
+    /// result, and a divisor whose bounds enclose 0, or a bound that overflows, is refused. The
+    /// bounds can be wider than the formula's true range (`dist - dist` is [−1, 1]), so a formula
+    /// that only seems to reach 0 is refused too — with the interval, so the fix is plain.
+    fn check_finite_inside(&self) -> Result<(), FormulaError> {
+        let mut stack: Vec<(f64, f64)> = Vec::with_capacity(EVAL_STACK);
+        for op in &self.program {
+            match *op {
+                Op::Const(v) => stack.push((v, v)),
+                Op::Load(_) => stack.push((0.0, 1.0)),
+                Op::Neg => {
+                    let (lo, hi) = stack.pop().expect("the parser balanced the program");
+                    stack.push((-hi, -lo));
+                }
+                binary => {
+                    let (c, d) = stack.pop().expect("the parser balanced the program");
+                    let (a, b) = stack.pop().expect("the parser balanced the program");
+                    let products = |x: [f64; 4]| {
+                        let lo = x.iter().copied().fold(f64::INFINITY, f64::min);
+                        let hi = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                        (lo, hi)
+                    };
+                    let bounds = match binary {
+                        Op::Add => (a + c, b + d),
+                        Op::Sub => (a - d, b - c),
+                        Op::Mul => products([a * c, a * d, b * c, b * d]),
+                        Op::Div => {
+                            if c <= 0.0 && d >= 0.0 {
+                                return Err(FormulaError::DivisorCanBeZero { lo: c, hi: d });
+                            }
+                            products([a / c, a / d, b / c, b / d])
+                        }
+                        _ => unreachable!("unary ops handled above"),
+                    };
+                    if !(bounds.0.is_finite() && bounds.1.is_finite()) {
+                        return Err(FormulaError::CanOverflow {
+                            lo: bounds.0,
+                            hi: bounds.1,
+                        });
+                    }
+                    stack.push(bounds);
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Refuses a formula that is infinite or NaN where its components are 0 or 1 (every corner
-    /// of the unit cube they live in): `1/0`, `dist/touch`, `1e308*1e308*dist`. A formula that is
-    /// non-finite only inside the cube (`1/(dist-0.3)`) passes; its trial then scores 0 (see
-    /// [`individual_fitness`]).
+    /// of the unit cube they live in): `1/0`, `dist/touch`, `1e308*1e308*dist` — naming the
+    /// corner. [`Self::check_finite_inside`] then covers the inside (`1/(dist-0.3)`).
     fn check_finite_at_the_corners(&self) -> Result<(), FormulaError> {
         let used = self.components();
         // At most 2^9 corners: nine components exist.
@@ -395,12 +451,25 @@ fn max_stack_depth(program: &[Op]) -> usize {
 }
 
 /// The mean over trials of the formula's score. A failed trial scores 0, and so does a trial
-/// the formula gives no finite number for (a formula such as `1/(dist-0.3)` at dist = 0.3: the
-/// corners of the component cube were checked when it was parsed, its inside cannot be): a
-/// history never holds a non-finite fitness.
+/// the formula gives no finite number for — which parsing rules out for components in [0, 1],
+/// so such a trial is counted (`kinevo_non_finite_scores_total`) and logged: a history never
+/// holds a non-finite fitness.
 pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> f64 {
     if trials.is_empty() {
         return 0.0;
+    }
+    let non_finite = trials
+        .iter()
+        .filter(|t| t.failure.is_none() && !formula.evaluate(&t.components).is_finite())
+        .count();
+    if non_finite > 0 {
+        // Parsing proved the formula finite on [0, 1]⁹: components outside it reached the
+        // master (a corrupt report or history). Not silent: counted and said.
+        crate::telemetry::non_finite_scores(non_finite);
+        tracing::warn!(
+            "the fitness formula `{formula}` gave no finite number for {non_finite} of {} trial(s) (components outside [0, 1]?); they score 0",
+            trials.len()
+        );
     }
     let score = |t: &TrialOutcome| {
         let v = if t.failure.is_some() {
@@ -441,6 +510,21 @@ mod tests {
         }
         // Division is fine where the divisor cannot reach 0.
         assert!(FitnessFormula::parse("grasp/(1+force)").is_ok());
+        assert!(FitnessFormula::parse("dist/(0.5+touch) - 1/(force-2)").is_ok());
+    }
+
+    #[test]
+    fn formulas_that_are_non_finite_only_inside_the_component_cube_are_refused() {
+        for (formula, says) in [
+            ("1/(dist-0.5)", "ranges over [-0.5, 0.5]"),
+            ("grasp/(touch-0.3)", "divide by zero"),
+            ("1/(dist*dist-0.25)", "divide by zero"),
+            ("1e200*(1e200*(dist-0.5))", "overflow"),
+        ] {
+            let err = FitnessFormula::parse(formula).unwrap_err();
+            assert!(err.to_string().contains(says), "{formula}: {err}");
+            assert!(!err.to_string().contains('\n'), "one line: {err}");
+        }
     }
 
     /// Thesis eq. 4.2, 4.10, 4.12 and 4.13, as the presets write them.

@@ -20,6 +20,7 @@ pub const RESULT_MISMATCHES: &str = "kinevo_result_mismatches_total";
 pub const WORKERS_LOST: &str = "kinevo_workers_lost_total";
 pub const REPORTS: &str = "kinevo_reports_total";
 pub const COMMIT_FAILURES: &str = "kinevo_commit_failures_total";
+pub const NON_FINITE_SCORES: &str = "kinevo_non_finite_scores_total";
 pub const GENERATION: &str = "kinevo_generation";
 pub const GENERATIONS: &str = "kinevo_generations";
 pub const TRIALS_PER_INDIVIDUAL: &str = "kinevo_trials_per_individual";
@@ -103,6 +104,10 @@ fn describe() {
     describe_counter!(
         COMMIT_FAILURES,
         "Generations the run directory refused to store"
+    );
+    describe_counter!(
+        NON_FINITE_SCORES,
+        "Trials the fitness formula gave no finite number for (scored 0)"
     );
     describe_gauge!(GENERATION, "Generation being evaluated (0-based)");
     describe_gauge!(GENERATIONS, "Generations the run will do");
@@ -197,4 +202,8 @@ pub(crate) fn simulated(seconds: f64) {
 
 pub(crate) fn commit_failed() {
     counter!(COMMIT_FAILURES).increment(1);
+}
+
+pub(crate) fn non_finite_scores(trials: usize) {
+    counter!(NON_FINITE_SCORES).increment(trials as u64);
 }
