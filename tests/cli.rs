@@ -868,3 +868,38 @@ fn idle_connections_to_the_metrics_port_leave_the_grpc_port_served() {
     assert!(master.wait().unwrap().success());
     assert!(reply.starts_with("HTTP/1.1 200 OK"), "{reply}");
 }
+
+/// SIGTERM while the disk refuses the stop's checkpoint loses nothing — the last good
+/// checkpoint is kept and a resume redoes the jobs since it — so it exits 0, as the README
+/// promises for a stop that loses nothing, and says so (it used to exit 1).
+#[test]
+fn sigterm_when_the_stop_checkpoint_cannot_be_written_exits_0_saying_what_resume_redoes() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e.toml");
+    std::fs::write(&file, GOOD).unwrap();
+    let run_dir = dir.path().join("run");
+    let master = kinevo()
+        .args(["master", "--listen", "127.0.0.1:0", "--experiment"])
+        .arg(&file)
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_file(&run_dir.join("master.addr"));
+    // The checkpoint folder becomes a plain file: every checkpoint write fails.
+    let kept = dir.path().join("checkpoints.kept");
+    std::fs::rename(run_dir.join("checkpoints"), &kept).unwrap();
+    std::fs::write(run_dir.join("checkpoints"), b"").unwrap();
+    Command::new("kill")
+        .args(["-TERM", &master.id().to_string()])
+        .status()
+        .unwrap();
+    let out = master.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(
+        log.contains("cannot write a checkpoint on stop") && log.contains("last good checkpoint"),
+        "{log}"
+    );
+}

@@ -124,6 +124,14 @@ pub enum CheckpointError {
     Checksum { path: PathBuf },
     #[error("{path}: cannot decode: {message}")]
     Decode { path: PathBuf, message: String },
+    #[error(
+        "{path} follows from {needs} generations, but the history holds only {holds} complete ones (cut short?)"
+    )]
+    AheadOfHistory {
+        path: PathBuf,
+        needs: u32,
+        holds: usize,
+    },
 }
 
 impl Checkpoint {
@@ -332,11 +340,31 @@ impl CheckpointStore {
 
     /// The newest checkpoint that decodes; `Ok(None)` when there is none at all.
     pub fn newest_valid(&self) -> Result<Option<Restored>, CheckpointError> {
+        self.newest_valid_within(None)
+    }
+
+    /// [`Self::newest_valid`] among the checkpoints that follow from at most `history`
+    /// generations, when given (the complete lines of a history cut short: an older checkpoint
+    /// then resumes the run, and the generations after it are run again to the same results).
+    pub fn newest_valid_within(
+        &self,
+        history: Option<usize>,
+    ) -> Result<Option<Restored>, CheckpointError> {
         let mut skipped = Vec::new();
         for path in self.list()?.into_iter().rev() {
             let decoded = fs::read(&path)
                 .map_err(Self::io(&path))
-                .and_then(|bytes| Checkpoint::decode(&bytes, &path));
+                .and_then(|bytes| Checkpoint::decode(&bytes, &path))
+                .and_then(|checkpoint| match history {
+                    Some(holds) if checkpoint.history_len as usize > holds => {
+                        Err(CheckpointError::AheadOfHistory {
+                            path: path.clone(),
+                            needs: checkpoint.history_len,
+                            holds,
+                        })
+                    }
+                    _ => Ok(checkpoint),
+                });
             match decoded {
                 Ok(checkpoint) => {
                     return Ok(Some(Restored {

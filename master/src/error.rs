@@ -65,7 +65,7 @@ pub enum RunError {
     #[error("run directory {}: {message}", dir.display())]
     Damaged { dir: PathBuf, message: String },
     #[error(
-        "{} {what} while the run was writing it: the run stops saving generations; put the file back, or resume the run from its checkpoints in a copy of the run directory",
+        "{} {what} while the run was writing it: the run stops saving generations until a copy of what it wrote is put back (the run goes on with it), or stop the master and resume from its checkpoints in a copy of the run directory",
         path.display()
     )]
     ChangedUnderTheRun { path: PathBuf, what: &'static str },

@@ -3,7 +3,9 @@
 //! per committed generation), `timing.jsonl` (their wall times), `checkpoints/` and `lock`.
 //!
 //! The history is only ever appended after its committed bytes, and only to the file the run
-//! opened: a file deleted, replaced or cut short under the run is a storage error.
+//! opened or one that holds exactly the bytes the run committed (a copy put back after the file
+//! was deleted): a file deleted, replaced by other content or cut short under the run is a
+//! storage error.
 
 use std::fs::{self, OpenOptions};
 use std::io::{BufRead, BufReader, Write};
@@ -12,6 +14,8 @@ use std::path::{Path, PathBuf};
 use kinevo_sim::experiment::Mode;
 use kinevo_sim::teaching::TeachingFile;
 use kinevo_sim::{Experiment, NetworkShape};
+
+use sha2::{Digest, Sha256};
 
 use crate::checkpoint::{CheckpointStore, write_atomically};
 use crate::error::RunError;
@@ -114,6 +118,9 @@ pub(crate) struct RunDirectory {
     /// The file `history.jsonl` was when the run opened it (device, inode): a file deleted and
     /// recreated, or replaced, under the run is not the run's history.
     history_file: Option<(u64, u64)>,
+    /// SHA-256 of the committed bytes of `history.jsonl`, running: a file put back in place of
+    /// the run's own is taken if it holds exactly these bytes.
+    history_digest: Sha256,
     /// Bytes of `timing.jsonl` written by this run.
     timing_bytes: u64,
     /// `RUN_DIR/lock`, held exclusively for the life of the run: two masters writing one
@@ -182,6 +189,7 @@ impl RunDirectory {
             checkpoints,
             history_bytes: 0,
             history_file: identity(&dir.join(HISTORY_FILE)).ok(),
+            history_digest: Sha256::new(),
             timing_bytes: 0,
             _lock: lock,
         }
@@ -196,12 +204,13 @@ impl RunDirectory {
     ) -> Result<Vec<GenerationRecord>, HistoryError> {
         let path = self.root.join(HISTORY_FILE);
         let (history, bytes) = read_history(&path, Some(generations))?;
-        let cut = || -> std::io::Result<()> {
+        let cut = || -> std::io::Result<Sha256> {
             let file = OpenOptions::new().write(true).open(&path)?;
             file.set_len(bytes)?;
-            file.sync_all()
+            file.sync_all()?;
+            prefix_digest(&path, bytes)
         };
-        cut().map_err(|source| HistoryError::Read {
+        self.history_digest = cut().map_err(|source| HistoryError::Read {
             path: path.clone(),
             source,
         })?;
@@ -229,13 +238,21 @@ impl RunDirectory {
         HistoryWriter {
             path: self.root.join(HISTORY_FILE),
             committed: self.history_bytes,
-            file: self.history_file,
+            file: self.history_file.map(|identity| RunsFile {
+                identity,
+                digest: self.history_digest.clone().finalize().into(),
+            }),
         }
     }
 
-    /// The line a [`HistoryWriter`] wrote is part of the run now.
+    /// The line a [`HistoryWriter`] wrote is part of the run now, in the file it wrote it to (a
+    /// copy put back is the run's history from now on).
     pub(crate) fn history_committed(&mut self, line: &str) {
         self.history_bytes += line.len() as u64;
+        self.history_digest.update(line.as_bytes());
+        if let Ok(id) = identity(&self.root.join(HISTORY_FILE)) {
+            self.history_file = Some(id);
+        }
     }
 
     /// Appends a generation's wall time.
@@ -264,7 +281,30 @@ impl RunDirectory {
 pub(crate) struct HistoryWriter {
     path: PathBuf,
     committed: u64,
-    file: Option<(u64, u64)>,
+    file: Option<RunsFile>,
+}
+
+/// The file a run writes: its identity (device, inode) when the run last wrote it, and the
+/// SHA-256 of the bytes the run committed to it.
+#[derive(Clone, Copy, Debug)]
+struct RunsFile {
+    identity: (u64, u64),
+    digest: [u8; 32],
+}
+
+/// SHA-256 of the first `bytes` bytes of the file at `path`, as a running digest.
+fn prefix_digest(path: &Path, bytes: u64) -> std::io::Result<Sha256> {
+    use std::io::Read;
+    let mut digest = Sha256::new();
+    let mut file = fs::File::open(path)?.take(bytes);
+    let mut buf = vec![0u8; 64 * 1024];
+    loop {
+        let n = file.read(&mut buf)?;
+        if n == 0 {
+            return Ok(digest);
+        }
+        digest.update(&buf[..n]);
+    }
 }
 
 impl HistoryWriter {
@@ -301,15 +341,16 @@ fn identity(path: &Path) -> Result<(u64, u64), RunError> {
 }
 
 /// Appends one line after the committed bytes, cutting off whatever a failed attempt left.
-/// The file must still be the one the run wrote (`expected`, when given) and hold at least
-/// the committed bytes: a file deleted, replaced or cut short under the run is a storage
-/// error, never a place to write (extending a fresh file to `committed` would fill it with
-/// NUL bytes).
+/// The file must still be the one the run wrote (`expected`, when given) — or another that
+/// starts with exactly the bytes the run committed, a copy put back — and hold at least the
+/// committed bytes: a file deleted, replaced by other content or cut short under the run is a
+/// storage error, never a place to write (extending a fresh file to `committed` would fill it
+/// with NUL bytes).
 fn append(
     path: &Path,
     committed: u64,
     line: &str,
-    expected: Option<(u64, u64)>,
+    expected: Option<RunsFile>,
     durable: bool,
 ) -> Result<(), RunError> {
     use std::io::Seek;
@@ -326,11 +367,21 @@ fn append(
         Err(e) => return Err(io(path)(e)),
     };
     let meta = file.metadata().map_err(io(path))?;
-    if expected.is_some_and(|id| id != (meta.dev(), meta.ino())) {
-        return Err(changed("was replaced by another file"));
-    }
     if meta.len() < committed {
         return Err(changed("was cut short"));
+    }
+    if let Some(runs) = expected
+        && runs.identity != (meta.dev(), meta.ino())
+    {
+        let digest: [u8; 32] = prefix_digest(path, committed)
+            .map_err(io(path))?
+            .finalize()
+            .into();
+        if digest != runs.digest {
+            return Err(changed(
+                "was replaced by a file whose first bytes are not the committed generations",
+            ));
+        }
     }
     file.set_len(committed).map_err(io(path))?;
     file.seek(std::io::SeekFrom::End(0)).map_err(io(path))?;

@@ -290,3 +290,38 @@ fn resume_with_another_experiment_is_refused_naming_both_hashes() {
     let msg = err.to_string();
     assert!(msg.contains(&a) && msg.contains(&b), "{msg}");
 }
+
+/// A history cut mid-line (its last generation half written) is resumed from the newest
+/// checkpoint it holds whole, and the run ends byte-identical to an uninterrupted one; it used
+/// to be refused although that checkpoint was there.
+#[tokio::test]
+async fn a_history_cut_mid_line_resumes_from_the_checkpoint_it_still_holds() {
+    let reference = uninterrupted().await;
+    let history = fs::read(reference.path().join("history.jsonl")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    run_until(
+        start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await,
+        4,
+    )
+    .await;
+    let path = dir.path().join("history.jsonl");
+    let text = fs::read(&path).unwrap();
+    let last_line = text[..text.len() - 1]
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .unwrap()
+        + 1;
+    let cut = last_line + (text.len() - last_line) / 2;
+    fs::write(&path, &text[..cut]).unwrap();
+
+    let (master, report) = resume(dir.path()).await;
+    assert_eq!(report.generation, 3);
+    assert_eq!(report.skipped.len(), 1, "{:?}", report.skipped);
+    assert!(
+        report.skipped[0].contains("the history holds only 3 complete ones"),
+        "{:?}",
+        report.skipped
+    );
+    run_to_end(master, 1).await;
+    assert_same(&fs::read(&path).unwrap(), &history, "history");
+}

@@ -263,3 +263,51 @@ async fn a_history_deleted_mid_run_is_a_storage_error_and_never_rewritten() {
     master.stop().await.unwrap();
     worker.abort();
 }
+
+/// The storage error's advice can be followed: a history deleted under the run and put back as
+/// a byte-identical copy (a new file) is taken, and the run ends with the history of an
+/// undisturbed run. A copy with other content is still refused. Needs no root.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_history_put_back_as_an_identical_copy_lets_the_run_go_on_to_the_same_history() {
+    let expected = reference().await;
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let (master, worker) = five_generations_in(&run_dir).await;
+    // Renamed away: what the run wrote stays in the renamed file, and the path is gone.
+    let history_path = run_dir.join("history.jsonl");
+    let aside = dir.path().join("history.aside");
+    std::fs::rename(&history_path, &aside).unwrap();
+    let error = storage_error(&master).await;
+    assert!(error.contains("history.jsonl was deleted"), "{error}");
+    assert!(
+        error.contains("copy of what it wrote is put back"),
+        "{error}"
+    );
+
+    // Other content first: refused, and the file is left as it is.
+    let mut other = std::fs::read(&aside).unwrap();
+    other[0] = b' ';
+    std::fs::write(&history_path, &other).unwrap();
+    let refused = loop {
+        let e = storage_error(&master).await;
+        if e.contains("replaced") {
+            break e;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert!(
+        refused.contains("not the committed generations"),
+        "{refused}"
+    );
+    assert_eq!(std::fs::read(&history_path).unwrap(), other);
+
+    // The identical copy: the run goes on to its end.
+    std::fs::copy(&aside, &history_path).unwrap();
+    master.handle.finished().await;
+    worker.await.unwrap();
+    master.stop().await.unwrap();
+    assert!(
+        history(&run_dir) == expected,
+        "the history differs from an undisturbed run"
+    );
+}

@@ -87,7 +87,12 @@ impl Run {
         let formula = check_experiment(&experiment)?;
         check_teacher(&experiment, &options)?;
         let mut files = RunDirectory::open(dir, options.keep_checkpoints)?;
-        let Some(restored) = files.checkpoints.newest_valid()? else {
+        // The generations the history holds whole; a history that cannot be read at all is
+        // reported below, by the checkpoint's own reading of it.
+        let complete = crate::history::read_history(&crate::run_dir::history_path(dir), None)
+            .ok()
+            .map(|(records, _)| records.len());
+        let Some(restored) = files.checkpoints.newest_valid_within(complete)? else {
             return Err(RunError::NothingToResume {
                 dir: dir.to_owned(),
             });
