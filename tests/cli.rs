@@ -903,3 +903,79 @@ fn sigterm_when_the_stop_checkpoint_cannot_be_written_exits_0_saying_what_resume
         "{log}"
     );
 }
+
+/// The same bits on every node: replaying with glibc's CPU-specific maths masked (as glibc
+/// behaves on a CPU without AVX2 and FMA) writes the same trajectory bytes and components as
+/// the record, for a reach, a grasp and a move trial. kinevo's own `exp`, `sin`, ... are
+/// `libm`'s (sim-core's `float` module); with the C library's they differed in the last place.
+#[test]
+fn a_replay_with_the_cpus_maths_masked_equals_the_record_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    for (kind, formula) in [
+        ("reach", "0.5*dist + 0.5*touch"),
+        ("grasp", "0.5*dist + 0.5*grasp"),
+        ("move", "0.5*dist + 0.5*move"),
+    ] {
+        let file = dir.path().join(format!("{kind}.toml"));
+        std::fs::write(
+            &file,
+            format!(
+                "name = \"mask-{kind}\"\n[task]\nkind = \"{kind}\"\n[evolution]\nmode = \"pure\"\n\
+                 parents = 2\ngenerations = 1\n[evolution.trials]\ninitial = 2\n\
+                 [fitness]\nformula = \"{formula}\"\n"
+            ),
+        )
+        .unwrap();
+        let run_dir = dir.path().join(kind);
+        let run = kinevo()
+            .args(["run", "--workers", "1", "-e"])
+            .arg(&file)
+            .arg("--run-dir")
+            .arg(&run_dir)
+            .output()
+            .unwrap();
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let replay = |out: &str, masked: bool| {
+            let mut c = kinevo();
+            if masked {
+                c.env("GLIBC_TUNABLES", "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX");
+            }
+            let o = c
+                .args(["replay", "--run-dir"])
+                .arg(&run_dir)
+                .arg("--out-dir")
+                .arg(dir.path().join(out))
+                .output()
+                .unwrap();
+            let text = String::from_utf8_lossy(&o.stdout).into_owned();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            assert_eq!(
+                text.matches("equal to the recorded components bit for bit")
+                    .count(),
+                2,
+                "{kind}, masked {masked}: {text}"
+            );
+        };
+        replay(&format!("{kind}-plain"), false);
+        replay(&format!("{kind}-masked"), true);
+        for t in 0..2 {
+            let csv = |out: &str| {
+                let folder = dir.path().join(out);
+                let name = std::fs::read_dir(&folder)
+                    .unwrap()
+                    .filter_map(|e| e.ok()?.file_name().into_string().ok())
+                    .find(|n| n.ends_with(&format!("-t{t}.csv")))
+                    .unwrap();
+                std::fs::read(folder.join(name)).unwrap()
+            };
+            assert!(
+                csv(&format!("{kind}-plain")) == csv(&format!("{kind}-masked")),
+                "{kind} trial {t}: the trajectory bytes differ under the mask"
+            );
+        }
+    }
+}

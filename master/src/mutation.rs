@@ -56,7 +56,9 @@ impl Mutation {
 
     /// The bit-flip probability of generation `generation`: `max(floor, initial·decay^g)`.
     pub fn bitflip_rate(&self, generation: u32) -> f64 {
-        let decayed = self.bitflip_initial * self.bitflip_decay.powf(f64::from(generation));
+        // libm's pow, not the C library's: the rate is the same on every CPU a run resumes on.
+        let decayed = self.bitflip_initial
+            * kinevo_sim::float::pow(self.bitflip_decay, f64::from(generation));
         decayed.max(self.bitflip_floor)
     }
 

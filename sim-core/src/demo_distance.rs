@@ -98,7 +98,7 @@ impl TaughtReference {
                 .sum::<f64>();
         }
         let mse = sum / (self.outputs.len() * first.len()) as f64;
-        (-DEMO_DIST_K * mse).exp()
+        crate::float::exp(-DEMO_DIST_K * mse)
     }
 }
 

@@ -335,7 +335,7 @@ fn guide(
                 force.z += config.ball_mass * 9.81;
             }
             if teaching.wave {
-                force.y += (std::f64::consts::PI * f64::from(t) / 40.0).sin();
+                force.y += crate::float::sin(std::f64::consts::PI * f64::from(t) / 40.0);
             }
             let torque = aligning_torque(&scene);
             scene.push_palm(&force, &torque);

@@ -8,7 +8,7 @@ use crate::components::{Component, FitnessComponents};
 
 /// `exp(-4·|b - p|²)`.
 pub fn dist(ball: &Vector3<f64>, palm: &Vector3<f64>) -> f64 {
-    (-4.0 * (ball - palm).norm_squared()).exp()
+    crate::float::exp(-4.0 * (ball - palm).norm_squared())
 }
 
 /// `min(1, sqrt(p_c / 10))`.
@@ -43,7 +43,7 @@ pub const FORCE_REFERENCE: f64 = 100.0;
 
 /// `exp(-4·|c - b|)`.
 pub fn move_score(goal: &Vector3<f64>, ball: &Vector3<f64>) -> f64 {
-    (-4.0 * (goal - ball).norm()).exp()
+    crate::float::exp(-4.0 * (goal - ball).norm())
 }
 
 /// Whether the ball is held: ball and palm above the table top and the ball within
@@ -219,7 +219,7 @@ mod tests {
         assert!(close(dist(&b, &b), 1.0));
         assert!(close(
             dist(&b, &(b + Vector3::new(0.0, 0.5, 0.0))),
-            (-1.0f64).exp()
+            crate::float::exp(-1.0)
         ));
     }
 

@@ -96,8 +96,8 @@ impl DhLink {
     /// The link's transform at joint angle `q`: `rotation(q) · fixed()` multiplied out by hand,
     /// with one sine and cosine per angle (the camera and the reflex evaluate ~20 per step).
     pub fn transform(&self, q: f64) -> Isometry3<f64> {
-        let (s, c) = (0.5 * (self.offset + q)).sin_cos();
-        let (sa, ca) = (0.5 * self.alpha).sin_cos();
+        let (s, c) = crate::float::sin_cos(0.5 * (self.offset + q));
+        let (sa, ca) = crate::float::sin_cos(0.5 * self.alpha);
         // Rz(θ)·Rx(α) as quaternions (w, i, j, k): (c, 0, 0, s)·(ca, sa, 0, 0).
         let rotation = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
             c * ca,

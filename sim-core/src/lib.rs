@@ -17,6 +17,7 @@ pub mod demo_distance;
 pub mod demonstration;
 pub mod experiment;
 pub mod fitness;
+pub mod float;
 pub mod kinematics;
 pub mod network;
 pub mod placement;

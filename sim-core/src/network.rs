@@ -212,7 +212,7 @@ impl GeneMap {
 }
 
 fn sigmoid(x: f64) -> f64 {
-    1.0 / (1.0 + (-x).exp())
+    1.0 / (1.0 + crate::float::exp(-x))
 }
 
 /// Every weight of a network, laid out group by group. For each group: for each hidden unit its

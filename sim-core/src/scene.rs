@@ -338,7 +338,7 @@ impl Scene {
             if let Some(&(_, radius)) = ARM_CAPSULES.iter().find(|(k, _)| *k == i) {
                 // The body's frame is DH frame i; the previous frame's origin sits at
                 // Rx(−α)·(−a, 0, −d) in it, whatever the joint angle.
-                let (sa, ca) = l.alpha.sin_cos();
+                let (sa, ca) = crate::float::sin_cos(l.alpha);
                 let joint_end = Vector::new(-l.a as f32, (-l.d * sa) as f32, (-l.d * ca) as f32);
                 arm_colliders.push(
                     world.insert_collider(
@@ -666,7 +666,7 @@ impl Scene {
             // hemisphere w ≥ 0.
             let rel = r1.inverse() * r2;
             let x = if rel.w < 0.0 { -rel.x } else { rel.x };
-            q[i] = 2.0 * f64::from(x.clamp(-1.0, 1.0)).asin();
+            q[i] = 2.0 * crate::float::asin(f64::from(x.clamp(-1.0, 1.0)));
         }
         q
     }

@@ -90,7 +90,7 @@ impl Dataset {
 pub fn nguyen_widrow(shape: &NetworkShape, seed: u64) -> Vec<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (d, k) = (shape.inputs, shape.kinesthetic_hidden);
-    let beta = (k as f64).powf(1.0 / d as f64);
+    let beta = crate::float::pow(k as f64, 1.0 / d as f64);
     let mut w = Vec::with_capacity(shape.kinesthetic_weights());
     for _ in 0..k {
         let v: Vec<f64> = (0..d).map(|_| rng.random::<f64>() - 0.5).collect();
