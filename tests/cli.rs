@@ -979,3 +979,23 @@ fn a_replay_with_the_cpus_maths_masked_equals_the_record_bit_for_bit() {
         }
     }
 }
+
+/// `kinevo --version` names what determines the bits: version, commit, target, profile — the
+/// build a worker presents and a master insists on.
+#[test]
+fn the_version_names_the_commit_target_and_profile() {
+    let out = kinevo().arg("--version").output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let words: Vec<&str> = text.split_whitespace().collect();
+    assert_eq!(words.len(), 4, "{text}");
+    assert_eq!(words[0], "kinevo");
+    let (version, commit) = words[1].split_once('+').expect("version+commit");
+    assert_eq!(version, env!("CARGO_PKG_VERSION"));
+    let hex = commit.trim_end_matches(".dirty");
+    assert!(
+        hex == "unknown-commit" || (hex.len() == 12 && hex.chars().all(|c| c.is_ascii_hexdigit())),
+        "{text}"
+    );
+    assert!(words[2].contains("linux"), "{text}");
+    assert!(["debug", "release"].contains(&words[3]), "{text}");
+}

@@ -12,6 +12,9 @@ pub const ERROR_KIND_KEY: &str = "kinevo-error";
 /// `ERROR_KIND_KEY`'s value when the worker holds another experiment than the master runs: it
 /// fetches the experiment again (`GetExperiment`).
 pub const STALE_EXPERIMENT: &str = "stale-experiment";
+/// `ERROR_KIND_KEY`'s value when the worker runs another build than the master insists on: its
+/// results could differ in the last bit, so it stops.
+pub const OTHER_BUILD: &str = "other-build";
 
 /// The generated `kinevo.v1` package.
 #[allow(missing_debug_implementations, clippy::all)]

@@ -25,7 +25,7 @@ use crate::logging::LogArgs;
 /// Kinesthetic teaching and evolution of an iCub-like reach/grasp controller, as a distributed
 /// master/worker service.
 #[derive(Debug, Parser)]
-#[command(name = "kinevo", version, about, propagate_version = true)]
+#[command(name = "kinevo", version = BUILD, about, propagate_version = true)]
 pub struct Cli {
     #[command(flatten)]
     pub log: LogArgs,
@@ -101,6 +101,9 @@ pub async fn terminate() -> &'static str {
         "interrupt"
     }
 }
+
+/// This build, by what determines its bits (`build.rs`): version, commit, target, profile.
+pub const BUILD: &str = env!("KINEVO_BUILD");
 
 /// Parses a count that must be at least 1 (threads, workers, jobs a lease): 0 is refused rather
 /// than quietly taken as 1.

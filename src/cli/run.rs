@@ -114,6 +114,7 @@ pub async fn run_locally(run: Run, workers: usize, service: &ServiceArgs) -> any
             worker_id: format!("local-{i}"),
             give_up_after: Some(Duration::from_secs(30)),
             security: Default::default(),
+            build: super::BUILD.to_owned(),
         };
         let mut stop = stop_tx.subscribe();
         handles.push(tokio::spawn(kinevo_worker::run_worker(

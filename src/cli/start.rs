@@ -27,6 +27,10 @@ pub struct ServiceArgs {
     /// Seconds to keep serving after the last generation, so workers hear that the run is over.
     #[arg(long, default_value_t = 5)]
     pub linger_secs: u64,
+    /// Take workers of another kinevo build (`kinevo --version`) with a warning, instead of
+    /// refusing them: their results may differ in the last bit, and so the history.
+    #[arg(long)]
+    pub allow_mixed_builds: bool,
     /// Serve Prometheus metrics over HTTP on this address (e.g. 0.0.0.0:9090; scrape /metrics).
     #[arg(long, value_name = "ADDR")]
     pub metrics: Option<SocketAddr>,
@@ -66,6 +70,8 @@ impl ServiceArgs {
         Ok(kinevo_master::ServiceConfig {
             max_connections: self.max_connections,
             handshake_timeout: Duration::from_secs(self.handshake_timeout_secs),
+            build: Some(super::BUILD.to_owned()),
+            allow_mixed_builds: self.allow_mixed_builds,
             ..config
         })
     }

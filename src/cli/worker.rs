@@ -42,6 +42,7 @@ pub async fn worker(args: WorkerArgs) -> anyhow::Result<ExitCode> {
         worker_id: args.id.unwrap_or_else(default_id),
         give_up_after: args.give_up_after.map(Duration::from_secs),
         security: args.security.security()?,
+        build: super::BUILD.to_owned(),
     };
     // A bad address or a TLS URL without a CA is a usage error: say so before anything else.
     config.security.endpoint(&config.master)?;

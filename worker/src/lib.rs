@@ -37,6 +37,9 @@ pub struct WorkerConfig {
     pub give_up_after: Option<Duration>,
     /// TLS and token, for a master that asks for them.
     pub security: ClientSecurity,
+    /// The build this worker runs (`kinevo --version`), shown to the master, which may insist
+    /// on its own.
+    pub build: String,
 }
 
 type Client = WorkQueueClient<InterceptedService<Channel, AttachToken>>;
@@ -108,7 +111,7 @@ impl Definition {
 fn identity(config: &WorkerConfig) -> Option<pb::WorkerIdentity> {
     Some(pb::WorkerIdentity {
         worker_id: config.worker_id.clone(),
-        build: env!("CARGO_PKG_VERSION").to_owned(),
+        build: config.build.clone(),
     })
 }
 
@@ -467,6 +470,15 @@ impl Worker {
                 tracing::info!("experiment changed on the master; fetching it again");
                 self.current = None;
                 Ok(None)
+            }
+            // Another build than the master's: its results could differ in the last bit.
+            Code::FailedPrecondition
+                if status
+                    .metadata()
+                    .get(kinevo_proto::ERROR_KIND_KEY)
+                    .is_some_and(|v| v == kinevo_proto::OTHER_BUILD) =>
+            {
+                Err(WorkerError::Refused(status.message().to_owned()))
             }
             // A lease lost to expiry, a stale job: nothing to do but carry on.
             Code::FailedPrecondition | Code::NotFound => Ok(None),

@@ -31,6 +31,7 @@ async fn a_worker_stopped_mid_job_reports_that_job_and_leases_no_other() {
         worker_id: "leaving".into(),
         give_up_after: Some(Duration::from_secs(10)),
         security: Default::default(),
+        build: "test".into(),
     };
     // The stop comes the moment the worker holds its first job.
     let stop = async move {

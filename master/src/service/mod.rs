@@ -62,6 +62,12 @@ pub struct ServiceConfig {
     /// Sessions held at once over every connection (those waiting for their hello included);
     /// one more is refused with RESOURCE_EXHAUSTED.
     pub max_sessions: usize,
+    /// The build every worker must run (`kinevo --version`): results are the same bit for bit
+    /// only with one build on every node. A worker of another is refused with
+    /// FAILED_PRECONDITION. `None` accepts any build (an embedding program's own workers).
+    pub build: Option<String>,
+    /// Take workers of other builds anyway, with a warning (`--allow-mixed-builds`).
+    pub allow_mixed_builds: bool,
 }
 
 /// A server certificate chain and its private key, PEM-encoded.
@@ -90,6 +96,8 @@ impl Default for ServiceConfig {
             handshake_timeout: Duration::from_secs(10),
             hello_deadline: HELLO_DEADLINE,
             max_sessions: MAX_SESSIONS,
+            build: None,
+            allow_mixed_builds: false,
         }
     }
 }
@@ -221,12 +229,8 @@ pub async fn serve(
         .expect("kinevo's own descriptors are valid");
     let auth = RequireToken(config.token.clone());
     let work_queue = InterceptedService::new(
-        WorkQueueServer::new(WorkQueueService::with_limits(
-            handle.clone(),
-            config.max_sessions,
-            config.hello_deadline,
-        ))
-        .max_decoding_message_size(MAX_REQUEST_BYTES),
+        WorkQueueServer::new(WorkQueueService::configured(handle.clone(), &config))
+            .max_decoding_message_size(MAX_REQUEST_BYTES),
         auth.clone(),
     );
     let monitor = InterceptedService::new(

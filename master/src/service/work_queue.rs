@@ -37,25 +37,50 @@ pub struct WorkQueueService {
     handle: MasterHandle,
     sessions: Arc<Semaphore>,
     hello_deadline: Duration,
+    build: Option<String>,
+    allow_mixed_builds: bool,
 }
 
 impl WorkQueueService {
     pub fn new(handle: MasterHandle) -> Self {
-        Self::with_limits(handle, MAX_SESSIONS, HELLO_DEADLINE)
+        Self::configured(handle, &super::ServiceConfig::default())
     }
 
-    /// A service that holds at most `max_sessions` sessions and waits `hello_deadline` for a
-    /// session's hello.
-    pub fn with_limits(
-        handle: MasterHandle,
-        max_sessions: usize,
-        hello_deadline: Duration,
-    ) -> Self {
+    /// A service with `config`'s session limits and build policy.
+    pub fn configured(handle: MasterHandle, config: &super::ServiceConfig) -> Self {
         WorkQueueService {
             handle,
-            sessions: Arc::new(Semaphore::new(max_sessions)),
-            hello_deadline,
+            sessions: Arc::new(Semaphore::new(config.max_sessions)),
+            hello_deadline: config.hello_deadline,
+            build: config.build.clone(),
+            allow_mixed_builds: config.allow_mixed_builds,
         }
+    }
+
+    /// Refuses a worker of another build than the master insists on (or warns, with
+    /// `allow_mixed_builds`).
+    fn check_build(&self, worker: Option<&pb::WorkerIdentity>) -> Result<(), Status> {
+        let (Some(ours), Some(w)) = (&self.build, worker) else {
+            return Ok(());
+        };
+        if &w.build == ours {
+            return Ok(());
+        }
+        let message = format!(
+            "worker {} runs kinevo {:?}, this master {ours:?}: results are the same bit for bit only with one build on every node; run this build on the worker, or start the master with --allow-mixed-builds",
+            w.worker_id, w.build
+        );
+        if self.allow_mixed_builds {
+            tracing::warn!("{message} (allowed)");
+            return Ok(());
+        }
+        tracing::warn!("{message}");
+        let mut status = Status::failed_precondition(message);
+        status.metadata_mut().insert(
+            kinevo_proto::ERROR_KIND_KEY,
+            tonic::metadata::MetadataValue::from_static(kinevo_proto::OTHER_BUILD),
+        );
+        Err(status)
     }
 }
 
@@ -71,17 +96,7 @@ impl WorkQueue for WorkQueueService {
         &self,
         request: Request<pb::GetExperimentRequest>,
     ) -> Result<Response<pb::GetExperimentResponse>, Status> {
-        if let Some(w) = &request.get_ref().worker
-            && w.build != env!("CARGO_PKG_VERSION")
-        {
-            // Results are reproducible bit for bit only with one build everywhere.
-            tracing::warn!(
-                "worker {} runs kinevo {:?}, this master {}: use one build on every node",
-                w.worker_id,
-                w.build,
-                env!("CARGO_PKG_VERSION")
-            );
-        }
+        self.check_build(request.get_ref().worker.as_ref())?;
         let d = self.handle.lock().definition().clone();
         Ok(Response::new(pb::GetExperimentResponse {
             experiment_hash: d.hash,
