@@ -608,6 +608,24 @@ fn cpu_seconds(pid: u32) -> f64 {
     (fields[11].parse::<f64>().unwrap() + fields[12].parse::<f64>().unwrap()) / 100.0
 }
 
+/// `kinevo master` under `ulimit -n 64`, closing silent connections after 1 s, with `extra`
+/// flags.
+fn master_under_64_descriptors(file: &Path, run_dir: &Path, extra: &str) -> std::process::Child {
+    let command = format!(
+        "ulimit -n 64 && exec {} master --listen 127.0.0.1:0 {extra} --handshake-timeout-secs 1 \
+         --experiment {} --run-dir {}",
+        env!("CARGO_BIN_EXE_kinevo"),
+        file.display(),
+        run_dir.display()
+    );
+    Command::new("sh")
+        .args(["-c", &command])
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 /// Idle TCP connections cannot exhaust a master: with `ulimit -n 64` and 100 connections that
 /// never speak, it neither spins (it used to burn a full core on EMFILE) nor stops answering,
 /// because silent connections are closed and accept errors back off.
@@ -617,18 +635,7 @@ fn idle_connections_beyond_the_descriptor_limit_neither_spin_nor_block_the_maste
     let file = dir.path().join("e.toml");
     std::fs::write(&file, GOOD).unwrap();
     let run_dir = dir.path().join("run");
-    let command = format!(
-        "ulimit -n 64 && exec {} master --listen 127.0.0.1:0 --handshake-timeout-secs 1 --experiment {} --run-dir {}",
-        env!("CARGO_BIN_EXE_kinevo"),
-        file.display(),
-        run_dir.display()
-    );
-    let mut master = Command::new("sh")
-        .args(["-c", &command])
-        .stdin(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut master = master_under_64_descriptors(&file, &run_dir, "");
     let addr = wait_for_file(&run_dir.join("master.addr"));
     let idle: Vec<std::net::TcpStream> = (0..100)
         .filter_map(|_| std::net::TcpStream::connect(&addr).ok())
@@ -815,19 +822,8 @@ fn idle_connections_to_the_metrics_port_leave_the_grpc_port_served() {
         .local_addr()
         .unwrap()
         .port();
-    let command = format!(
-        "ulimit -n 64 && exec {} master --listen 127.0.0.1:0 --metrics 127.0.0.1:{port} \
-         --handshake-timeout-secs 1 --experiment {} --run-dir {}",
-        env!("CARGO_BIN_EXE_kinevo"),
-        file.display(),
-        run_dir.display()
-    );
-    let mut master = Command::new("sh")
-        .args(["-c", &command])
-        .stdin(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut master =
+        master_under_64_descriptors(&file, &run_dir, &format!("--metrics 127.0.0.1:{port}"));
     let addr = wait_for_file(&run_dir.join("master.addr"));
     let idle: Vec<std::net::TcpStream> = (0..100)
         .filter_map(|_| std::net::TcpStream::connect(("127.0.0.1", port)).ok())

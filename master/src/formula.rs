@@ -458,10 +458,18 @@ pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> 
     if trials.is_empty() {
         return 0.0;
     }
-    let non_finite = trials
+    // Each trial's score once: a failed trial scores 0.
+    let raw: Vec<f64> = trials
         .iter()
-        .filter(|t| t.failure.is_none() && !formula.evaluate(&t.components).is_finite())
-        .count();
+        .map(|t| {
+            if t.failure.is_some() {
+                0.0
+            } else {
+                formula.evaluate(&t.components)
+            }
+        })
+        .collect();
+    let non_finite = raw.iter().filter(|v| !v.is_finite()).count();
     if non_finite > 0 {
         // Parsing proved the formula finite on [0, 1]⁹: components outside it reached the
         // master (a corrupt report or history). Not silent: counted and said.
@@ -471,21 +479,14 @@ pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> 
             trials.len()
         );
     }
-    let score = |t: &TrialOutcome| {
-        let v = if t.failure.is_some() {
-            0.0
-        } else {
-            formula.evaluate(&t.components)
-        };
-        if v.is_finite() { v } else { 0.0 }
-    };
+    let scores = || raw.iter().map(|&v| if v.is_finite() { v } else { 0.0 });
     let n = trials.len() as f64;
-    let mean = trials.iter().map(score).sum::<f64>() / n;
+    let mean = scores().sum::<f64>() / n;
     if mean.is_finite() {
         mean
     } else {
         // Finite scores whose sum overflows (1e308 + 1e308): divide before summing.
-        trials.iter().map(|t| score(t) / n).sum()
+        scores().map(|v| v / n).sum()
     }
 }
 
