@@ -163,14 +163,16 @@ fn a_recurrent_network_gives_the_same_history_with_one_worker_or_two() {
     assert!(one != reference(), "the phase units change the network");
 }
 
-/// DAgger teaching with the finger input (`[teaching.dagger]`, `[network] finger_input`): the
-/// master teaches with rollouts on its own threads before the first generation; the workers
-/// feed the network the finger command it gave the step before.
+/// DAgger teaching with the finger input, the demonstrated joint scale and the image gain
+/// (`[teaching.dagger]`; `[network] finger_input`, `joint_scale`, `image_gain`): the master
+/// teaches with rollouts on its own threads before the first generation; the workers feed the
+/// network the finger command it gave the step before, and read the joint scale from the taught
+/// weights they are sent.
 const DAGGER: &str = "name = \"e2e-dagger\"\nseed = 5\n[task]\nkind = \"grasp\"\n\
                       [teaching]\ndemonstrations = 2\nmax_iterations = 3\n\
                       [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\niterations = 2\n\
                       horizon = 30\nfinger_anticipation = 0\n\
-                      [network]\nfinger_input = true\n\
+                      [network]\nfinger_input = true\njoint_scale = \"demonstrated\"\nimage_gain = 10\n\
                       [evolution]\nmode = \"combined\"\ninit = \"zero\"\nparents = 3\ngenerations = 4\n\
                       [evolution.trials]\ninitial = 2\nthresholds = []\n\
                       [fitness]\nformula = \"0.1*dist + 0.5*grasp + 0.2*grasp_succ\"\n";
@@ -185,6 +187,19 @@ fn dagger_teaching_gives_the_same_teaching_file_and_history_with_one_worker_or_t
     assert_eq!(
         file["shape"]["inputs"], 23,
         "22 sensors and the finger input"
+    );
+    // 8 kinesthetic units over 23 inputs and 10 outputs, their biases, then the joint scale.
+    let weights = file["kinesthetic_weights"].as_array().unwrap();
+    assert_eq!(weights.len(), 24 * 8 + 8 * 10 + 10 + 18);
+    let scale: Vec<f64> = weights[weights.len() - 18..]
+        .iter()
+        .map(|w| w.as_f64().unwrap())
+        .collect();
+    assert!(
+        scale
+            .chunks(2)
+            .all(|p| 0.0 <= p[0] && p[0] < p[1] && p[1] <= 1.0),
+        "an interval within each joint's range: {scale:?}"
     );
     let (two_dir, two) = full_run_of(DAGGER, 2);
     assert!(one == two, "1 and 2 workers gave different histories");

@@ -392,7 +392,7 @@ fn act(
     let shape = *network.shape();
     shape.set_robot_inputs(x, closure_before, input);
     network.forward(input, y);
-    let targets = arm_set_points(arm_offset, y, &scene.arm_set_points());
+    let targets = arm_set_points(arm_offset, y, &scene.arm_angles());
     scene.set_arm_targets(&targets);
     let control = shape.control_outputs();
     if control > ARM_OUTPUTS {

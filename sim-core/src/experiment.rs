@@ -302,8 +302,8 @@ pub struct NetworkConfig {
     #[serde(default, skip_serializing_if = "is_zero")]
     pub phase_units: usize,
     /// Arm outputs as offsets (not in the thesis): absent, each arm output is the set-point as a
-    /// posture in its joint's range (the thesis); with `r`, the set-point is the one the motor
-    /// holds now plus `(y − 0.5)·2r` of the joint's range, and teaching's targets become the
+    /// posture in its joint's range (the thesis); with `r`, the set-point is the joint's encoder
+    /// angle now plus `(y − 0.5)·2r` of the joint's range, and teaching's targets become the
     /// demonstrated change over τ steps. A posture output must reproduce the current posture
     /// from its 11 proprioceptive inputs to within millimetres of palm position before it can
     /// say where to go; an offset is 0.5 where the arm should stay, so the network's error is
@@ -319,6 +319,47 @@ pub struct NetworkConfig {
     /// (thesis §4.7: "the discrimination of similar sensory inputs"). Default false.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub finger_input: bool,
+    /// How the 9 arm joints are scaled in the network's inputs and outputs (not in the thesis
+    /// when `"demonstrated"`; see [`JointScale`]). Default `"range"`, the thesis' scaling.
+    #[serde(default, skip_serializing_if = "JointScale::is_range")]
+    pub joint_scale: JointScale,
+    /// The gain on the two image inputs, the palm's offset from the ball in the image (not in
+    /// the thesis when above 1): the network reads `0.5 + g·(x − 0.5)`, clamped to [0, 1]. At
+    /// the thesis' scale a centimetre of palm offset at arm's length moves these inputs by about
+    /// 0.01, the same as the 1–2 % error a fitted network makes on its outputs, so the one
+    /// input that measures the grasp's error directly says almost nothing to the hidden units;
+    /// with `g = 10` a centimetre is 0.1 and the inputs saturate beyond about 5 cm, where the
+    /// direction is what matters. Default 1; 1 to 100.
+    #[serde(
+        default = "defaults::image_gain",
+        skip_serializing_if = "defaults::is_image_gain"
+    )]
+    pub image_gain: u32,
+}
+
+/// `[network] joint_scale`: the interval of each arm joint that the network's proprioceptive
+/// input and posture output span from 0 to 1.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JointScale {
+    /// The thesis: the joint's whole range.
+    #[default]
+    Range,
+    /// Not in the thesis: the interval the teacher's demonstrations span, widened by a quarter
+    /// of itself on each side (within the joint's range), set by teaching and kept with the
+    /// taught weights ([`crate::network::demonstrated_joint_scale`]). A grasp uses 13–39 % of
+    /// most joints' ranges, and a fitted network's error is a share of the interval its output
+    /// spans: the taught networks miss their labels by 1.4–2.3 % of the joints' ranges, while
+    /// the teacher used as a controller needs ≤ 0.5 % to hold the ball on 19 of 20 placements
+    /// (EXPERIMENTS.md). Demonstration-range normalisation of observations and actions is what
+    /// robomimic does for behaviour cloning (Mandlekar et al. 2021).
+    Demonstrated,
+}
+
+impl JointScale {
+    fn is_range(&self) -> bool {
+        *self == JointScale::Range
+    }
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -333,6 +374,8 @@ impl Default for NetworkConfig {
             phase_units: 0,
             arm_offset: None,
             finger_input: false,
+            joint_scale: JointScale::Range,
+            image_gain: defaults::image_gain(),
         }
     }
 }
@@ -668,7 +711,7 @@ impl TeachingConfig {
     }
 }
 
-mod defaults {
+pub(crate) mod defaults {
     use super::{Init, Mode, MutationKind};
     pub fn dagger_rollouts() -> u32 {
         20
@@ -729,6 +772,12 @@ mod defaults {
     }
     pub fn teacher_force() -> f64 {
         4.0
+    }
+    pub fn image_gain() -> u32 {
+        1
+    }
+    pub fn is_image_gain(gain: &u32) -> bool {
+        *gain == image_gain()
     }
     pub fn alternate_watch() -> u32 {
         8
@@ -970,6 +1019,24 @@ impl Experiment {
         {
             return Err(self.invalid(format!(
                 "network.arm_offset is {r}; it must be in (0, 1] (a share of each joint's range)"
+            )));
+        }
+        if self.network.joint_scale == JointScale::Demonstrated {
+            if self.evolution.mode == Mode::Pure {
+                return Err(self.invalid(
+                    "network.joint_scale = \"demonstrated\" scales by the demonstrations, which pure evolution has none of: use evolution.mode = \"combined\" or \"taught\", or joint_scale = \"range\"",
+                ));
+            }
+            if self.network.arm_offset.is_some() {
+                return Err(self.invalid(
+                    "network.joint_scale = \"demonstrated\" scales posture outputs; it cannot be combined with network.arm_offset",
+                ));
+            }
+        }
+        if !(1..=100).contains(&self.network.image_gain) {
+            return Err(self.invalid(format!(
+                "network.image_gain is {}; it must be in 1..=100 (1 is the thesis' image inputs)",
+                self.network.image_gain
             )));
         }
         if self.network.finger_input && t.kind == TaskKind::Reach {
@@ -1263,6 +1330,21 @@ pub(crate) mod tests {
                 "mutation = \"small\"\n[evolution.small]\nstep = 0\n",
                 "evolution.small.step is 0",
             ),
+            (
+                "grasp",
+                "[network]\narm_offset = 0.2\njoint_scale = \"demonstrated\"\n",
+                "cannot be combined with network.arm_offset",
+            ),
+            (
+                "grasp",
+                "[network]\njoint_scale = \"demonstrations\"\n",
+                "joint_scale",
+            ),
+            (
+                "grasp",
+                "[network]\nimage_gain = 0\n",
+                "network.image_gain is 0; it must be in 1..=100",
+            ),
         ] {
             let text = format!(
                 "name = \"t\"\n[task]\nkind = \"{kind}\"\n[evolution]\nmode = \"combined\"\n\
@@ -1275,15 +1357,37 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn a_demonstrated_joint_scale_is_refused_for_pure_evolution() {
+        let err = Experiment::from_toml_str(
+            "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"pure\"\n\
+             [network]\njoint_scale = \"demonstrated\"\n[fitness]\nformula = \"dist\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("network.joint_scale") && err.contains("pure"),
+            "{err}"
+        );
+        assert!(!err.contains('\n'), "one line: {err}");
+    }
+
+    #[test]
     fn the_new_teaching_levers_leave_the_thesis_experiments_hash_alone() {
         // Absent, they are left out of the canonical text, so every earlier run keeps its hash.
         let e = minimal("grasp", "combined");
-        for lever in ["dagger", "finger_input", "gene_map"] {
+        for lever in [
+            "dagger",
+            "finger_input",
+            "gene_map",
+            "joint_scale",
+            "image_gain",
+        ] {
             assert!(!e.to_toml().contains(lever), "{lever}");
         }
         let with = Experiment::from_toml_str(
             "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
-             gene_map = \"centred\"\n[network]\nfinger_input = true\n[teaching.dagger]\nrounds = 2\n\
+             gene_map = \"centred\"\n[network]\nfinger_input = true\njoint_scale = \"demonstrated\"\nimage_gain = 10\n\
+             [teaching.dagger]\nrounds = 2\n\
              [fitness]\nformula = \"dist\"\n",
         )
         .unwrap();

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::experiment::{Experiment, GeneMap, Mode, TaskKind};
+use crate::experiment::{Experiment, GeneMap, JointScale, Mode, TaskKind};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, RIGHT_ARM};
 
 /// Network inputs: image offset (2), proprioception (11), touch (9), each in [0, 1].
@@ -46,16 +46,19 @@ pub fn phase_code(units: usize, index: usize, out: &mut [f64]) {
 }
 
 /// The 9 arm set-points (radians) that arm outputs `y` command. With `offset` absent (the
-/// thesis) an output is a posture in its joint's range; with `offset = r` it moves the set-point
-/// the motor holds now, `held`, by `(y − 0.5)·2r` of the joint's range (`[network] arm_offset`).
-pub fn arm_set_points(offset: Option<f64>, y: &[f64], held: &[f64; ARM_DOF]) -> [f64; ARM_DOF] {
+/// thesis) an output is a posture in its joint's range; with `offset = r` it is a move of
+/// `(y − 0.5)·2r` of the joint's range from the arm's encoder angles `now` (`[network]
+/// arm_offset`) — the angles teaching measures its offset targets from. (Moving the set-point the
+/// motor held instead adds every step's offset to the last one, an integrator the labels never
+/// showed: the arm drifted off and no ball was held, EXPERIMENTS.md.)
+pub fn arm_set_points(offset: Option<f64>, y: &[f64], now: &[f64; ARM_DOF]) -> [f64; ARM_DOF] {
     let mut q = [0.0; ARM_DOF];
     for (i, q) in q.iter_mut().enumerate() {
         let l = &RIGHT_ARM[ARM_JOINTS[i]];
         let range = l.max - l.min;
         *q = match offset {
             None => l.min + y[i] * range,
-            Some(r) => held[i] + (y[i] - 0.5) * 2.0 * r * range,
+            Some(r) => now[i] + (y[i] - 0.5) * 2.0 * r * range,
         };
     }
     q
@@ -95,7 +98,33 @@ pub struct NetworkShape {
     /// How a gene becomes a genetic weight (`[evolution] gene_map`).
     #[serde(default, skip_serializing_if = "is_thesis_map")]
     pub gene_map: GeneMap,
+    /// How the arm joints are scaled in and out (`[network] joint_scale`). With
+    /// `"demonstrated"` the kinesthetic group ends with the scale: a (low, high) pair per arm
+    /// joint ([`JOINT_SCALE_PARAMETERS`]), set by teaching and never fitted.
+    #[serde(default, skip_serializing_if = "is_range_scale")]
+    pub joint_scale: JointScale,
+    /// The gain on the two image inputs (`[network] image_gain`; 1 in the thesis).
+    #[serde(
+        default = "crate::experiment::defaults::image_gain",
+        skip_serializing_if = "crate::experiment::defaults::is_image_gain"
+    )]
+    pub image_gain: u32,
 }
+
+fn is_range_scale(scale: &JointScale) -> bool {
+    *scale == JointScale::Range
+}
+
+/// Where the two image inputs sit among the sensors.
+pub const IMAGE_INPUTS: std::ops::Range<usize> = 0..2;
+
+/// Where the 9 arm joints' proprioceptive inputs sit among the sensors (their order is the arm
+/// outputs' order, [`crate::kinematics::ARM_JOINTS`]).
+pub const ARM_INPUTS: std::ops::Range<usize> = 4..4 + ARM_DOF;
+
+/// Parameters a demonstrated joint scale adds to the kinesthetic group: low and high end per
+/// arm joint, in the joint's range scaled to [0, 1].
+pub const JOINT_SCALE_PARAMETERS: usize = 2 * ARM_DOF;
 
 fn is_thesis_map(map: &GeneMap) -> bool {
     *map == GeneMap::Thesis
@@ -135,6 +164,8 @@ impl NetworkShape {
             phase_units,
             finger_input,
             gene_map: experiment.evolution.gene_map,
+            joint_scale: experiment.network.joint_scale,
+            image_gain: experiment.network.image_gain,
         }
     }
 
@@ -158,9 +189,20 @@ impl NetworkShape {
         self.outputs - self.phase_units
     }
 
-    /// Weights of the kinesthetic group: input→hidden with biases, hidden→output, plus the
-    /// output biases when the group owns them. 265 for reaching and 274 for grasping with 8 units.
+    /// Parameters of the kinesthetic group: the [`fitted_weights`](Self::fitted_weights), then
+    /// the demonstrated joint scale when the network has one. 265 for reaching and 274 for
+    /// grasping with 8 units and the thesis' scale.
     pub fn kinesthetic_weights(&self) -> usize {
+        let scale = match self.joint_scale {
+            JointScale::Range => 0,
+            JointScale::Demonstrated => JOINT_SCALE_PARAMETERS,
+        };
+        self.fitted_weights() + scale
+    }
+
+    /// The kinesthetic weights Levenberg–Marquardt fits: input→hidden with biases,
+    /// hidden→output, plus the output biases when the group owns them.
+    pub fn fitted_weights(&self) -> usize {
         let bias = if self.output_bias_in_genetic {
             0
         } else {
@@ -211,6 +253,43 @@ impl GeneMap {
     }
 }
 
+/// The (low, span) pairs of a stored joint scale (low, high per joint). A pair that spans
+/// nothing — the all-zero kinesthetic group of an untaught network — stands for the joint's
+/// whole range.
+fn joint_scale_of(stored: &[f64]) -> [(f64, f64); ARM_DOF] {
+    let mut scale = [(0.0, 1.0); ARM_DOF];
+    for (pair, s) in stored.chunks_exact(2).zip(&mut scale) {
+        let (low, high) = (pair[0], pair[1]);
+        if high - low > 1e-6 && low.is_finite() && high.is_finite() {
+            *s = (low, high - low);
+        }
+    }
+    scale
+}
+
+/// The demonstrated joint scale of a taught network's posture targets (`[network] joint_scale =
+/// "demonstrated"`): per arm joint, the interval the targets span, widened by a quarter of
+/// itself and 0.01 on each side — room to correct beyond where the teacher went — within [0, 1];
+/// stored as (low, high) pairs, the kinesthetic group's last [`JOINT_SCALE_PARAMETERS`].
+pub fn demonstrated_joint_scale(targets: &[Vec<f64>]) -> Vec<f64> {
+    let mut stored = Vec::with_capacity(JOINT_SCALE_PARAMETERS);
+    for joint in 0..ARM_DOF {
+        let (min, max) = targets
+            .iter()
+            .map(|t| t[joint])
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            });
+        if min > max {
+            stored.extend([0.0, 1.0]);
+            continue;
+        }
+        let margin = 0.25 * (max - min) + 0.01;
+        stored.extend([(min - margin).max(0.0), (max + margin).min(1.0)]);
+    }
+    stored
+}
+
 fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + crate::float::exp(-x))
 }
@@ -226,6 +305,11 @@ pub struct Network {
     genetic: Vec<f64>,
     hidden_k: Vec<f64>,
     hidden_g: Vec<f64>,
+    /// Per arm joint, the (low, span) of the interval its input and output span
+    /// (`[network] joint_scale`); `None` for the thesis' whole range.
+    joint_scale: Option<[(f64, f64); ARM_DOF]>,
+    /// The inputs of the last forward pass after the joint scale (for back-propagation).
+    scaled_input: Vec<f64>,
 }
 
 /// Why weights do not fit a shape.
@@ -260,9 +344,17 @@ impl Network {
                 });
             }
         }
+        let joint_scale = match shape.joint_scale {
+            JointScale::Range => None,
+            JointScale::Demonstrated => {
+                Some(joint_scale_of(&kinesthetic[shape.fitted_weights()..]))
+            }
+        };
         Ok(Network {
             hidden_k: vec![0.0; shape.kinesthetic_hidden],
             hidden_g: vec![0.0; shape.genetic_hidden],
+            scaled_input: vec![0.0; shape.inputs],
+            joint_scale,
             shape,
             kinesthetic,
             genetic,
@@ -298,11 +390,28 @@ impl Network {
         &self.genetic
     }
 
-    /// Forward pass: `outputs` gets one sigmoid value in (0, 1) per output. Allocates nothing.
+    /// Forward pass: `outputs` gets one sigmoid value in (0, 1) per output — with a demonstrated
+    /// joint scale, mapped from the arm joints' intervals back to their whole ranges, so that
+    /// outputs mean the same with either scale. Allocates nothing.
     pub fn forward(&mut self, inputs: &[f64], outputs: &mut [f64]) {
         let s = self.shape;
         debug_assert_eq!(inputs.len(), s.inputs);
         debug_assert_eq!(outputs.len(), s.outputs);
+        let inputs = if self.rescales_inputs() {
+            self.scaled_input.copy_from_slice(inputs);
+            if let Some(scale) = &self.joint_scale {
+                for (x, &(low, span)) in self.scaled_input[ARM_INPUTS].iter_mut().zip(scale) {
+                    *x = (*x - low) / span;
+                }
+            }
+            let gain = f64::from(s.image_gain);
+            for x in &mut self.scaled_input[IMAGE_INPUTS] {
+                *x = (0.5 + gain * (*x - 0.5)).clamp(0.0, 1.0);
+            }
+            &self.scaled_input
+        } else {
+            inputs
+        };
         hidden_layer(&self.kinesthetic, s.inputs, inputs, &mut self.hidden_k);
         hidden_layer(&self.genetic, s.inputs, inputs, &mut self.hidden_g);
         let k_out = &self.kinesthetic[(s.inputs + 1) * s.kinesthetic_hidden..];
@@ -330,6 +439,44 @@ impl Network {
                 .map(|(w, h)| w * h)
                 .sum::<f64>();
             *out = sigmoid(a);
+        }
+        if let Some(scale) = &self.joint_scale {
+            for (y, &(low, span)) in outputs.iter_mut().zip(scale) {
+                *y = low + span * *y;
+            }
+        }
+    }
+
+    /// The inputs the hidden units saw in the last forward pass: `inputs` itself, or with a
+    /// demonstrated joint scale the arm joints scaled to their intervals and with an image gain
+    /// the image inputs amplified.
+    pub fn scaled_input<'a>(&'a self, inputs: &'a [f64]) -> &'a [f64] {
+        if self.rescales_inputs() {
+            &self.scaled_input
+        } else {
+            inputs
+        }
+    }
+
+    /// Whether the hidden units see other inputs than the sensors give: a demonstrated joint
+    /// scale or an image gain.
+    fn rescales_inputs(&self) -> bool {
+        self.joint_scale.is_some() || self.shape.image_gain != 1
+    }
+
+    /// How far output `o` moves per unit of its sigmoid: the span of its joint's interval (1 for
+    /// the thesis' scale, the finger and the phase units).
+    pub fn output_span(&self, o: usize) -> f64 {
+        self.joint_scale
+            .and_then(|scale| scale.get(o).map(|&(_, span)| span))
+            .unwrap_or(1.0)
+    }
+
+    /// The sigmoid value behind output value `y` of output `o`.
+    pub fn output_sigmoid(&self, o: usize, y: f64) -> f64 {
+        match self.joint_scale.and_then(|scale| scale.get(o).copied()) {
+            None => y,
+            Some((low, span)) => (y - low) / span,
         }
     }
 
@@ -433,5 +580,78 @@ mod tests {
         let err =
             Network::new(shape, vec![0.0; 264], vec![0.0; shape.genetic_weights()]).unwrap_err();
         assert_eq!(err.expected, 265);
+    }
+
+    #[test]
+    fn the_demonstrated_joint_scale_widens_the_targets_range_within_the_joint() {
+        let targets = vec![vec![0.2, 0.0, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.98, 1.0]; 1]
+            .into_iter()
+            .chain([vec![0.4, 0.1, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 1.0, 0.0]])
+            .collect::<Vec<_>>();
+        let scale = demonstrated_joint_scale(&targets);
+        assert_eq!(scale.len(), JOINT_SCALE_PARAMETERS);
+        // 0.2..0.4 widened by a quarter of itself and 0.01 on each side.
+        assert!((scale[0] - 0.14).abs() < 1e-12 && (scale[1] - 0.46).abs() < 1e-12);
+        // Clamped to the joint's range at 0 and at 1.
+        assert_eq!(scale[2], 0.0);
+        assert_eq!(scale[17], 1.0);
+        // A joint the teacher never moved still gets an interval to correct in.
+        assert!(scale[5] - scale[4] >= 0.02 - 1e-12);
+    }
+
+    #[test]
+    fn an_untaught_network_with_a_demonstrated_scale_reads_the_whole_range() {
+        let mut e = minimal("grasp", "combined");
+        e.network.joint_scale = JointScale::Demonstrated;
+        let shape = NetworkShape::of(&e);
+        assert_eq!(
+            shape.kinesthetic_weights(),
+            shape.fitted_weights() + JOINT_SCALE_PARAMETERS
+        );
+        let thesis = NetworkShape {
+            joint_scale: JointScale::Range,
+            ..shape
+        };
+        let zero = |s: NetworkShape| {
+            Network::new(
+                s,
+                vec![0.0; s.kinesthetic_weights()],
+                vec![0.0; s.genetic_weights()],
+            )
+            .unwrap()
+        };
+        let (mut a, mut b) = (zero(shape), zero(thesis));
+        let x = [0.3; SENSOR_INPUTS];
+        let (mut ya, mut yb) = (vec![0.0; shape.outputs], vec![0.0; shape.outputs]);
+        a.forward(&x, &mut ya);
+        b.forward(&x, &mut yb);
+        assert_eq!(ya, yb);
+    }
+
+    #[test]
+    fn the_image_gain_amplifies_the_palm_offset_around_the_centre_and_clamps_it() {
+        let mut e = minimal("grasp", "combined");
+        e.network.image_gain = 10;
+        let shape = NetworkShape::of(&e);
+        let thesis = NetworkShape {
+            image_gain: 1,
+            ..shape
+        };
+        let weights: Vec<f64> = (0..shape.kinesthetic_weights())
+            .map(|i| ((i * 37) % 11) as f64 / 10.0 - 0.5)
+            .collect();
+        let genetic = vec![0.0; shape.genetic_weights()];
+        let mut amplified = Network::new(shape, weights.clone(), genetic.clone()).unwrap();
+        let mut plain = Network::new(thesis, weights, genetic).unwrap();
+        let mut x = [0.3; SENSOR_INPUTS];
+        (x[0], x[1]) = (0.51, 0.42);
+        let mut by_hand = x;
+        (by_hand[0], by_hand[1]) = (0.6, 0.0);
+        let (mut ya, mut yb) = (vec![0.0; shape.outputs], vec![0.0; shape.outputs]);
+        amplified.forward(&x, &mut ya);
+        plain.forward(&by_hand, &mut yb);
+        for (a, b) in ya.iter().zip(&yb) {
+            assert!((a - b).abs() < 1e-12, "{ya:?} vs {yb:?}");
+        }
     }
 }

@@ -218,11 +218,16 @@ pub fn teach(
         summary: demonstrations,
         failed,
     } = demonstration_set(experiment, &mut progress)?;
-    let kinesthetic = nguyen_widrow(&shape, experiment.seed);
+    let mut kinesthetic = nguyen_widrow(&shape, experiment.seed);
+    if shape.joint_scale == crate::experiment::JointScale::Demonstrated {
+        // The demonstrations' own targets, before any DAgger label: the teacher's range.
+        let scale = crate::network::demonstrated_joint_scale(&data.targets);
+        kinesthetic[shape.fitted_weights()..].copy_from_slice(&scale);
+    }
     let mut network = Network::new(shape, kinesthetic, vec![0.0; shape.genetic_weights()])
         .expect("Nguyen–Widrow gives the shape's weight count");
     progress(TeachingProgress::Fitting {
-        jacobian: [data.len() * shape.outputs, shape.kinesthetic_weights()],
+        jacobian: [data.len() * shape.outputs, shape.fitted_weights()],
     });
     let fit = levenberg_marquardt(
         &mut network,

@@ -98,8 +98,10 @@ pub fn nguyen_widrow(shape: &NetworkShape, seed: u64) -> Vec<f64> {
         w.extend(v.iter().map(|x| beta * x / norm));
         w.push(beta * (2.0 * rng.random::<f64>() - 1.0));
     }
-    let rest = shape.kinesthetic_weights() - w.len();
+    let rest = shape.fitted_weights() - w.len();
     w.extend((0..rest).map(|_| rng.random::<f64>() - 0.5));
+    // A demonstrated joint scale is not drawn: teaching sets it from the demonstrations.
+    w.resize(shape.kinesthetic_weights(), 0.0);
     w
 }
 
@@ -147,13 +149,13 @@ impl Jacobian {
     }
 }
 
-/// The Jacobian of every output of every pair with respect to the kinesthetic weights
+/// The Jacobian of every output of every pair with respect to the fitted kinesthetic weights
 /// (rows: pair-major, output-minor), and the residuals `target − output`.
 pub fn jacobian(network: &mut Network, data: &Dataset) -> (Jacobian, DVector<f64>) {
     let s = *network.shape();
     let (d, k, o) = (s.inputs, s.kinesthetic_hidden, s.outputs);
     let rows = data.len() * o;
-    let cols = s.kinesthetic_weights();
+    let cols = s.fitted_weights();
     let mut j = Jacobian {
         rows,
         cols,
@@ -167,10 +169,12 @@ pub fn jacobian(network: &mut Network, data: &Dataset) -> (Jacobian, DVector<f64
         network.forward(x, &mut y);
         let h = network.kinesthetic_hidden().to_vec();
         let w = network.kinesthetic();
+        let x = network.scaled_input(x);
         for out in 0..o {
             let row = p * o + out;
             e[row] = target[out] - y[out];
-            let dy = y[out] * (1.0 - y[out]);
+            let sig = network.output_sigmoid(out, y[out]);
+            let dy = network.output_span(out) * sig * (1.0 - sig);
             // hidden → output weights and the output bias
             for hh in 0..k {
                 j[(row, hidden_out + out * k + hh)] = dy * h[hh];
@@ -231,7 +235,7 @@ pub fn levenberg_marquardt(
     let mut current = mse(network, data);
     let shape = [
         data.len() * network.shape().outputs,
-        network.shape().kinesthetic_weights(),
+        network.shape().fitted_weights(),
     ];
     let mut fit = Fit {
         mse: vec![current],
@@ -347,7 +351,30 @@ mod tests {
             phase_units: 0,
             finger_input: false,
             gene_map: Default::default(),
+            joint_scale: Default::default(),
+            image_gain: 1,
         }
+    }
+
+    /// A grasping-sized shape (9 arm outputs and the finger) with a demonstrated joint scale and
+    /// amplified image inputs.
+    fn scaled_shape() -> NetworkShape {
+        NetworkShape {
+            outputs: ARM_OUTPUTS + 1,
+            joint_scale: crate::experiment::JointScale::Demonstrated,
+            image_gain: 10,
+            ..small_shape()
+        }
+    }
+
+    /// `shape`'s Nguyen–Widrow weights with the arm joints scaled to [0.2, 0.45].
+    fn scaled_network(shape: NetworkShape, seed: u64) -> Network {
+        let mut w = nguyen_widrow(&shape, seed);
+        let fitted = shape.fitted_weights();
+        for pair in w[fitted..].chunks_exact_mut(2) {
+            pair.copy_from_slice(&[0.2, 0.45]);
+        }
+        Network::new(shape, w, vec![0.0; shape.genetic_weights()]).unwrap()
     }
 
     fn network(shape: NetworkShape, seed: u64) -> Network {
@@ -414,6 +441,55 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn analytic_jacobian_matches_finite_differences_with_rescaled_inputs_and_outputs() {
+        let shape = scaled_shape();
+        let mut target = scaled_network(shape, 1);
+        let data = synthetic(&mut target, 5);
+        let mut net = scaled_network(shape, 2);
+        let (j, _) = jacobian(&mut net, &data);
+        assert_eq!(j.cols, shape.fitted_weights());
+        let h = 1e-6;
+        let o = shape.outputs;
+        let (mut y0, mut y1) = (vec![0.0; o], vec![0.0; o]);
+        for col in 0..shape.fitted_weights() {
+            let mut plus = net.clone();
+            plus.kinesthetic_mut()[col] += h;
+            for (p, x) in data.inputs.iter().enumerate() {
+                net.forward(x, &mut y0);
+                plus.forward(x, &mut y1);
+                for out in 0..o {
+                    let numeric = (y1[out] - y0[out]) / h;
+                    let analytic = j[(p * o + out, col)];
+                    assert!(
+                        (numeric - analytic).abs() < 1e-5,
+                        "column {col}, output {out}: {numeric} vs {analytic}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_demonstrated_joint_scale_bounds_the_arm_outputs_and_is_never_fitted() {
+        let shape = scaled_shape();
+        let mut target = scaled_network(shape, 1);
+        let data = synthetic(&mut target, 40);
+        let mut net = scaled_network(shape, 3);
+        let scale = net.kinesthetic()[shape.fitted_weights()..].to_vec();
+        let fit = levenberg_marquardt(&mut net, &data, 5, 0.0, |_, _, _| {});
+        assert!(fit.mse.last() < fit.mse.first(), "{:?}", fit.mse);
+        assert_eq!(net.kinesthetic()[shape.fitted_weights()..], scale[..]);
+        let mut y = vec![0.0; shape.outputs];
+        for x in &data.inputs {
+            net.forward(x, &mut y);
+            assert!(
+                y[..ARM_OUTPUTS].iter().all(|&v| (0.2..=0.45).contains(&v)),
+                "{y:?}"
+            );
         }
     }
 

@@ -109,7 +109,7 @@ pub fn run_trial_observed(
         sense(&scene, &mut neck, &contacts, &mut x);
         shape.set_robot_inputs(&x, scene.commanded_closure(), &mut input);
         network.forward(&input, &mut y);
-        let targets = arm_set_points(arm_offset, &y, &scene.arm_set_points());
+        let targets = arm_set_points(arm_offset, &y, &scene.arm_angles());
         scene.set_arm_targets(&targets);
         scene.set_finger_closure(if control > ARM_OUTPUTS {
             y[ARM_OUTPUTS]
