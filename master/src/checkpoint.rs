@@ -1,6 +1,7 @@
-//! Checkpoints (SPEC §7): everything needed to continue a run bit-identically, written
-//! atomically (temporary file, fsync, rename, fsync of the folder), with a format version and a
-//! SHA-256 checksum; the last few are kept, and resume takes the newest one that decodes.
+//! Checkpoints (docs/protocol.md#run-directory-and-checkpoints): everything needed to continue a
+//! run bit-identically, written atomically (temporary file, fsync, rename, fsync of the folder),
+//! with a format version and a SHA-256 checksum; the last few are kept, and resume takes the newest
+//! one that decodes.
 //!
 //! File layout: `KINEVOCK` · format version (u32 LE) · payload length (u64 LE) · payload
 //! (postcard) · SHA-256 of everything before it.

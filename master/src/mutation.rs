@@ -1,4 +1,5 @@
-//! Mutation operators (SPEC §3, thesis §4.6.3–4.6.4 and §4.7.4). They touch evolved genes only.
+//! Mutation operators (docs/algorithm.md#mutation, thesis §4.6.3–4.6.4 and §4.7.4). They touch
+//! evolved genes only.
 
 use kinevo_sim::experiment::{EvolutionConfig, MutationKind};
 use rand::RngExt;

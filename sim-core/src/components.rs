@@ -1,4 +1,5 @@
-//! The fitness components a worker measures in every trial (SPEC §4, thesis §4.6–4.7).
+//! The fitness components a worker measures in every trial (docs/fitness.md#components, thesis
+//! §4.6–4.7).
 //!
 //! This is the one list of component names: the worker fills it, the formula parser checks
 //! names against it, the history stores values in its order and the plots label with it.

@@ -1,6 +1,6 @@
-//! Kinesthetic demonstrations (SPEC §5, thesis §4.3.1, §4.6.1, §4.7.1): an invisible teacher
-//! pushes the palm while the arm and torso motors are off, and every step the 22 inputs and the
-//! controlled joint positions are recorded.
+//! Kinesthetic demonstrations (docs/algorithm.md#demonstrations, thesis §4.3.1, §4.6.1, §4.7.1): an
+//! invisible teacher pushes the palm while the arm and torso motors are off, and every step the 22
+//! inputs and the controlled joint positions are recorded.
 //!
 //! The teacher compensates the robot's weight (gravity off for robot bodies) and the joints keep
 //! some viscous damping, so the push alone moves the arm, as a person's hand moves the compliant
@@ -330,8 +330,8 @@ fn guide(
                 phase,
                 Phase::Lift { .. } | Phase::Carry | Phase::Lower | Phase::Hold
             ) {
-                // The teacher carries the ball's weight too, as the robot's own weight is compensated:
-                // the push then moves the arm as fast with the ball as without it.
+                // The teacher carries the ball's weight too, as the robot's own weight is
+                // compensated: the push then moves the arm as fast with the ball as without it.
                 force.z += config.ball_mass * 9.81;
             }
             if teaching.wave {

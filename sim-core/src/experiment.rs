@@ -191,9 +191,9 @@ impl TaskConfig {
     }
 }
 
-/// The physical scene (SPEC §4, ICUB.md, PHYSICS.md). Lengths in metres, masses in kg, angles in
-/// degrees, gains in N·m/rad and N·m·s/rad. Defaults are the settings PHYSICS.md measured to hold
-/// the ball.
+/// The physical scene (docs/robot.md, docs/physics.md#scene-settings). Lengths in metres, masses in
+/// kg, angles in degrees, gains in N·m/rad and N·m·s/rad. Defaults are the settings measured
+/// (docs/physics.md#sub-steps-and-pgs-iterations) to hold the ball.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
@@ -287,7 +287,8 @@ impl Default for SceneConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NetworkConfig {
-    /// Hidden units fitted by kinesthetic teaching. Default 8 (thesis Fig. 4.4); unused in pure mode.
+    /// Hidden units fitted by kinesthetic teaching. Default 8 (thesis Fig. 4.4); unused in pure
+    /// mode.
     #[serde(default = "defaults::kinesthetic_hidden")]
     pub kinesthetic_hidden: usize,
     /// Hidden units whose weights evolve. Default 8 (the pure experiment uses 14).
@@ -435,7 +436,7 @@ pub enum MutationKind {
     Mixed,
 }
 
-/// The genetic algorithm (SPEC §3).
+/// The genetic algorithm (docs/algorithm.md#genetic-algorithm).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EvolutionConfig {
@@ -585,9 +586,9 @@ pub struct FitnessConfig {
     pub formula: String,
 }
 
-/// Kinesthetic teaching (SPEC §5): the demonstrations and the Levenberg–Marquardt fit. Every
-/// `None` takes its task's default (reach 4 × 300 steps, τ 50; grasp 10 × 320, τ 50; move
-/// 16 × 370, τ 40).
+/// Kinesthetic teaching (docs/algorithm.md#kinesthetic-teaching): the demonstrations and the
+/// Levenberg–Marquardt fit. Every `None` takes its task's default (reach 4 × 300 steps, τ 50; grasp
+/// 10 × 320, τ 50; move 16 × 370, τ 40).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TeachingConfig {
@@ -1059,8 +1060,8 @@ impl Experiment {
         if ev.trials.initial == 0 {
             return Err(self.invalid("evolution.trials.initial must be at least 1"));
         }
-        // Sizes far beyond any experiment of the thesis are typos, and would make the master or
-        // a worker allocate without bound: refuse them with the limit rather than run out of memory.
+        // Sizes far beyond any experiment of the thesis are typos, and would make the master or a
+        // worker allocate without bound: refuse them with the limit rather than run out of memory.
         let most_trials = u64::from(ev.trials.initial)
             + u64::from(ev.trials.increment) * ev.trials.thresholds.len() as u64;
         for (name, value, limit) in [

@@ -1,6 +1,6 @@
-//! The fitness components of SPEC §4 (thesis eqs. 4.3–4.11), measured step by step from what the
-//! simulation observes. The formulas are plain functions so each can be checked on a
-//! constructed situation.
+//! The fitness components of docs/fitness.md#components (thesis eqs. 4.3–4.11), measured step by
+//! step from what the simulation observes. The formulas are plain functions so each can be checked
+//! on a constructed situation.
 
 use nalgebra::Vector3;
 

@@ -1,10 +1,11 @@
 //! The iCub's published kinematics (iKin `iCubArm("right")` v2 and `iCubEye("right")`, see
-//! ICUB.md A1): forward kinematics of the torso + right arm to the palm frame and of the torso +
-//! neck to the right eye, and a damped least-squares inverse kinematics on the same chain.
+//! docs/robot.md#arm-chain): forward kinematics of the torso + right arm to the palm frame and of
+//! the torso + neck to the right eye, and a damped least-squares inverse kinematics on the same
+//! chain.
 //!
-//! The simulator builds its arm from the same table, so the palm computed here and the
-//! simulated palm agree to the joint error. Torso roll is locked at 0 (SPEC §4): its DH transform
-//! is kept with q = 0.
+//! The simulator builds its arm from the same table, so the palm computed here and the simulated
+//! palm agree to the joint error. Torso roll is locked at 0 (docs/robot.md#degrees-of-freedom): its
+//! DH transform is kept with q = 0.
 
 use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
 use std::f64::consts::{FRAC_PI_2, PI};

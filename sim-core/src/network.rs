@@ -1,6 +1,7 @@
-//! The shape of the two-group feed-forward controller (SPEC §4, thesis Fig. 4.8), derived from an
-//! experiment. The weight layout defined here is the one every crate uses: the master sizes
-//! genotypes from it, teaching writes kinesthetic weights in it, the simulator reads it.
+//! The shape of the two-group feed-forward controller (docs/algorithm.md#network, thesis Fig. 4.8),
+//! derived from an experiment. The weight layout defined here is the one every crate uses: the
+//! master sizes genotypes from it, teaching writes kinesthetic weights in it, the simulator reads
+//! it.
 
 use serde::{Deserialize, Serialize};
 

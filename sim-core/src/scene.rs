@@ -1,5 +1,6 @@
 //! The physical scene in rapier3d: an iCub-like torso and right arm fixed in front of a table, a
-//! hand with real phalanges, and a ball. Built as PHYSICS.md measured it to hold a ball:
+//! hand with real phalanges, and a ball. Built as the measurements of docs/physics.md showed it
+//! holds a ball:
 //!
 //! - the torso + arm as a chain of **impulse revolute joints** from the iKin DH table, every joint
 //!   a `ForceBased` PD position motor (k = 1000 N·m/rad, d = 40), every link carrying the
@@ -54,8 +55,8 @@ fn floor_groups() -> InteractionGroups {
     InteractionGroups::new(FLOOR, OBJECT, InteractionTestMode::And)
 }
 
-/// Masses of the arm's links (URDF iCubGazeboV2_5, ICUB.md A3), by DH link; the locked torso
-/// roll's mass goes to the pitch link, the chest's to the yaw link.
+/// Masses of the arm's links (URDF iCubGazeboV2_5, docs/robot.md#link-masses), by DH link; the
+/// locked torso roll's mass goes to the pitch link, the chest's to the yaw link.
 const LINK_MASS: [f32; 10] = [
     0.671 + 0.426,
     0.0,
@@ -74,7 +75,7 @@ const HAND_MASS: f32 = 0.198;
 /// The arm's colliding links: (DH link index, capsule radius). Each capsule runs along the link's
 /// DH segment, from its joint to the next frame's origin. Chest: the torso-yaw link, the spine up
 /// to the shoulders, 14 cm wide (chosen here; the iCub's chest is about 0.2 m wide); upper arm and
-/// forearm: iCub_SIM's cylinders (r 0.026 and 0.02, ICUB.md A3).
+/// forearm: iCub_SIM's cylinders (r 0.026 and 0.02, docs/robot.md#arm-colliders).
 const ARM_CAPSULES: [(usize, f32); 3] = [
     (CHEST_LINK, 0.07),
     (UPPER_ARM_LINK, 0.026),
@@ -91,7 +92,8 @@ pub const PALM_PATCHES: usize = 4;
 
 /// Palm box half-extents: 7 cm long, 7.2 cm wide (four 18 mm fingers), 2 cm thick.
 const PALM_HALF: [f32; 3] = [0.035, 0.036, 0.01];
-/// Finger phalanges (length, radius, mass): PHYSICS.md's hand that held the ball.
+/// Finger phalanges (length, radius, mass): the hand that held the ball,
+/// docs/physics.md#holding-the-ball.
 const FINGER_PHALANGES: [(f32, f32, f32); 3] = [
     (0.035, 0.009, 0.03),
     (0.025, 0.009, 0.02),

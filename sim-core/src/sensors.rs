@@ -1,4 +1,5 @@
-//! The robot's senses → the 22 network inputs, each in [0, 1], in this order (SPEC §4):
+//! The robot's senses → the 22 network inputs, each in [0, 1], in this order
+//! (docs/robot.md#network-inputs):
 //!
 //! | index | input |
 //! |---|---|
@@ -23,7 +24,7 @@ use crate::kinematics::{
 use crate::network::SENSOR_INPUTS;
 use crate::scene::{Contacts, Scene};
 
-/// Image size and focal length of the iCub simulator's cameras (ICUB.md A5).
+/// Image size and focal length of the iCub simulator's cameras (docs/robot.md#camera).
 /// Where the 9 touch inputs sit among the 22: the 4 palm patches, then the fingertips (thumb last).
 pub const TOUCH_INPUTS: std::ops::Range<usize> = 13..22;
 

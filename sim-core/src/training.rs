@@ -1,7 +1,7 @@
-//! Fitting the kinesthetic group to demonstrations (SPEC §5, thesis §2.3.4, §4.4–4.5):
-//! anticipation pairs, Nguyen–Widrow initialisation and Levenberg–Marquardt with an analytic
-//! Jacobian. The genetic group's weights stay exactly 0 throughout, so the taught network is the
-//! combined network with a silent genetic group.
+//! Fitting the kinesthetic group to demonstrations (docs/algorithm.md#fitting, thesis §2.3.4,
+//! §4.4–4.5): anticipation pairs, Nguyen–Widrow initialisation and Levenberg–Marquardt with an
+//! analytic Jacobian. The genetic group's weights stay exactly 0 throughout, so the taught network
+//! is the combined network with a silent genetic group.
 
 use nalgebra::{DMatrix, DVector};
 

@@ -1,6 +1,6 @@
 //! One trial: the ball placed from its seed, the robot at home with open fingers, the network
 //! driving the joints for T control steps, the table switched off and on as the task says, and
-//! every fitness component measured (SPEC §4).
+//! every fitness component measured (docs/fitness.md#trial).
 //!
 //! ```no_run
 //! use kinevo_sim::{Experiment, NetworkShape, network::Network, trial::run_trial};

@@ -1,6 +1,6 @@
-//! The arm is a body, not a ghost (SPEC §4): its forearm cannot pass through the table and can
-//! push the ball. A teacher's hand presses the free, weight-compensated forearm, as in
-//! kinesthetic teaching.
+//! The arm is a body, not a ghost (docs/robot.md#arm-colliders): its forearm cannot pass through
+//! the table and can push the ball. A teacher's hand presses the free, weight-compensated forearm,
+//! as in kinesthetic teaching.
 
 use kinevo_sim::Component;
 use kinevo_sim::experiment::SceneConfig;
