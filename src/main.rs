@@ -1,7 +1,8 @@
 //! `kinevo`: the one command-line tool. It parses arguments and calls the libraries; every
-//! command lives in `cli/`.
+//! command lives in `cli/`, the figures it draws in `figures.rs`, the replay page in `viewer/`.
 
 mod cli;
+mod figures;
 mod logging;
 mod output;
 mod viewer;

@@ -1,5 +1,7 @@
 //! The `kinevo` binary as a user meets it: real processes, real files, real ports on loopback.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};

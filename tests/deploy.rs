@@ -2,6 +2,8 @@
 //! (`kubernetes-validate --strict`, installed by `.ci/run`), the experiment in their ConfigMap is
 //! the preset it claims to be, and the shell scripts parse.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -1,6 +1,8 @@
 //! End to end: real `kinevo master` and `kinevo worker` processes on loopback, a small
 //! experiment (short trials, few generations) so the suite fits in minutes on 2 cores.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

@@ -3,6 +3,8 @@
 //! screenshots show the table and the ball where the simulation put them, the slider moving the
 //! ball, and the table gone while the task has it off.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 

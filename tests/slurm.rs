@@ -2,6 +2,8 @@
 //! munge, started by `tests/slurm/local-slurm.sh` on loopback). Needs root; on other machines the
 //! tests say they were skipped, and under `KINEVO_CI=1` (set by `.ci/run`) they fail instead.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -1,6 +1,8 @@
 //! `kinevo sweep`, `kinevo evaluate` and `kinevo report` as a researcher uses them: real
 //! processes on a small experiment (short trials, few generations).
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};

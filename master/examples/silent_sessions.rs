@@ -3,6 +3,8 @@
 //! counts how they ended (refused at once, closed at the hello deadline, still open). For the
 //! figures of the master's session limits: watch the master's memory while it runs.
 //!   cargo run --release -p kinevo-master --example silent_sessions -- URL STREAMS HOLD
+
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 use std::time::{Duration, Instant};
 
 use kinevo_proto::v1::{self as pb, work_queue_client::WorkQueueClient};

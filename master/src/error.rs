@@ -8,7 +8,7 @@ use kinevo_sim::teaching::TeachingFileError;
 
 use crate::checkpoint::CheckpointError;
 use crate::formula::FormulaError;
-use crate::jobs::JobId;
+use crate::job_board::JobId;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {

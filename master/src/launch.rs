@@ -14,27 +14,28 @@ use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 
 use crate::error::RunError;
+use crate::handle::MasterHandle;
 use crate::run::{ResumeReport, Run, RunOptions, check_experiment};
-use crate::run_dir::{load_teaching, stored_experiment, stored_teaching};
-use crate::service::{MasterHandle, ServiceConfig, connection_shares, metrics_endpoint, serve};
+use crate::run_dir::{load_teaching, master_addr_path, stored_experiment, stored_teaching};
+use crate::service::{ServiceConfig, connection_shares, metrics_endpoint, serve};
 use crate::telemetry::{self, MetricsError, RunGauges};
 
 /// How a run starts.
 // Made once per run: the size of the `New` variant costs nothing.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
-pub enum Start<'a> {
+pub enum Start {
     /// A new run of `experiment`, whose relative paths (its teaching file) are resolved against
     /// `dir`, the folder of the experiment file.
     New {
         experiment: Experiment,
-        dir: &'a Path,
+        dir: PathBuf,
     },
     /// The started run in the run directory, from its newest valid checkpoint, with the
     /// experiment it started from (and the folder its teaching file is named relative to) or,
     /// when none is given, the directory's own copy.
     Resume {
-        experiment: Option<(Experiment, &'a Path)>,
+        experiment: Option<(Experiment, PathBuf)>,
     },
 }
 
@@ -48,7 +49,7 @@ pub type Teach<'a> =
 /// taught by `teach` first when it names none; a pure run needs no teaching; a resumed run uses
 /// the teaching file it keeps.
 pub fn open_run(
-    start: Start<'_>,
+    start: Start,
     run_dir: &Path,
     options: RunOptions,
     teach: &mut Teach<'_>,
@@ -59,7 +60,7 @@ pub fn open_run(
             check_experiment(&experiment)?;
             let teaching =
                 if experiment.evolution.mode == Mode::Pure || experiment.teaching.file.is_some() {
-                    load_teaching(&experiment, dir)?
+                    load_teaching(&experiment, &dir)?
                 } else {
                     tracing::info!("{} names no teaching file: teaching first", experiment.name);
                     Some(teach(&experiment).map_err(|source| RunError::Taught {
@@ -76,7 +77,7 @@ pub fn open_run(
                     // The run keeps its own copy of the teaching file: resume uses exactly that.
                     let teaching = match stored_teaching(run_dir, &experiment)? {
                         Some(t) => Some(t),
-                        None => load_teaching(&experiment, dir)?,
+                        None => load_teaching(&experiment, &dir)?,
                     };
                     (experiment, teaching)
                 }
@@ -205,7 +206,7 @@ impl RunningMaster {
                     )
                 })?;
         }
-        let addr_file: PathBuf = run.run_dir().join("master.addr");
+        let addr_file: PathBuf = master_addr_path(run.run_dir());
         let listener = TcpListener::bind(listen).await?;
         let addr = listener.local_addr()?;
         std::fs::write(&addr_file, format!("{addr}\n"))?;

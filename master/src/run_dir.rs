@@ -1,6 +1,9 @@
 //! The run directory: what a run keeps on disk and how it is read back. `experiment.toml` (the
 //! resolved experiment), `teaching.json` (the kinesthetic weights), `history.jsonl` (one line
-//! per committed generation), `timing.jsonl` (their wall times), `checkpoints/` and `lock`.
+//! per committed generation), `timing.jsonl` (their wall times), `checkpoints/` and `lock`;
+//! `teaching-phases.jsonl` when teaching alternates with evolution, `master.addr` while a master
+//! serves it, and `fitness.svg` once the CLI has drawn it. A sweep keeps one run directory per
+//! seed, `seed-K`. Every such name is spelled here and only here.
 //!
 //! The history is only ever appended after its committed bytes, and only to the file the run
 //! opened or one that holds exactly the bytes the run committed (a copy put back after the file
@@ -21,16 +24,67 @@ use crate::checkpoint::{CheckpointStore, write_atomically};
 use crate::error::RunError;
 use crate::history::{GenerationRecord, GenerationTiming, HistoryError, read_history};
 
-const EXPERIMENT_FILE: &str = "experiment.toml";
-const TEACHING_FILE: &str = "teaching.json";
-const HISTORY_FILE: &str = "history.jsonl";
-const TIMING_FILE: &str = "timing.jsonl";
-const CHECKPOINT_DIR: &str = "checkpoints";
-const LOCK_FILE: &str = "lock";
+/// The resolved experiment the run started from.
+pub const EXPERIMENT_FILE: &str = "experiment.toml";
+/// The copy of the teaching file (the kinesthetic weights) a combined run started from.
+pub const TEACHING_FILE: &str = "teaching.json";
+/// One JSON line per committed generation.
+pub const HISTORY_FILE: &str = "history.jsonl";
+/// Each committed generation's wall time, one JSON line each.
+pub const TIMING_FILE: &str = "timing.jsonl";
+/// The folder of the run's checkpoints.
+pub const CHECKPOINT_DIR: &str = "checkpoints";
+/// Held by the master running the run.
+pub const LOCK_FILE: &str = "lock";
+/// The file of every teaching phase's record with the weights it left, one JSON line each
+/// (`[evolution] alternate`).
+pub const TEACHING_PHASES_FILE: &str = "teaching-phases.jsonl";
+/// The address a serving master is bound to, for scripts and batch jobs.
+pub const MASTER_ADDR_FILE: &str = "master.addr";
+/// The fitness plot the CLI draws of a run by default (`kinevo plot`, `kinevo run`).
+pub const FITNESS_PLOT_FILE: &str = "fitness.svg";
+/// A sweep's run directories are named this, then the seed: `seed-K`.
+pub const SWEEP_RUN_PREFIX: &str = "seed-";
 
 /// The history of the run in `dir`.
 pub fn history_path(dir: &Path) -> PathBuf {
     dir.join(HISTORY_FILE)
+}
+
+/// The teaching phases of the run in `dir` ([`TEACHING_PHASES_FILE`]).
+pub fn teaching_phases_path(dir: &Path) -> PathBuf {
+    dir.join(TEACHING_PHASES_FILE)
+}
+
+/// Where the teaching phases of the run in `dir` are written whole before they are renamed to
+/// [`teaching_phases_path`].
+pub(crate) fn teaching_phases_staging_path(dir: &Path) -> PathBuf {
+    dir.join(format!("{TEACHING_PHASES_FILE}.tmp"))
+}
+
+/// The bound address of the master serving the run in `dir` ([`MASTER_ADDR_FILE`]).
+pub fn master_addr_path(dir: &Path) -> PathBuf {
+    dir.join(MASTER_ADDR_FILE)
+}
+
+/// The default fitness plot of the run in `dir` ([`FITNESS_PLOT_FILE`]).
+pub fn fitness_plot_path(dir: &Path) -> PathBuf {
+    dir.join(FITNESS_PLOT_FILE)
+}
+
+/// The run directory of `seed` in a sweep's folder: `SWEEP/seed-K`.
+pub fn sweep_run_dir(sweep: &Path, seed: u64) -> PathBuf {
+    sweep.join(format!("{SWEEP_RUN_PREFIX}{seed}"))
+}
+
+/// The seed of a sweep's run directory named `name` (`seed-K`), if it is one.
+pub fn sweep_run_seed(name: &str) -> Option<u64> {
+    name.strip_prefix(SWEEP_RUN_PREFIX)?.parse().ok()
+}
+
+/// Where `name` in `dir` is written whole before it is renamed into place: `.NAME.tmp`.
+fn staging_path(dir: &Path, name: &str) -> PathBuf {
+    dir.join(format!(".{name}.tmp"))
 }
 
 /// Whether the run in `dir` has started: it has written a checkpoint (its first is written as it
@@ -152,7 +206,7 @@ impl RunDirectory {
         }
         let experiment_path = dir.join(EXPERIMENT_FILE);
         write_atomically(
-            &dir.join(".experiment.toml.tmp"),
+            &staging_path(dir, EXPERIMENT_FILE),
             &experiment_path,
             experiment.to_toml().as_bytes(),
         )
@@ -160,7 +214,7 @@ impl RunDirectory {
         if let Some(t) = teaching {
             let path = dir.join(TEACHING_FILE);
             let text = serde_json::to_string_pretty(t).expect("teaching files serialise");
-            write_atomically(&dir.join(".teaching.json.tmp"), &path, text.as_bytes())
+            write_atomically(&staging_path(dir, TEACHING_FILE), &path, text.as_bytes())
                 .map_err(io(&path))?;
         }
         for name in [HISTORY_FILE, TIMING_FILE] {
@@ -226,8 +280,12 @@ impl RunDirectory {
             .map(|(g, &t)| timing_line(g as u32, t))
             .collect();
         let path = self.root.join(TIMING_FILE);
-        write_atomically(&self.root.join(".timing.jsonl.tmp"), &path, text.as_bytes())
-            .map_err(io(&path))?;
+        write_atomically(
+            &staging_path(&self.root, TIMING_FILE),
+            &path,
+            text.as_bytes(),
+        )
+        .map_err(io(&path))?;
         self.timing_bytes = text.len() as u64;
         Ok(())
     }

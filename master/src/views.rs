@@ -6,7 +6,7 @@ use std::time::Instant;
 use crate::error::RunError;
 use crate::genotype::Genotype;
 pub use crate::history::GenerationSummary;
-use crate::jobs::JobCounts;
+use crate::job_board::JobCounts;
 use crate::run::Run;
 
 /// The last finished generation's fitness figures.
@@ -66,22 +66,22 @@ impl Run {
     /// The run at a glance, as of `now` (a lease that has run out counts as waiting).
     pub fn status(&self, now: Instant) -> RunStatus {
         RunStatus {
-            run_name: self.experiment.name.clone(),
-            experiment_hash: self.definition.hash.clone(),
-            generation: self.evolution.generation(),
-            generations: self.evolution.generations(),
-            trials_per_individual: self.evolution.trials_per_individual(),
-            last: self.history.last().map(|r| FitnessFigures {
+            run_name: self.experiment().name.clone(),
+            experiment_hash: self.definition().hash.clone(),
+            generation: self.generation(),
+            generations: self.evolution().generations(),
+            trials_per_individual: self.evolution().trials_per_individual(),
+            last: self.history().last().map(|r| FitnessFigures {
                 best: r.best_fitness,
                 mean: r.mean_fitness,
                 worst: r.worst_fitness,
             }),
-            evaluations_per_second: self.throughput.per_second(now),
-            connected_workers: self.workers.connected(now),
+            evaluations_per_second: self.throughput().per_second(now),
+            connected_workers: self.workers().connected(now),
             finished: self.is_finished(),
-            jobs: self.board.counts_at(now),
-            storage_error: self.commit_error.clone(),
-            result_mismatches: self.result_mismatches,
+            jobs: self.board().counts_at(now),
+            storage_error: self.storage_error().map(str::to_owned),
+            result_mismatches: self.result_mismatches(),
         }
     }
 
@@ -91,7 +91,8 @@ impl Run {
         from: u32,
         to: Option<u32>,
     ) -> Result<Vec<GenerationSummary>, RunError> {
-        let finished = self.history.len() as u32;
+        let history = self.history();
+        let finished = history.len() as u32;
         if from >= finished {
             return Err(RunError::UnknownGeneration {
                 generation: from,
@@ -101,8 +102,8 @@ impl Run {
         let to = to.unwrap_or(finished - 1).min(finished - 1);
         Ok((from..=to)
             .map(|g| GenerationSummary {
-                record: self.history[g as usize].clone(),
-                wall_time_s: self.timings.get(g as usize).copied().unwrap_or(0.0),
+                record: history[g as usize].clone(),
+                wall_time_s: self.timings().get(g as usize).copied().unwrap_or(0.0),
             })
             .collect())
     }
@@ -113,12 +114,12 @@ impl Run {
         generation: u32,
         candidate: Option<u32>,
     ) -> Result<IndividualView, RunError> {
-        let record = self
-            .history
+        let history = self.history();
+        let record = history
             .get(generation as usize)
             .ok_or(RunError::UnknownGeneration {
                 generation,
-                finished: self.history.len() as u32,
+                finished: history.len() as u32,
             })?;
         let index = match candidate {
             Some(c) => c as usize,
@@ -147,7 +148,7 @@ impl Run {
             parent: ind.parent,
             origin: ind.origin.name(),
             genes: genes.clone(),
-            weights: Genotype(genes).weights(self.experiment.evolution.gene_map),
+            weights: Genotype(genes).weights(self.experiment().evolution.gene_map),
             fitness: ind.fitness,
             selected: ind.selected,
             trials: ind

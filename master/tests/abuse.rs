@@ -1,6 +1,8 @@
 //! Hostile and broken clients: each gets the right status code or is cut off, the master keeps
 //! serving, and the history ends byte-identical to an undisturbed run.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 mod support;
 
 use std::time::Duration;

@@ -7,6 +7,8 @@
 //!
 //! Coverage-guided fuzzing of the same three readers lives in `fuzz/` (cargo-fuzz).
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::path::Path;
 
 use kinevo_master::checkpoint::Checkpoint;

@@ -1,6 +1,8 @@
 //! Stop and resume: a run stopped after k generations and resumed to N is byte-identical to an
 //! uninterrupted N-generation run; damaged checkpoints are reported, skipped and survived.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 mod support;
 
 use std::fs;

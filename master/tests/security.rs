@@ -2,6 +2,8 @@
 //! with the right one they work; health answers without one; a TLS master refuses plaintext and
 //! serves a client that trusts its CA (and no other).
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 mod support;
 
 use std::time::Duration;

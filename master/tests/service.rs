@@ -1,6 +1,8 @@
 //! The master's gRPC services on 127.0.0.1:0, called by a real tonic client standing in for a
 //! worker.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 mod support;
 
 use std::time::Duration;

@@ -6,6 +6,8 @@
 //! Mounting needs root (CI runs as root); elsewhere these tests say they were skipped, and
 //! under `KINEVO_CI=1` (set by `.ci/run`) they fail instead.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 mod support;
 
 use std::path::{Path, PathBuf};

@@ -2,6 +2,8 @@
 //! session ends gives its jobs back at once; an idle worker gets a copy of a straggler's job; a
 //! second result that differs from the first is counted and never used.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 mod support;
 
 use std::time::{Duration, Instant};

@@ -1,6 +1,8 @@
 //! The DAgger labeller as a controller: every `every` steps the teacher is asked, in a copy of
 //! the world, where it would take the arm in τ steps, and the position-controlled arm is sent
 //! there. If this does not grasp, no network fitted to its labels can.
+
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 use kinevo_sim::Experiment;
 use kinevo_sim::dagger::teacher_label;
 use kinevo_sim::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};

@@ -2,6 +2,8 @@
 //! for `handoff` steps; then, in a copy of that world, the teacher's labels drive the position-
 //! controlled arm (as `dagger_oracle` does from home) to the trial's end. A teacher that cannot
 //! finish from the network's states gives DAgger labels that do not lead to a grasp.
+
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 use kinevo_sim::dagger::teacher_label;
 use kinevo_sim::kinematics::{ARM_DOF, ARM_JOINTS, RIGHT_ARM};
 use kinevo_sim::network::Network;

@@ -1,5 +1,7 @@
 //! Where a taught network misses the DAgger labels: mean squared error per output, on the
 //! demonstrations' pairs and on one round of labels from its own rollouts.
+
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 use kinevo_sim::dagger::label_rollouts;
 use kinevo_sim::network::Network;
 use kinevo_sim::teaching::{TeachingFile, demonstration_set};

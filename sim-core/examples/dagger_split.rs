@@ -4,9 +4,12 @@
 //! commands the arm and the network the fingers; with `network` the network commands both, as in
 //! a trial. Args: EXPERIMENT TEACHING_FILE MODE [N] [SWITCH] (SWITCH: the network's finger output
 //! as a switch, closed above this threshold).
+
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 use kinevo_sim::dagger::teacher_label;
 use kinevo_sim::kinematics::HOME_POSTURE;
-use kinevo_sim::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points, phase_code};
+use kinevo_sim::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points};
+use kinevo_sim::phase::phase_code;
 use kinevo_sim::scene::Scene;
 use kinevo_sim::sensors::{Neck, sense};
 use kinevo_sim::teaching::{Summary, TeachingFile, evaluation_seed};

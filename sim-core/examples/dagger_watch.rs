@@ -1,4 +1,6 @@
 //! A taught network in closed loop beside the DAgger labeller's answer in the states it reaches.
+
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 use kinevo_sim::dagger::teacher_label;
 use kinevo_sim::network::Network;
 use kinevo_sim::teaching::{TeachingFile, evaluation_seed};

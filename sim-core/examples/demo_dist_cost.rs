@@ -1,4 +1,6 @@
 //! How long `demo_dist` takes per individual, and the demonstrations a worker rebuilds for it.
+
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 use kinevo_sim::demo_distance::TaughtReference;
 use kinevo_sim::network::Network;
 use kinevo_sim::teaching::{demonstration_set, teach};

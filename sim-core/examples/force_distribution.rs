@@ -8,6 +8,8 @@
 //! cargo run --release -p kinevo-sim --example force_distribution -- experiments/grasp-combined-small.toml grasp.json
 //! ```
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use kinevo_sim::fitness::FORCE_REFERENCE;
 use kinevo_sim::network::Network;
 use kinevo_sim::teaching::{TeachingFile, evaluation_seed};

@@ -43,8 +43,10 @@ pub fn rollout_seed(seed: u64, round: u32, index: u32) -> u64 {
     placement_seed(placement_seed(seed, u32::MAX - 3, round), 0, index)
 }
 
+/// The labelling teacher's state in the copy of the world (its phases are
+/// [`crate::phase::Phase`]'s first three).
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum Phase {
+enum TeacherState {
     Approach,
     Close { since: u32 },
     Lift { from: f64 },
@@ -72,18 +74,18 @@ pub fn teacher_label(
     let closed = s.commanded_closure() >= CLOSED;
     let mut phase = if closed && on_ball >= GRIP_FINGERTIPS {
         s.set_finger_closure(GRASP_CLOSURE);
-        Phase::Lift {
+        TeacherState::Lift {
             from: s.palm_position().z - (s.ball_position().z - rest).max(0.0),
         }
     } else if closed && contacts.palm_on_ball {
         s.set_finger_closure(GRASP_CLOSURE);
-        Phase::Close { since: 0 }
+        TeacherState::Close { since: 0 }
     } else {
         s.set_finger_closure(0.0);
-        Phase::Approach
+        TeacherState::Approach
     };
     let mut lift_xy = [0.0; 2];
-    if let Phase::Lift { .. } = phase {
+    if let TeacherState::Lift { .. } = phase {
         let p = s.palm_position();
         lift_xy = [p.x, p.y];
     }
@@ -95,11 +97,11 @@ pub fn teacher_label(
         let horizontal = ((palm.x - top.x).powi(2) + (palm.y - top.y).powi(2)).sqrt();
         let onto = top - Vector3::new(0.0, 0.0, 0.004);
         let target = match phase {
-            Phase::Approach => {
+            TeacherState::Approach => {
                 let over = horizontal < 0.015 && palm_faces_down(&s);
                 if over && (contacts.palm_on_ball || palm.z - top.z < 0.003) {
                     s.set_finger_closure(GRASP_CLOSURE);
-                    phase = Phase::Close { since: t };
+                    phase = TeacherState::Close { since: t };
                 }
                 // A funnel over the ball rather than the demonstrations' two steps (3 cm above
                 // it, then down once centred): the height to aim at grows smoothly with the
@@ -108,20 +110,20 @@ pub fn teacher_label(
                 let lift = (2.0 * (horizontal - 0.01)).clamp(0.0, 0.03);
                 onto + Vector3::new(0.0, 0.0, lift)
             }
-            Phase::Close { since } => {
+            TeacherState::Close { since } => {
                 if t - since > CLOSE_STEPS {
-                    phase = Phase::Lift { from: palm.z };
+                    phase = TeacherState::Lift { from: palm.z };
                     lift_xy = [palm.x, palm.y];
                 }
                 onto
             }
-            Phase::Lift { from } => Vector3::new(lift_xy[0], lift_xy[1], from + LIFT_HEIGHT),
+            TeacherState::Lift { from } => Vector3::new(lift_xy[0], lift_xy[1], from + LIFT_HEIGHT),
         };
         if t == finger_tau {
             finger = s.commanded_closure();
         }
         let mut force = teacher_push(&target, &palm, push * experiment.teaching.force);
-        if let Phase::Lift { .. } = phase {
+        if let TeacherState::Lift { .. } = phase {
             // As in the demonstrations: the teacher carries the ball's weight with the arm's.
             force.z += config.ball_mass * 9.81;
         }

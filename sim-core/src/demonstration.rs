@@ -14,7 +14,8 @@ use nalgebra::Vector3;
 use crate::components::{Component, FitnessComponents};
 use crate::experiment::{Experiment, TaskKind};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
-use crate::network::{ARM_OUTPUTS, Network, PHASES, SENSOR_INPUTS, arm_set_points, phase_code};
+use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points};
+use crate::phase::{Phase, phase_code};
 use crate::placement::placement_seed;
 use crate::scene::Scene;
 use crate::sensors::{Neck, Reading, sense};
@@ -62,7 +63,7 @@ pub struct Demonstration {
     /// The demonstration scored as a trial of its task: the same table windows, the same
     /// components.
     pub components: FitnessComponents,
-    /// The teacher's phase in every step, as an index into [`PHASES`] (what phase units learn).
+    /// The teacher's phase in every step, as an index into [`Phase::ALL`] (what phase units learn).
     pub phases: Vec<u8>,
     /// Whether the teacher did the task: touched the ball (reach), held it when the table went
     /// away at the end (grasp), or held it through the table-off window and set it down at the
@@ -70,8 +71,9 @@ pub struct Demonstration {
     pub succeeded: bool,
 }
 
+/// The teacher's state: its phase, and when it began where the teacher counts steps in it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Phase {
+enum TeacherState {
     Approach,
     Close { since: u32 },
     Lift { since: u32 },
@@ -86,18 +88,22 @@ pub fn demonstration_seed(seed: u64, index: u32) -> u64 {
     placement_seed(seed, u32::MAX, index)
 }
 
-impl Phase {
-    /// The phase's place in [`PHASES`]: what phase units are taught.
-    fn index(self) -> usize {
+impl TeacherState {
+    fn phase(self) -> Phase {
         match self {
-            Phase::Approach => 0,
-            Phase::Close { .. } => 1,
-            Phase::Lift { .. } => 2,
-            Phase::Carry => 3,
-            Phase::Lower => 4,
-            Phase::Hold => 5,
-            Phase::Release => 6,
+            TeacherState::Approach => Phase::Approach,
+            TeacherState::Close { .. } => Phase::Close,
+            TeacherState::Lift { .. } => Phase::Lift,
+            TeacherState::Carry => Phase::Carry,
+            TeacherState::Lower => Phase::Lower,
+            TeacherState::Hold => Phase::Hold,
+            TeacherState::Release => Phase::Release,
         }
+    }
+
+    /// The phase's place in [`Phase::ALL`]: what phase units are taught.
+    fn index(self) -> usize {
+        self.phase().index()
     }
 }
 
@@ -130,7 +136,7 @@ pub fn demonstrate_observed(
 /// The network acting and the teacher correcting it (thesis ch. 5, the "intelligent teacher"):
 /// on the placement of `placement_seed` the network drives the robot as in a trial, the teacher
 /// following the task's phases as it would in its own demonstration; from the first step of phase
-/// `from_phase` (of [`PHASES`]) on — the sub-task the network fails — the teacher takes the arm
+/// `from_phase` (of [`Phase::ALL`]) on — the sub-task the network fails — the teacher takes the arm
 /// (motors off, weight compensated) and pushes it through the rest of the task. Every step
 /// records where the arm went, the network's motion before the takeover and the teacher's
 /// after, so a re-fit keeps what the network does right and learns the correction. While the
@@ -203,7 +209,7 @@ fn guide(
     };
     let mut score = TaskScore::new(experiment, &scene, steps);
     let mut exploded = false;
-    let mut phase = Phase::Approach;
+    let mut phase = TeacherState::Approach;
     let mut grasp_point = Vector3::zeros();
     let mut x = [0.0; SENSOR_INPUTS];
     let mut contacts = scene.contacts();
@@ -222,7 +228,7 @@ fn guide(
         let above = top + Vector3::new(0.0, 0.0, 0.03);
         let horizontal = ((palm.x - top.x).powi(2) + (palm.y - top.y).powi(2)).sqrt();
         let target = match phase {
-            Phase::Approach => {
+            TeacherState::Approach => {
                 // Close only over the ball's centre: a palm that brushed the ball's side would
                 // squeeze it out of the hand.
                 let over = horizontal < 0.015 && palm_faces_down(&scene);
@@ -231,7 +237,7 @@ fn guide(
                 if kind != TaskKind::Reach && centred {
                     scene.set_finger_closure(GRASP_CLOSURE);
                     grasp_point = palm;
-                    phase = Phase::Close { since: t };
+                    phase = TeacherState::Close { since: t };
                 }
                 // Reach: straight at the ball (eq. 4.1). Grasp and move: over the ball first, the
                 // palm turned down, then down onto it, so the fingers can close around it.
@@ -241,48 +247,48 @@ fn guide(
                     above
                 }
             }
-            Phase::Close { since } => {
+            TeacherState::Close { since } => {
                 if t - since > CLOSE_STEPS {
                     grasp_point = palm;
-                    phase = Phase::Lift { since: t };
+                    phase = TeacherState::Lift { since: t };
                 }
                 top - Vector3::new(0.0, 0.0, 0.004)
             }
-            Phase::Lift { since } => {
+            TeacherState::Lift { since } => {
                 if kind == TaskKind::Move {
                     if t - since > 20 {
-                        phase = Phase::Carry;
+                        phase = TeacherState::Carry;
                     }
                     grasp_point + Vector3::new(0.0, 0.0, CARRY_HEIGHT)
                 } else {
                     grasp_point + Vector3::new(0.0, 0.0, 0.10)
                 }
             }
-            Phase::Carry => {
+            TeacherState::Carry => {
                 let carry = Vector3::new(goal.x, goal.y, grasp_point.z + CARRY_HEIGHT);
                 if (palm - carry).norm() < 0.02 {
-                    phase = Phase::Lower;
+                    phase = TeacherState::Lower;
                 }
                 carry
             }
-            Phase::Lower | Phase::Hold => {
+            TeacherState::Lower | TeacherState::Hold => {
                 let down = Vector3::new(goal.x, goal.y, grasp_point.z);
-                if phase == Phase::Lower && (palm - down).norm() < 0.015 {
-                    phase = Phase::Hold;
+                if phase == TeacherState::Lower && (palm - down).norm() < 0.015 {
+                    phase = TeacherState::Hold;
                 }
-                if phase == Phase::Hold && t >= release_at {
+                if phase == TeacherState::Hold && t >= release_at {
                     scene.set_finger_closure(0.0);
-                    phase = Phase::Release;
+                    phase = TeacherState::Release;
                 }
                 down
             }
-            Phase::Release => Vector3::new(goal.x, goal.y, grasp_point.z + 0.05),
+            TeacherState::Release => Vector3::new(goal.x, goal.y, grasp_point.z + 0.05),
         };
         demo.phases.push(phase.index() as u8);
         if let Some(c) = correction.as_mut().filter(|_| network_acts) {
             // The grasp is taken over as the palm nears the ball, so that the teacher has room
             // to centre it; later sub-tasks where their phase begins.
-            let hand_over = if c.from_phase == (Phase::Close { since: 0 }).index() {
+            let hand_over = if c.from_phase == Phase::Close.index() {
                 (palm - top).norm() < HAND_OVER_DISTANCE || phase.index() >= c.from_phase
             } else {
                 phase.index() >= c.from_phase
@@ -293,11 +299,11 @@ fn guide(
                 match phase {
                     // The network touched the ball, but need not be over it: the teacher's own
                     // approach centres the palm before it closes the fingers.
-                    Phase::Close { .. } => {
-                        phase = Phase::Approach;
+                    TeacherState::Close { .. } => {
+                        phase = TeacherState::Approach;
                         scene.set_finger_closure(0.0);
                     }
-                    Phase::Approach | Phase::Release => {}
+                    TeacherState::Approach | TeacherState::Release => {}
                     // Past the grasp the teacher's hand holds the fingers around the ball.
                     _ => scene.set_finger_closure(GRASP_CLOSURE),
                 }
@@ -316,7 +322,7 @@ fn guide(
         if !network_acts {
             // Move: the carry must bring the ball over the goal by the time the table comes back
             // (by default step 220 of 370), so the teacher's hand is firmer while carrying.
-            let k = if phase == Phase::Carry {
+            let k = if phase == TeacherState::Carry {
                 CARRY_PUSH * teaching.force
             } else {
                 teaching.force
@@ -328,7 +334,10 @@ fn guide(
             let mut force = teacher_push(&target, &palm, k);
             if matches!(
                 phase,
-                Phase::Lift { .. } | Phase::Carry | Phase::Lower | Phase::Hold
+                TeacherState::Lift { .. }
+                    | TeacherState::Carry
+                    | TeacherState::Lower
+                    | TeacherState::Hold
             ) {
                 // The teacher carries the ball's weight too, as the robot's own weight is
                 // compensated: the push then moves the arm as fast with the ball as without it.
@@ -353,7 +362,7 @@ fn guide(
         observe(&DemonstrationStep {
             step: t,
             inputs: &x,
-            phase: PHASES[phase.index()],
+            phase: phase.phase().name(),
             scene: &scene,
         });
     }

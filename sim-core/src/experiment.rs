@@ -297,7 +297,7 @@ pub struct NetworkConfig {
     /// Recurrent phase units (thesis ch. 5, Elman-style after Ito et al. 2006): this many extra
     /// outputs whose values at step t are fed back as extra inputs at t + 1, so the network can
     /// tell "before the grasp" from "after". Teaching supplies the demonstration's own phases as
-    /// their targets and fed-back inputs (teacher forcing; [`crate::network::phase_code`]).
+    /// their targets and fed-back inputs (teacher forcing; [`crate::phase::phase_code`]).
     /// Default 0: the thesis' feed-forward network. Left out of the canonical text when 0, so
     /// the content hash of every experiment without them is what it was before they existed.
     #[serde(default, skip_serializing_if = "is_zero")]
@@ -1085,7 +1085,7 @@ impl Experiment {
             (
                 "network.phase_units",
                 self.network.phase_units as u64,
-                crate::network::MAX_PHASE_UNITS as u64,
+                crate::phase::MAX_PHASE_UNITS as u64,
             ),
             (
                 "teaching.demonstrations",

@@ -11,6 +11,7 @@
 //!
 //! sim-core knows nothing of tokio, gRPC or protobuf.
 
+pub mod batch;
 pub mod components;
 pub mod dagger;
 pub mod demo_distance;
@@ -20,10 +21,12 @@ pub mod fitness;
 pub mod float;
 pub mod kinematics;
 pub mod network;
+pub mod phase;
 pub mod placement;
 pub mod reteaching;
 pub mod scene;
 pub mod sensors;
+pub mod speed;
 pub mod teaching;
 pub mod training;
 pub mod trial;

@@ -14,38 +14,6 @@ pub const SENSOR_INPUTS: usize = 22;
 /// Outputs for reaching: torso 2 + arm 7 joint set-points.
 pub const ARM_OUTPUTS: usize = 9;
 
-/// The teacher's phases, in the order a demonstration goes through them (reach uses the first,
-/// grasp the first three): the values [`phase_code`] encodes.
-pub const PHASES: [&str; 7] = [
-    "approach", "close", "lift", "carry", "lower", "hold", "release",
-];
-
-/// The most phase units an experiment may ask for: one-hot over every phase.
-pub const MAX_PHASE_UNITS: usize = PHASES.len();
-
-/// A phase unit's value for "off" and "on": targets a sigmoid output reaches with finite weights.
-pub const PHASE_OFF: f64 = 0.1;
-pub const PHASE_ON: f64 = 0.9;
-
-/// The code of phase `index` (of [`PHASES`]) over `units` phase units, as teaching gives it and
-/// a trial starts from (phase 0, approach): one-hot when there is a unit per phase, otherwise the
-/// phase's Gray code (bit k on unit k), so that consecutive phases differ in one unit.
-pub fn phase_code(units: usize, index: usize, out: &mut [f64]) {
-    debug_assert_eq!(out.len(), units);
-    let bits = if units >= PHASES.len() {
-        1usize << index
-    } else {
-        index ^ (index >> 1)
-    };
-    for (k, v) in out.iter_mut().enumerate() {
-        *v = if bits >> k & 1 == 1 {
-            PHASE_ON
-        } else {
-            PHASE_OFF
-        };
-    }
-}
-
 /// The 9 arm set-points (radians) that arm outputs `y` command. With `offset` absent (the
 /// thesis) an output is a posture in its joint's range; with `offset = r` it is a move of
 /// `(y − 0.5)·2r` of the joint's range from the arm's encoder angles `now` (`[network]

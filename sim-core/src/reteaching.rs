@@ -83,7 +83,7 @@ impl SubTask {
             .unwrap_or(order[order.len() - 1])
     }
 
-    /// The teacher's phase (index into [`crate::network::PHASES`]) where this sub-task begins:
+    /// The teacher's phase (index into [`crate::phase::Phase::ALL`]) where this sub-task begins:
     /// where a correcting teacher takes over.
     pub const fn first_phase(self) -> usize {
         match self {

@@ -1,26 +1,24 @@
 //! The physical scene in rapier3d: an iCub-like torso and right arm fixed in front of a table, a
 //! hand with real phalanges, and a ball. Built as the measurements of docs/physics.md showed it
-//! holds a ball:
+//! holds a ball (the values, and why each, are [`SceneConfig`]'s):
 //!
 //! - the torso + arm as a chain of **impulse revolute joints** from the iKin DH table, every joint
-//!   a `ForceBased` PD position motor (k = 1000 N·m/rad, d = 40), every link carrying the
-//!   joint's armature (0.05 kg·m² of reflected rotor inertia, as MuJoCo's `armature`). A
-//!   reduced-coordinate multibody arm was exact but cost 1.8× the instructions per step: rapier
-//!   rebuilds its mass matrix every sub-step and solves against it for every constraint row.
-//!   Solved link by link, the chain needs the armature to keep its light links on their axes
-//!   (the palm lands within 5 mm of the encoders' forward kinematics while moving) and d = 40
-//!   to damp the torso's sway under the arm (with d = 20 the hand bobs ±3 cm when it stops);
+//!   a `ForceBased` PD position motor, every link carrying the joint's armature (reflected rotor
+//!   inertia, as MuJoCo's `armature`). A reduced-coordinate multibody arm was exact but cost 1.8×
+//!   the instructions per step: rapier rebuilds its mass matrix every sub-step and solves against
+//!   it for every constraint row. Solved link by link, the chain needs the armature to keep its
+//!   light links on their axes (the palm lands within 5 mm of the encoders' forward kinematics
+//!   while moving) and enough damping to keep the torso from swaying under the arm;
 //! - the hand (palm with 4 touch patches) on the arm's last link, the fingers as impulse
-//!   revolute joints on it, capsule phalanges with `ForceBased` motors (k = 40, d = 0.5), a
-//!   truly opposing two-phalanx thumb;
-//! - 2 sub-steps and 3 internal PGS iterations per 0.01 s control step, friction 1;
-//! - arm set-points slewed at 90°/s at most, as the robot's position control does;
+//!   revolute joints on it, capsule phalanges with `ForceBased` motors, a truly opposing
+//!   two-phalanx thumb;
+//! - a few sub-steps and internal PGS iterations per [`DT`] control step;
+//! - arm set-points slewed at a bounded speed, as the robot's position control does;
 //! - robot–robot contacts off; the hand, the forearm, the upper arm and the chest collide with the
 //!   table and the ball (capsules on the DH segments; upper arm and forearm radii from iCub_SIM,
-//!   the chest's chosen here), so the arm cannot pass
-//!   through the table and the forearm can push or trap the ball (the thesis' pure run did,
-//!   §4.6.2). The capsules carry no mass: the links' masses stay where the URDF puts them. The
-//!   table's collider can be switched off and on.
+//!   the chest's chosen here), so the arm cannot pass through the table and the forearm can push
+//!   or trap the ball (the thesis' pure run did, §4.6.2). The capsules carry no mass: the links'
+//!   masses stay where the URDF puts them. The table's collider can be switched off and on.
 //!
 //! The palm frame is the DH chain's last frame: x towards the fingers, z out of the palm face.
 

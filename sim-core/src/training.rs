@@ -9,7 +9,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::demonstration::Demonstration;
-use crate::network::{ARM_OUTPUTS, Network, NetworkShape, arm_output_target, phase_code};
+use crate::network::{ARM_OUTPUTS, Network, NetworkShape, arm_output_target};
+use crate::phase::phase_code;
 
 /// Training pairs: inputs at t, the posture the network should command.
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -19,7 +19,8 @@ use crate::components::FitnessComponents;
 use crate::experiment::{Experiment, MoveStart, SceneConfig, TaskKind};
 use crate::fitness::{ComponentMeter, StepObservation, grasp_success};
 use crate::kinematics::HOME_POSTURE;
-use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points, phase_code};
+use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points};
+use crate::phase::phase_code;
 use crate::scene::{Contacts, FINGERS, Scene};
 use crate::sensors::{Neck, sense};
 

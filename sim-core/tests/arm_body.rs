@@ -2,6 +2,8 @@
 //! the table and can push the ball. A teacher's hand presses the free, weight-compensated forearm,
 //! as in kinesthetic teaching.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use kinevo_sim::Component;
 use kinevo_sim::experiment::SceneConfig;
 use kinevo_sim::fitness::{ComponentMeter, StepObservation};

@@ -1,5 +1,7 @@
 //! Teacher labels on the network's own states (`[teaching.dagger]`) and the finger input.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use kinevo_sim::dagger::{label_rollouts, teacher_label};
 use kinevo_sim::kinematics::HOME_POSTURE;
 use kinevo_sim::network::{Network, SENSOR_INPUTS};

@@ -1,5 +1,7 @@
 //! The invisible teacher's demonstrations: they must show the task, or there is nothing to learn.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use kinevo_sim::demonstration::demonstrate;
 use kinevo_sim::teaching::DEMONSTRATION_ATTEMPTS;
 use kinevo_sim::{Component, Experiment};

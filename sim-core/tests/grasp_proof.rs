@@ -4,6 +4,8 @@
 //! at the corners and the centre of each of the 4 placement areas: the scene supports the task
 //! before any learning.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use kinevo_sim::Component;
 use kinevo_sim::experiment::SceneConfig;
 use kinevo_sim::kinematics::{ARM_DOF, HOME_POSTURE as HOME, PalmTarget, palm_pose, solve_ik};

@@ -1,5 +1,7 @@
 //! Teaching phases of alternating teaching and evolution, and the correcting teacher.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use kinevo_sim::Experiment;
 use kinevo_sim::components::{Component, FitnessComponents};
 use kinevo_sim::experiment::TaskKind;

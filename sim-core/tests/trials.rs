@@ -1,5 +1,7 @@
 //! Whole trials: determinism, robustness against random networks, the input vector, forces.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use kinevo_sim::components::Component;
 use kinevo_sim::experiment::SceneConfig;
 use kinevo_sim::kinematics::HOME_POSTURE;
@@ -247,7 +249,7 @@ fn scene_build_cost() {
 /// extra inputs at step t + 1; at the first step it is given phase 0's code (approach).
 #[test]
 fn phase_outputs_are_fed_back_as_inputs_one_step_later() {
-    use kinevo_sim::network::{PHASE_OFF, phase_code};
+    use kinevo_sim::phase::{PHASE_OFF, phase_code};
     let mut e = experiment("grasp", 40);
     e.network.phase_units = 3;
     let shape = NetworkShape::of(&e);

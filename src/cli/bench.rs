@@ -62,39 +62,23 @@ pub async fn bench(command: BenchCommand) -> anyhow::Result<ExitCode> {
 }
 
 fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
-    use kinevo_sim::network::Network;
-    use kinevo_sim::trial::run_trial_observed;
-    use rand::{RngExt, SeedableRng};
-
     anyhow::ensure!(args.trials > 0, "--trials must be at least 1");
     for task in &args.tasks {
         anyhow::ensure!(
             ["reach", "grasp", "move"].contains(&task.as_str()),
             "unknown task {task:?}: choose from reach, grasp, move"
         );
-        let experiment = Experiment::from_toml_str(&format!(
-            "name = \"bench-sim\"\n[task]\nkind = \"{task}\"\n[evolution]\nmode = \"pure\"\n[fitness]\nformula = \"dist\"\n"
-        ))?;
-        let shape = kinevo_sim::NetworkShape::of(&experiment);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let (mut steps, mut failed) = (0u64, 0usize);
-        let started = Instant::now();
-        for _ in 0..args.trials {
-            let genes: Vec<u8> = (0..shape.genetic_weights()).map(|_| rng.random()).collect();
-            let mut network = Network::from_genes(shape, vec![], &genes)?;
-            let outcome =
-                run_trial_observed(&experiment, &mut network, rng.random(), |_| steps += 1);
-            if let Some(why) = &outcome.failure {
-                eprintln!("task={task}: a trial failed: {why}");
-                failed += 1;
-            }
+        let speed = kinevo_sim::speed::measure(task, args.trials)?;
+        for why in &speed.failures {
+            eprintln!("task={task}: a trial failed: {why}");
         }
-        let elapsed = started.elapsed().as_secs_f64();
         say!(
-            "task={task} trials={} steps={steps} us_per_step={:.1} ms_per_trial={:.2} failed={failed}",
-            args.trials,
-            elapsed * 1e6 / steps.max(1) as f64,
-            elapsed * 1e3 / args.trials as f64
+            "task={task} trials={} steps={} us_per_step={:.1} ms_per_trial={:.2} failed={}",
+            speed.trials,
+            speed.steps,
+            speed.us_per_step(),
+            speed.ms_per_trial(),
+            speed.failures.len()
         );
     }
     Ok(ExitCode::SUCCESS)
@@ -123,7 +107,7 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     };
     let start = kinevo_master::Start::New {
         experiment,
-        dir: std::path::Path::new("."),
+        dir: ".".into(),
     };
     let (run, _) =
         kinevo_master::open_run(start, dir.path(), options, &mut kinevo_master::no_teaching)?;

@@ -8,7 +8,9 @@ use std::time::Duration;
 use anyhow::Context;
 use kinevo_master::RunningMaster;
 
-use super::start::{Begin, Overrides, ServiceArgs, requested_experiment, save_on_stop, start};
+use kinevo_master::Start;
+
+use super::start::{Overrides, ServiceArgs, requested_experiment, save_on_stop, start};
 use super::terminate;
 
 #[derive(Debug, clap::Args)]
@@ -42,22 +44,22 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
         tls: args.security.tls()?,
         ..Default::default()
     })?;
-    let begin = match (&args.experiment, args.resume) {
+    let how = match (&args.experiment, args.resume) {
         (Some(name_or_file), false) => {
             let (experiment, dir) = requested_experiment(name_or_file, &args.overrides)?;
-            Begin::New { experiment, dir }
+            Start::New { experiment, dir }
         }
         // A preset name or a file, as for a new run; it must be the one the run started with.
-        (Some(name_or_file), true) => Begin::Resume {
+        (Some(name_or_file), true) => Start::Resume {
             experiment: Some(requested_experiment(name_or_file, &args.overrides)?),
         },
-        (None, true) => Begin::Resume { experiment: None },
+        (None, true) => Start::Resume { experiment: None },
         (None, false) => anyhow::bail!(
             "no experiment: give --experiment NAME|FILE for a new run, or --resume to continue the one in {}",
             args.run_dir.display()
         ),
     };
-    let run = start(begin, &args.run_dir, options).await?;
+    let run = start(how, &args.run_dir, options).await?;
     serve_until_done(run, args.listen, &args.service, config).await
 }
 

@@ -1,7 +1,12 @@
-//! The commands of `kinevo`.
+//! The commands of `kinevo`, one file each (`bench`, `evaluate`, `master`, `plot`, `replay`,
+//! `report`, `rescore`, `run`, `stats`, `sweep`, `teach`, `worker`): each parses its arguments,
+//! calls the libraries and prints. No command imports another; what several share is in
+//! `start` (starting or resuming a run), `local` (a run in one process), `teaching`, `presets`
+//! and `security`.
 
 mod bench;
 mod evaluate;
+mod local;
 mod master;
 mod plot;
 mod presets;
@@ -14,6 +19,7 @@ mod start;
 mod stats;
 mod sweep;
 mod teach;
+mod teaching;
 mod worker;
 
 use std::process::ExitCode;

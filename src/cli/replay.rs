@@ -1,19 +1,19 @@
 //! `kinevo replay`: re-run one individual of one generation, deterministically, and write its
 //! trajectory; its components must equal the recorded ones bit for bit.
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use kinevo_master::history::read_history_file;
-use kinevo_master::run_dir::{history_path, stored_experiment, stored_teaching};
-use kinevo_sim::network::{ARM_OUTPUTS, Network};
-use kinevo_sim::sensors::TOUCH_INPUTS;
-use kinevo_sim::trial::run_trial_observed;
-use kinevo_sim::{Component, NetworkShape};
+use kinevo_analysis::Pick;
+use kinevo_analysis::evaluation::demo_dist_of;
+use kinevo_analysis::individual::candidate;
+use kinevo_analysis::replay::replay_trial;
+use kinevo_master::run_dir::stored_experiment;
+use kinevo_sim::Component;
+use kinevo_sim::network::ARM_OUTPUTS;
 
-use crate::cli::plot::{TrialPaths, draw_paths};
+use crate::figures::draw_paths;
 use crate::output::say;
 use crate::viewer::{Recorder, Replay};
 
@@ -45,69 +45,26 @@ pub struct ReplayArgs {
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let experiment = stored_experiment(&args.run_dir)?;
-    let teaching = stored_teaching(&args.run_dir, &experiment)?;
-    let history = read_history_file(&history_path(&args.run_dir))?;
-    let generation = match args.generation {
-        Some(g) => g,
-        None => history
-            .len()
-            .checked_sub(1)
-            .context("the run has no finished generation yet")? as u32,
+    let pick = match args.individual.parse()? {
+        Pick::Taught | Pick::Zero => anyhow::bail!(
+            "--individual {:?}: a replay plays a recorded candidate: use best or a candidate index",
+            args.individual
+        ),
+        pick => pick,
     };
-    let record = history.get(generation as usize).with_context(|| {
-        format!(
-            "generation {generation} has not finished ({} have)",
-            history.len()
-        )
-    })?;
-    let candidate = if args.individual == "best" {
-        record
-            .best_candidate()
-            .map(|(i, _)| i)
-            .context("the generation has no candidates")?
-    } else {
-        let c: usize = args.individual.parse().with_context(|| {
-            format!(
-                "--individual {:?}: use best or a candidate index",
-                args.individual
-            )
-        })?;
-        anyhow::ensure!(
-            c < record.individuals.len(),
-            "generation {generation} has candidates 0..{}",
-            record.individuals.len()
-        );
-        c
-    };
-    let individual = &record.individuals[candidate];
-    let genes = hex::decode(&individual.genes).context("the history holds malformed genes")?;
-    let shape = NetworkShape::of(&experiment);
-    // An alternating run re-taught the kinesthetic group: the weights in force at `generation`.
-    let kinesthetic = kinevo_master::run::weights_at(
-        &args.run_dir,
-        generation,
-        teaching
-            .map(|t| t.kinesthetic_weights)
-            .unwrap_or_else(|| vec![0.0; shape.kinesthetic_weights()]),
-    )
-    .map_err(anyhow::Error::msg)?;
-    let network = Network::from_genes(shape, kinesthetic, &genes)?;
+    let candidate = candidate(&args.run_dir, &experiment, args.generation, pick)?;
+    let (generation, index) = (candidate.generation, candidate.index);
+    let individual = candidate.individual();
+    let shape = *candidate.network.shape();
     let out_dir = args.out_dir.unwrap_or_else(|| args.run_dir.join("replay"));
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
     let trials: Vec<u32> = match args.trial {
-        Some(k) => {
-            anyhow::ensure!(
-                (k as usize) < record.placement_seeds.len(),
-                "generation {generation} has trials 0..{}",
-                record.placement_seeds.len()
-            );
-            vec![k]
-        }
-        None => (0..record.placement_seeds.len() as u32).collect(),
+        Some(k) => vec![k],
+        None => (0..candidate.record.placement_seeds.len() as u32).collect(),
     };
     say!(
-        "generation {generation}, candidate {candidate} (id {}, {}), recorded fitness {:.6}",
+        "generation {generation}, candidate {index} (id {}, {}), recorded fitness {:.6}",
         individual.id,
         individual.origin.name(),
         individual.fitness
@@ -115,7 +72,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let mut all_match = true;
     let mut page = Replay::new(
         format!(
-            "{}: generation {generation}, candidate {candidate} (fitness {:.4})",
+            "{}: generation {generation}, candidate {index} (fitness {:.4})",
             experiment.name, individual.fitness
         ),
         &experiment,
@@ -127,84 +84,41 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         .collect();
     let mut extra = Vec::with_capacity(series.len());
     let page_path = out_dir.join(match args.trial {
-        Some(k) => format!("g{generation}-c{candidate}-t{k}.html"),
-        None => format!("g{generation}-c{candidate}.html"),
+        Some(k) => format!("g{generation}-c{index}-t{k}.html"),
+        None => format!("g{generation}-c{index}.html"),
     });
-    let demo_dist = super::evaluate::demo_dist_of(&experiment, &network)?;
+    let demo_dist = demo_dist_of(&experiment, &candidate.network)?;
     for k in trials.iter().copied() {
-        let mut net = network.clone();
-        let mut csv = csv_header(shape.phase_units);
-        let mut paths = TrialPaths::default();
         let mut recorder = None;
-        let outcome = run_trial_observed(
-            &experiment,
-            &mut net,
-            record.placement_seeds[k as usize],
-            |v| {
-                let s = v.scene;
-                let phases = &v.outputs[shape.control_outputs()..];
-                if args.html {
-                    // The closure command (0 for reaching, which has none), then the phase units.
-                    extra.clear();
-                    extra.push(v.outputs.get(ARM_OUTPUTS).copied().unwrap_or(0.0));
-                    extra.extend_from_slice(phases);
-                    recorder
-                        .get_or_insert_with(|| Recorder::new(s, &series))
-                        .record(s, v.inputs, &extra);
-                }
-                let (p, b) = (s.palm_position(), s.ball_position());
-                paths.palm.push([p.x, p.y, p.z].map(f64::from));
-                paths.ball.push([b.x, b.y, b.z].map(f64::from));
-                let _ = write!(
-                    csv,
-                    "{},{},{},{},{},{},{}",
-                    v.step, p.x, p.y, p.z, b.x, b.y, b.z
-                );
-                for joint in [s.elbow_position(), s.wrist_position()] {
-                    let _ = write!(csv, ",{},{},{}", joint.x, joint.y, joint.z);
-                }
-                for tip in s.fingertip_positions() {
-                    let _ = write!(csv, ",{},{},{}", tip.x, tip.y, tip.z);
-                }
-                for q in s.arm_angles() {
-                    let _ = write!(csv, ",{q}");
-                }
-                let _ = write!(csv, ",{}", s.finger_closure());
-                for t in &v.inputs[TOUCH_INPUTS] {
-                    let _ = write!(csv, ",{t}");
-                }
-                for p in phases {
-                    let _ = write!(csv, ",{p}");
-                }
-                csv.push('\n');
-            },
-        );
-        let mut outcome = outcome;
-        super::evaluate::set_demo_dist(&mut outcome, demo_dist);
-        let path = out_dir.join(format!("g{generation}-c{candidate}-t{k}.csv"));
-        std::fs::write(&path, csv).with_context(|| format!("cannot write {}", path.display()))?;
+        let replayed = replay_trial(&experiment, &candidate, k, demo_dist, |v| {
+            if args.html {
+                // The closure command (0 for reaching, which has none), then the phase units.
+                extra.clear();
+                extra.push(v.outputs.get(ARM_OUTPUTS).copied().unwrap_or(0.0));
+                extra.extend_from_slice(&v.outputs[shape.control_outputs()..]);
+                recorder
+                    .get_or_insert_with(|| Recorder::new(v.scene, &series))
+                    .record(v.scene, v.inputs, &extra);
+            }
+        })?;
+        let path = out_dir.join(format!("g{generation}-c{index}-t{k}.csv"));
+        std::fs::write(&path, &replayed.csv)
+            .with_context(|| format!("cannot write {}", path.display()))?;
         let plot = out_dir.join(format!(
-            "g{generation}-c{candidate}-t{k}-palm.{}",
+            "g{generation}-c{index}-t{k}-palm.{}",
             args.plot_format
         ));
-        let title = format!("generation {generation}, candidate {candidate}, trial {k}: palm path");
-        draw_paths(&paths, &title, &plot)?;
-        let recorded = &individual.trials[k as usize].components;
-        let same = outcome
-            .components
-            .as_slice()
-            .iter()
-            .zip(recorded)
-            .all(|(a, b)| a.to_bits() == b.to_bits());
-        all_match &= same;
+        let title = format!("generation {generation}, candidate {index}, trial {k}: palm path");
+        draw_paths(&replayed.paths, &title, &plot)?;
+        all_match &= replayed.matches_record;
         let values: Vec<String> = Component::ALL
             .iter()
-            .map(|c| format!("{c} {:.4}", outcome.components.get(*c)))
+            .map(|c| format!("{c} {:.4}", replayed.outcome.components.get(*c)))
             .collect();
         say!(
             "trial {k}: {} — {}",
             values.join(", "),
-            if same {
+            if replayed.matches_record {
                 "equal to the recorded components bit for bit"
             } else {
                 "DIFFERENT from the recorded components"
@@ -213,7 +127,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         say!("  trajectory: {}", path.display());
         say!("  palm path:  {}", plot.display());
         if let Some(recorder) = recorder {
-            page.push(recorder.finish(format!("trial {k}"), &outcome.components));
+            page.push(recorder.finish(format!("trial {k}"), &replayed.outcome.components));
         }
     }
     if args.html {
@@ -226,20 +140,3 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         ExitCode::FAILURE
     })
 }
-
-/// The CSV's columns: [`CSV_HEADER`], then one per recurrent phase unit (`phase_1`, …): the
-/// network's phase outputs at the step, fed back at the next.
-fn csv_header(phase_units: usize) -> String {
-    let mut header = CSV_HEADER.trim_end().to_owned();
-    for u in 1..=phase_units {
-        let _ = write!(header, ",phase_{u}");
-    }
-    header.push('\n');
-    header
-}
-
-const CSV_HEADER: &str = "step,palm_x,palm_y,palm_z,ball_x,ball_y,ball_z,\
-elbow_x,elbow_y,elbow_z,wrist_x,wrist_y,wrist_z,\
-index_x,index_y,index_z,middle_x,middle_y,middle_z,ring_x,ring_y,ring_z,little_x,little_y,little_z,thumb_x,thumb_y,thumb_z,\
-torso_pitch,torso_yaw,shoulder_pitch,shoulder_roll,shoulder_yaw,elbow,wrist_prosup,wrist_pitch,wrist_yaw,finger_closure,\
-touch_palm_1,touch_palm_2,touch_palm_3,touch_palm_4,touch_index,touch_middle,touch_ring,touch_little,touch_thumb\n";

@@ -82,7 +82,7 @@ impl ServiceArgs {
             lease: Duration::from_secs(self.lease_secs),
             keep_checkpoints: self.keep_checkpoints,
             hedging: !self.no_hedging,
-            teacher: Some(super::teach::teacher()),
+            teacher: Some(super::teaching::teacher()),
         })
     }
 }
@@ -122,41 +122,13 @@ pub fn requested_experiment(
     Ok((experiment, dir))
 }
 
-/// How a command starts its run (owned, so that it can go to a blocking thread).
-// Made once per run: the size of the `New` variant costs nothing.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug)]
-pub enum Begin {
-    /// A new run of `experiment`, whose relative paths are resolved against `dir`.
-    New {
-        experiment: Experiment,
-        dir: PathBuf,
-    },
-    /// The started run in the run directory; with the experiment it started from (and the
-    /// folder its relative paths are resolved against), or the directory's own copy.
-    Resume {
-        experiment: Option<(Experiment, PathBuf)>,
-    },
-}
-
 /// Opens the run in `run_dir`, teaching first when a new combined run names no teaching file
 /// (on a blocking thread: teaching simulates for seconds).
-pub async fn start(begin: Begin, run_dir: &Path, options: RunOptions) -> anyhow::Result<Run> {
+pub async fn start(start: Start, run_dir: &Path, options: RunOptions) -> anyhow::Result<Run> {
     let run_dir = run_dir.to_owned();
     let (run, report) = tokio::task::spawn_blocking(move || {
-        let start = match &begin {
-            Begin::New { experiment, dir } => Start::New {
-                experiment: experiment.clone(),
-                dir,
-            },
-            Begin::Resume { experiment } => Start::Resume {
-                experiment: experiment
-                    .as_ref()
-                    .map(|(experiment, dir)| (experiment.clone(), dir.as_path())),
-            },
-        };
         open_run(start, &run_dir, options, &mut |e| {
-            super::teach::teach_blocking(e)
+            super::teaching::teach_blocking(e)
                 .map(|taught| taught.file)
                 .map_err(Into::into)
         })

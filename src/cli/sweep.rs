@@ -2,14 +2,17 @@
 //! Running the same command again resumes the unfinished seeds and skips the finished ones, so
 //! a sweep that was stopped (or killed) is continued by repeating it.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use kinevo_master::run_dir::{has_started, stored_experiment};
 
-use super::run::{Ended, run_locally, stop_on_signal, summarise};
-use super::start::{Begin, Overrides, ServiceArgs, requested_experiment, start};
+use kinevo_master::run_dir::sweep_run_dir;
+
+use super::local::{Ended, run_locally, stop_on_signal, summarise};
+use kinevo_master::Start;
+
+use super::start::{Overrides, ServiceArgs, requested_experiment, start};
 use crate::output::say;
 
 #[derive(Debug, clap::Args)]
@@ -67,11 +70,6 @@ fn parse_seeds(text: &str) -> Result<Seeds, String> {
     Ok(Seeds(seeds))
 }
 
-/// The run directory of `seed` in a sweep's folder.
-pub fn seed_dir(sweep: &Path, seed: u64) -> PathBuf {
-    sweep.join(format!("seed-{seed}"))
-}
-
 pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
     let workers = args.workers.unwrap_or_else(super::default_threads);
@@ -83,7 +81,7 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
             seed: Some(seed),
         };
         let (experiment, experiment_dir) = requested_experiment(&args.experiment, &overrides)?;
-        let dir = seed_dir(&args.run_dir, seed);
+        let dir = sweep_run_dir(&args.run_dir, seed);
         if has_started(&dir) {
             let stored = stored_experiment(&dir)?;
             if let Some(difference) = first_difference(&stored.to_toml(), &experiment.to_toml()) {
@@ -105,7 +103,7 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
             "before seed {seed} began evolving; continue the sweep with the same command"
         ));
         let run = if has_started(&dir) {
-            let run = start(Begin::Resume { experiment: None }, &dir, options.clone()).await?;
+            let run = start(Start::Resume { experiment: None }, &dir, options.clone()).await?;
             if run.is_finished() {
                 say!(
                     "seed {seed} ({}/{total}): finished earlier ({generations} generations), skipped",
@@ -125,11 +123,11 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
                 k + 1,
                 dir.display()
             );
-            let begin = Begin::New {
+            let new = Start::New {
                 experiment,
                 dir: experiment_dir,
             };
-            start(begin, &dir, options.clone()).await?
+            start(new, &dir, options.clone()).await?
         };
         drop(stop);
         match run_locally(run, workers, &args.service).await? {
@@ -179,26 +177,6 @@ fn first_difference(stored: &str, requested: &str) -> Option<String> {
             }
         }
     }
-}
-
-/// Every `seed-K` run directory in a sweep's folder, by seed.
-pub fn seed_dirs(sweep: &Path) -> anyhow::Result<Vec<(u64, PathBuf)>> {
-    let entries =
-        std::fs::read_dir(sweep).with_context(|| format!("cannot read {}", sweep.display()))?;
-    let mut dirs: Vec<(u64, PathBuf)> = entries
-        .filter_map(|e| {
-            let e = e.ok()?;
-            let seed = e
-                .file_name()
-                .to_str()?
-                .strip_prefix("seed-")?
-                .parse()
-                .ok()?;
-            Some((seed, e.path()))
-        })
-        .collect();
-    dirs.sort();
-    Ok(dirs)
 }
 
 #[cfg(test)]

@@ -3,6 +3,8 @@
 //! needs no network). The poses are the simulation's own: a [`Recorder`] reads every body's pose
 //! from the scene after every step.
 
+pub mod pages;
+
 use std::path::Path;
 
 use anyhow::Context;

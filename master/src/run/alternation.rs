@@ -17,6 +17,7 @@ use kinevo_sim::reteaching::Reteaching;
 
 use super::{ExperimentDefinition, Run};
 use crate::history::TeachingRecord;
+use crate::run_dir::{TEACHING_PHASES_FILE, teaching_phases_path, teaching_phases_staging_path};
 
 /// A teaching phase, asked of the simulation side (the binary gives sim-core's
 /// `kinevo_sim::reteaching::reteach`): the master never simulates.
@@ -53,34 +54,26 @@ pub(crate) struct TeachingInFlight {
     pub(crate) handle: JoinHandle<Result<Reteaching, String>>,
 }
 
-/// The file of every phase's record with the weights it left, one JSON line each.
-pub const TEACHING_PHASES_FILE: &str = "teaching-phases.jsonl";
-
 impl Run {
     /// Whether a teaching phase comes before generation `g`: every `alternate.every`
     /// generations, never before the first nor after the last.
     fn teaching_due(&self, g: u32) -> bool {
-        let ev = &self.experiment.evolution;
+        let ev = &self.experiment().evolution;
         ev.alternate
             .as_ref()
             .is_some_and(|a| g > 0 && g.is_multiple_of(a.every) && g < ev.generations)
     }
 
-    /// The teaching phases so far, oldest first.
-    pub fn teaching_phases(&self) -> &[Reteaching] {
-        &self.teaching_phases
-    }
-
     /// Starts the phase before the current generation when one is due and not done yet.
-    pub(crate) fn start_teaching_if_due(&mut self) {
-        let g = self.evolution.generation();
+    pub(super) fn start_teaching_if_due(&mut self) {
+        let g = self.generation();
         if !self.teaching_due(g)
             || self.teaching.is_some()
             || self.teaching_phases.iter().any(|p| p.generation == g)
         {
             return;
         }
-        let Some(teacher) = self.options.teacher.clone() else {
+        let Some(teacher) = self.options().teacher.clone() else {
             tracing::error!(
                 "a teaching phase is due before generation {g}, but this master has no teacher; \
                  evolution goes on with the weights in force"
@@ -88,7 +81,7 @@ impl Run {
             return;
         };
         let Some(watched) = self
-            .history
+            .history()
             .get(g as usize - 1)
             .and_then(|r| r.best_candidate().map(|(_, i)| i.genes.clone()))
             .and_then(|hex| hex::decode(hex).ok())
@@ -96,8 +89,8 @@ impl Run {
             return;
         };
         let request = TeachingRequest {
-            experiment: self.experiment.clone(),
-            initial: self.initial_kinesthetic.clone(),
+            experiment: self.experiment().clone(),
+            initial: self.initial_kinesthetic().to_vec(),
             earlier: self.teaching_phases.clone(),
             generation: g,
             genes: watched,
@@ -118,7 +111,7 @@ impl Run {
     }
 
     /// Whether a teaching phase is still running; one that has finished is put in force first.
-    pub(crate) fn teaching_under_way(&mut self) -> bool {
+    pub(super) fn teaching_under_way(&mut self) -> bool {
         match &self.teaching {
             None => return false,
             Some(t) if !t.handle.is_finished() => return true,
@@ -156,9 +149,9 @@ impl Run {
             phase.pairs
         );
         self.definition = ExperimentDefinition::of(
-            &self.experiment,
+            self.experiment(),
             phase.kinesthetic_weights.clone(),
-            &self.formula,
+            self.formula(),
         );
         self.teaching_phases.push(phase);
         if let Err(e) = self.write_teaching_phases() {
@@ -166,7 +159,7 @@ impl Run {
         }
         // Without this checkpoint a resume runs the phase again (to the same weights).
         if self.flush().is_ok()
-            && let Err(e) = self.dir.checkpoints.write(&self.checkpoint())
+            && let Err(e) = self.dir().checkpoints.write(&self.checkpoint())
         {
             tracing::warn!("cannot checkpoint after the teaching phase: {e}");
         }
@@ -174,8 +167,8 @@ impl Run {
 
     /// Rewrites `teaching-phases.jsonl` from the phases the run holds (on resume this drops any
     /// written after the checkpoint it resumed from).
-    pub(crate) fn write_teaching_phases(&self) -> std::io::Result<()> {
-        let path = self.dir.root.join(TEACHING_PHASES_FILE);
+    pub(super) fn write_teaching_phases(&self) -> std::io::Result<()> {
+        let path = teaching_phases_path(self.run_dir());
         if self.teaching_phases.is_empty() {
             return match std::fs::remove_file(&path) {
                 Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
@@ -187,16 +180,16 @@ impl Run {
             text += &serde_json::to_string(phase).expect("teaching phases serialise");
             text.push('\n');
         }
-        let temporary = path.with_extension("jsonl.tmp");
+        let temporary = teaching_phases_staging_path(self.run_dir());
         std::fs::write(&temporary, text)?;
         std::fs::rename(&temporary, &path)
     }
 
     /// The history's view of the phase before generation `g`, if one ran.
-    pub(crate) fn teaching_record(&self, g: u32) -> Option<TeachingRecord> {
+    pub(super) fn teaching_record(&self, g: u32) -> Option<TeachingRecord> {
         let phase = self.teaching_phases.iter().find(|p| p.generation == g)?;
         let watched_id = self
-            .history
+            .history()
             .get(g.checked_sub(1)? as usize)
             .and_then(|r| r.best_candidate().map(|(_, i)| i.id))
             .unwrap_or_default();
@@ -222,7 +215,7 @@ pub fn weights_at(
     generation: u32,
     initial: Vec<f64>,
 ) -> Result<Vec<f64>, String> {
-    let path = run_dir.join(TEACHING_PHASES_FILE);
+    let path = teaching_phases_path(run_dir);
     let text = match std::fs::read_to_string(&path) {
         Ok(text) => text,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(initial),

@@ -1,21 +1,32 @@
 //! Opening a run: a new one in an empty directory, or a started one from its newest valid
 //! checkpoint, which must belong to the same experiment and fit it.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use kinevo_sim::experiment::Mode;
 use kinevo_sim::reteaching::Reteaching;
 use kinevo_sim::teaching::TeachingFile;
 use kinevo_sim::{Component, Experiment, NetworkShape};
 
-use super::{ExperimentDefinition, ResumeReport, Run, RunOptions};
+use super::{ExperimentDefinition, Run, RunOptions};
 use crate::error::RunError;
 use crate::evolution::Evolution;
 use crate::formula::FitnessFormula;
 use crate::history::GenerationRecord;
-use crate::jobs::JobBoard;
+use crate::job_board::JobBoard;
 use crate::liveness::{Throughput, Workers};
-use crate::run_dir::{RunDirectory, stored_timings};
+use crate::run_dir::{RunDirectory, stored_timings, teaching_phases_path};
+
+/// What resume found.
+#[derive(Clone, Debug)]
+pub struct ResumeReport {
+    pub checkpoint: PathBuf,
+    pub generation: u32,
+    /// Jobs of that generation already reported before the stop.
+    pub jobs_done: usize,
+    /// Newer checkpoint files that were corrupt or truncated, with the reason.
+    pub skipped: Vec<String>,
+}
 
 /// Checks an experiment the way the master needs it: formula names and the teaching file.
 pub fn check_experiment(experiment: &Experiment) -> Result<FitnessFormula, RunError> {
@@ -72,7 +83,7 @@ impl Run {
             Vec::new(),
             Vec::new(),
         );
-        run.dir.checkpoints.write(&run.checkpoint())?;
+        run.dir().checkpoints.write(&run.checkpoint())?;
         Ok(run)
     }
 
@@ -164,7 +175,7 @@ impl Run {
             run.board.restore(candidate, outcomes);
         }
         run.write_teaching_phases().map_err(|source| RunError::Io {
-            path: dir.join(super::TEACHING_PHASES_FILE),
+            path: teaching_phases_path(dir),
             source,
         })?;
         // A phase the run stopped in is run again (to the same weights).

@@ -1,6 +1,7 @@
 //! The master's network face: `kinevo.v1.WorkQueue`, `kinevo.v1.Monitor`, `grpc.health.v1.Health`
 //! and server reflection (v1 and v1alpha) on one port. Handlers only convert protobuf ↔ domain
-//! types and call the [`Run`] behind a [`MasterHandle`]; the lock is never held across `.await`.
+//! types and call the [`Run`](crate::run::Run) behind a [`MasterHandle`]; the lock is never held
+//! across `.await`.
 
 mod convert;
 mod incoming;
@@ -10,19 +11,16 @@ mod status;
 mod work_queue;
 
 use std::future::Future;
-use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use kinevo_proto::auth::{RequireToken, Token};
 use kinevo_proto::v1::{monitor_server::MonitorServer, work_queue_server::WorkQueueServer};
 use tokio::net::TcpListener;
-use tokio::sync::{broadcast, watch};
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Identity, ServerTlsConfig};
 
-use crate::run::Run;
-use crate::views::GenerationSummary;
-
+// The handle lives in its own module; handlers and callers also find it here.
+pub use crate::handle::MasterHandle;
 pub(crate) use incoming::connection_shares;
 pub use monitor::MonitorService;
 pub use work_queue::{HELLO_DEADLINE, MAX_SESSIONS, WorkQueueService};
@@ -99,106 +97,6 @@ impl Default for ServiceConfig {
             build: None,
             allow_mixed_builds: false,
         }
-    }
-}
-
-/// A cheap, clonable handle to the run, shared by every handler.
-#[derive(Clone, Debug)]
-pub struct MasterHandle {
-    shared: Arc<Shared>,
-}
-
-#[derive(Debug)]
-struct Shared {
-    run: Mutex<Run>,
-    generations: broadcast::Sender<GenerationSummary>,
-    finished: watch::Sender<bool>,
-    /// Set when the server is stopping: open streams end so shutdown does not wait on them.
-    closing: watch::Sender<bool>,
-    /// Bumped whenever jobs may have become available (a new generation, jobs of a lost worker
-    /// back in the queue): a lease call that found nothing waits on it rather than sending its
-    /// worker to sleep.
-    work: watch::Sender<u64>,
-}
-
-impl MasterHandle {
-    pub fn new(run: Run) -> Self {
-        let finished = watch::Sender::new(run.is_finished());
-        MasterHandle {
-            shared: Arc::new(Shared {
-                run: Mutex::new(run),
-                generations: broadcast::Sender::new(64),
-                finished,
-                closing: watch::Sender::new(false),
-                work: watch::Sender::new(0),
-            }),
-        }
-    }
-
-    /// Locks the run. Callers keep the guard for a plain synchronous call and drop it before
-    /// any `.await`.
-    pub fn lock(&self) -> MutexGuard<'_, Run> {
-        // A panic while holding the lock would be a bug; the run's state is still consistent
-        // (every mutation is committed last), so keep serving rather than poison every call.
-        self.shared
-            .run
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
-    }
-
-    /// Announces a generation a report finished to `WatchGenerations` and, when it was the
-    /// last, that the run is over.
-    pub(crate) fn announce(&self, finished: Option<GenerationSummary>) {
-        if let Some(summary) = finished {
-            self.more_work();
-            // No subscribers is fine: nobody is watching.
-            let _ = self.shared.generations.send(summary);
-            if self.lock().is_finished() {
-                self.shared.finished.send_replace(true);
-            }
-        }
-    }
-
-    /// Wakes the lease calls waiting for work.
-    pub(crate) fn more_work(&self) {
-        self.shared.work.send_modify(|n| *n = n.wrapping_add(1));
-    }
-
-    /// Changes when work may have become available since this call (see [`Self::more_work`]).
-    pub(crate) fn work_watch(&self) -> watch::Receiver<u64> {
-        self.shared.work.subscribe()
-    }
-
-    /// Finished generations from now on.
-    pub fn subscribe(&self) -> broadcast::Receiver<GenerationSummary> {
-        self.shared.generations.subscribe()
-    }
-
-    /// Resolves once every generation of the run is finished.
-    pub async fn finished(&self) {
-        let mut rx = self.shared.finished.subscribe();
-        // The sender lives in `self`, so this cannot fail while we wait.
-        let _ = rx.wait_for(|done| *done).await;
-    }
-
-    /// Asks open streams to end: the server is going down.
-    pub fn close(&self) {
-        self.shared.closing.send_replace(true);
-    }
-
-    /// Resolves when the run has finished or the server is going down: nothing more to stream.
-    pub async fn done_streaming(&self) {
-        let mut closing = self.shared.closing.subscribe();
-        tokio::select! {
-            () = self.finished() => {}
-            _ = closing.wait_for(|c| *c) => {}
-        }
-    }
-
-    /// The clock every call of a worker or watcher is judged by: the runtime's, so a test can
-    /// pause and advance it (`tokio::time::advance`) instead of sleeping past a lease.
-    pub(crate) fn now() -> Instant {
-        tokio::time::Instant::now().into_std()
     }
 }
 

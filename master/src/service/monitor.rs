@@ -9,8 +9,9 @@ use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
-use super::{MasterHandle, convert};
+use super::convert;
 use crate::error::RunError;
+use crate::handle::MasterHandle;
 
 #[derive(Debug, Clone)]
 pub struct MonitorService {

@@ -10,8 +10,9 @@ use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
-use super::{MasterHandle, convert};
-use crate::jobs::JobId;
+use super::convert;
+use crate::handle::MasterHandle;
+use crate::job_board::JobId;
 use crate::run::{LeaseGrant, ReportOutcome};
 
 type SessionStream = Pin<Box<dyn Stream<Item = Result<pb::SessionEvent, Status>> + Send>>;

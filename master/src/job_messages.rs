@@ -1,5 +1,6 @@
 //! What crosses between a run and its workers: the job a lease hands out, the trials a report
-//! brings back, and the check every report passes before it counts.
+//! brings back, and the check every report passes before it counts. These are the domain side
+//! of the `WorkQueue` messages; `service::convert` turns them to and from protobuf.
 
 use std::time::Duration;
 
@@ -7,7 +8,7 @@ use kinevo_sim::{Component, FitnessComponents};
 
 use crate::error::RunError;
 use crate::evolution::{TrialOutcome, TrialSpec};
-use crate::jobs::JobId;
+use crate::job_board::JobId;
 
 /// A job handed to a worker.
 #[derive(Clone, Debug, PartialEq)]

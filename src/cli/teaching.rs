@@ -1,0 +1,109 @@
+//! Kinesthetic teaching as the commands run it: on a blocking thread, with its progress logged
+//! and the figures a researcher checks printed; and the teacher of alternating runs.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use kinevo_master::run::TeachingRequest;
+use kinevo_sim::Experiment;
+use kinevo_sim::teaching::{Taught, TeachingProgress, teach};
+
+use crate::output::say;
+
+/// Teaches on a blocking thread (see [`teach_blocking`]).
+pub async fn teach_now(experiment: Experiment) -> anyhow::Result<Taught> {
+    tokio::task::spawn_blocking(move || teach_blocking(&experiment))
+        .await
+        .context("teaching panicked")?
+}
+
+/// Teaches, logging progress; prints the figures a researcher checks.
+pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
+    let name = experiment.name.clone();
+    let started = Instant::now();
+    let taught = teach(experiment, |p| match p {
+        TeachingProgress::Demonstration {
+            index,
+            fitted,
+            of,
+            succeeded,
+        } => {
+            if succeeded {
+                tracing::info!(
+                    "demonstration {} succeeded ({fitted}/{of} to fit)",
+                    index + 1
+                );
+            } else {
+                tracing::info!("demonstration {} did not do the task; left out", index + 1);
+            }
+        }
+        TeachingProgress::Fitting { jacobian } => {
+            tracing::info!(
+                "Levenberg–Marquardt: Jacobian {} × {}",
+                jacobian[0],
+                jacobian[1]
+            );
+        }
+        TeachingProgress::Iteration {
+            iteration,
+            mse,
+            lambda,
+        } => {
+            tracing::info!("iteration {iteration}: MSE {mse:.3e}, λ {lambda:.0e}");
+        }
+        TeachingProgress::Round {
+            round,
+            of,
+            record,
+            closed_loop,
+        } => {
+            say!(
+                "DAgger round {round}/{of}: {} states labelled by the teacher, {} pairs, MSE {:.3e}; \
+                 the network alone on {} fresh placements: touched {}/{n}, held {}/{n}, grasp {:.2}",
+                record.pairs_added,
+                record.pairs,
+                record.mse_per_iteration.last().copied().unwrap_or(f64::NAN),
+                closed_loop.trials,
+                closed_loop.touched,
+                closed_loop.held,
+                closed_loop.means().get(kinevo_sim::Component::Grasp),
+                n = closed_loop.trials,
+            );
+        }
+    })?;
+    let Taught {
+        file,
+        demonstrations,
+        failed,
+    } = &taught;
+    say!(
+        "demonstrations ({} fitted; {failed} failed and were left out): {}",
+        demonstrations.trials,
+        demonstrations.line()
+    );
+    let [rows, cols] = file.jacobian_shape;
+    say!(
+        "{name}: taught from {} pairs, Jacobian {rows} × {cols}, {} iterations, MSE {:.3e} → {:.3e}, {:.1} s",
+        file.dataset_pairs,
+        file.mse_per_iteration.len() - 1,
+        file.mse_per_iteration[0],
+        file.mse_per_iteration.last().copied().unwrap_or(f64::NAN),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(taught)
+}
+
+/// The teacher of alternating runs (`[evolution] alternate`): sim-core's teaching phase, run by
+/// the master's process between two generations.
+pub fn teacher() -> kinevo_master::run::Teacher {
+    kinevo_master::run::Teacher(std::sync::Arc::new(|r: &TeachingRequest| {
+        kinevo_sim::reteaching::reteach(
+            &r.experiment,
+            &r.initial,
+            &r.earlier,
+            r.generation,
+            &r.genes,
+        )
+        .map_err(|e| e.to_string())
+    }))
+}
