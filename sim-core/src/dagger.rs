@@ -218,8 +218,8 @@ pub fn label_rollouts(
 /// disagree with the rollouts' labels, which start from an arm held still, at nearly the same
 /// inputs.
 pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> Dataset {
+    use crate::demonstration::DEMONSTRATION_ATTEMPTS;
     use crate::demonstration::demonstrate_observed;
-    use crate::teaching::DEMONSTRATION_ATTEMPTS;
     let shape = crate::NetworkShape::of(experiment);
     let tau = dagger.horizon(&experiment.teaching, experiment.task.kind);
     let finger_tau = dagger.finger_anticipation(tau);

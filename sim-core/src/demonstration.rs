@@ -83,6 +83,10 @@ enum TeacherState {
     Release,
 }
 
+/// A teacher tries at most this many times the demonstrations asked for: one that went wrong
+/// is repeated rather than taught.
+pub const DEMONSTRATION_ATTEMPTS: u32 = 3;
+
 /// Seed of demonstration `index`: placements of their own, apart from every generation's.
 pub fn demonstration_seed(seed: u64, index: u32) -> u64 {
     placement_seed(seed, u32::MAX, index)

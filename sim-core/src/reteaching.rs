@@ -12,11 +12,12 @@
 use serde::{Deserialize, Serialize};
 
 use crate::components::{Component, FitnessComponents};
+use crate::demonstration::DEMONSTRATION_ATTEMPTS;
 use crate::demonstration::demonstrate_correcting;
 use crate::experiment::{Experiment, TaskKind};
 use crate::network::{Network, NetworkShape};
 use crate::placement::placement_seed;
-use crate::teaching::{DEMONSTRATION_ATTEMPTS, Summary, TeachingError, demonstration_set};
+use crate::teaching::{Summary, TeachingError, demonstration_set};
 use crate::training::{Dataset, levenberg_marquardt, mse};
 use crate::trial::run_trial;
 

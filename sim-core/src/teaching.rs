@@ -7,6 +7,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::components::{Component, FitnessComponents};
+use crate::demonstration::DEMONSTRATION_ATTEMPTS;
 use crate::network::NetworkShape;
 
 /// Format version of teaching files this build reads and writes.
@@ -118,9 +119,6 @@ pub struct Taught {
     /// the fit and replaced by the next seed.
     pub failed: u32,
 }
-
-/// A teacher tries at most this many times the demonstrations asked for.
-pub const DEMONSTRATION_ATTEMPTS: u32 = 3;
 
 /// Why teaching produced nothing.
 #[derive(Debug, thiserror::Error)]

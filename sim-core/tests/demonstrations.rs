@@ -2,8 +2,8 @@
 
 #![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 
+use kinevo_sim::demonstration::DEMONSTRATION_ATTEMPTS;
 use kinevo_sim::demonstration::demonstrate;
-use kinevo_sim::teaching::DEMONSTRATION_ATTEMPTS;
 use kinevo_sim::{Component, Experiment};
 
 fn experiment(kind: &str) -> Experiment {

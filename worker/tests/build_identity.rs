@@ -3,6 +3,8 @@
 //! warned about only, and a worker of another build could then change the history's bits).
 //! With `allow_mixed_builds` the worker is taken and runs the experiment to its end.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::time::Duration;
 
 use kinevo_master::{Run, RunOptions, RunningMaster, ServiceConfig};

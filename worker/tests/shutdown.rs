@@ -1,5 +1,7 @@
 //! A worker told to stop while it holds a job finishes the job, reports it, and stops leasing.
 
+#![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
+
 use std::time::{Duration, Instant};
 
 use kinevo_master::{Run, RunOptions, RunningMaster};

@@ -1,0 +1,144 @@
+//! `[fitness]` and `[teaching]`: how a trial is scored, and kinesthetic teaching with its
+//! DAgger rounds.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use super::defaults;
+use super::task::{TaskConfig, TaskKind};
+
+/// How the master scores a trial from its components.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitnessConfig {
+    /// An arithmetic expression over component names, as written in the thesis, e.g.
+    /// `0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ`.
+    pub formula: String,
+}
+
+/// Kinesthetic teaching (docs/algorithm.md#kinesthetic-teaching): the demonstrations and the
+/// Levenberg–Marquardt fit. Every `None` takes its task's default (reach 4 × 300 steps, τ 50; grasp
+/// 10 × 320, τ 50; move 16 × 370, τ 40).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeachingConfig {
+    /// The teaching file written by `kinevo teach`, relative to the experiment file. A combined
+    /// run without one is taught first and keeps the result in its run directory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<PathBuf>,
+    /// Demonstration trials.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub demonstrations: Option<u32>,
+    /// Steps per demonstration. Default: the task's `steps`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps: Option<u32>,
+    /// Anticipation τ: inputs at t are mapped to the posture at t + τ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anticipation: Option<u32>,
+    /// The teacher's push on the palm, newtons (`k` of `f = k·(b − p)/|b − p|`). Default 4.
+    #[serde(default = "defaults::teacher_force")]
+    pub force: f64,
+    /// Add `[0, 1, 0]·sin(π t / 40)` to the push (thesis eq. 4.1), for varied trajectories.
+    #[serde(default)]
+    pub wave: bool,
+    /// Levenberg–Marquardt stops after this many iterations ... Default 100: a cap, not the
+    /// usual stop — the grasp fit reaches the tolerance in 40–80 (the thesis' Fig. 4.9 runs its
+    /// fit to convergence too).
+    #[serde(default = "defaults::lm_iterations")]
+    pub max_iterations: usize,
+    /// ... or once the mean squared error is below this. Default 1e-4.
+    #[serde(default = "defaults::lm_tolerance")]
+    pub tolerance: f64,
+    /// Rounds of teacher labels on the network's own states after the first fit (DAgger; not in
+    /// the thesis): see [`DaggerConfig`]. Absent: the thesis' teaching, demonstrations only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dagger: Option<DaggerConfig>,
+}
+
+/// `[teaching.dagger]`: the taught network drives the robot on fresh placements, and at the
+/// states it reaches the teacher is asked what it would do — a copy of the world is taken there,
+/// the teacher takes the arm in the copy and pushes it for τ steps from where it is, and the
+/// posture it reaches is the label of the network's inputs in that state (Ross, Gordon & Bagnell
+/// 2011, "DAgger"). The labels of every round join the demonstrations and Levenberg–Marquardt
+/// re-fits the kinesthetic weights from those in force. The demonstrations show the teacher's
+/// states only; the network, a few millimetres off, leaves them in closed loop and has never seen
+/// a label where it goes (covariate shift): DAgger labels exactly those states, with the
+/// teacher's answer, never the network's own motion.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaggerConfig {
+    /// Rounds of rollouts, labels and re-fit (1 to 20).
+    pub rounds: u32,
+    /// Rollouts of the network per round, each on a fresh placement of its own seed stream.
+    #[serde(default = "defaults::dagger_rollouts")]
+    pub rollouts: u32,
+    /// A state is labelled every this many steps of a rollout (the teacher runs τ steps for each).
+    #[serde(default = "defaults::dagger_label_every")]
+    pub label_every: u32,
+    /// Levenberg–Marquardt iterations per round's re-fit.
+    #[serde(default = "defaults::dagger_iterations")]
+    pub iterations: usize,
+    /// Steps the teacher pushes the arm in the copy of the world before its posture is read as
+    /// the label. Default: the teaching's anticipation τ, the thesis' label.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<u32>,
+    /// Label the demonstrations' own states with this teacher too, in place of the thesis'
+    /// pairs (the posture τ steps on), so that the fit hears one teacher. Default false.
+    #[serde(default)]
+    pub relabel_demonstrations: bool,
+    /// The teacher's push while labelling, as a multiple of `teaching.force`. Default 1.
+    #[serde(default = "defaults::dagger_push")]
+    pub push: f64,
+    /// Steps ahead of the labelled state at which the teacher's finger command is read (0: the
+    /// command it gives at once; at most τ, which is the thesis' label). The fingers close in
+    /// about 10 steps, so a finger label τ = 50 steps ahead closes the hand before the palm is on
+    /// the ball.
+    /// Default: 10, or the horizon when it is shorter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finger_anticipation: Option<u32>,
+}
+
+impl Default for TeachingConfig {
+    fn default() -> Self {
+        TeachingConfig {
+            file: None,
+            demonstrations: None,
+            steps: None,
+            anticipation: None,
+            force: defaults::teacher_force(),
+            wave: false,
+            max_iterations: defaults::lm_iterations(),
+            tolerance: defaults::lm_tolerance(),
+            dagger: None,
+        }
+    }
+}
+
+impl DaggerConfig {
+    /// Steps the teacher runs in the copy: `horizon`, by default the teaching's anticipation τ.
+    pub fn horizon(&self, teaching: &TeachingConfig, kind: TaskKind) -> u32 {
+        self.horizon.unwrap_or_else(|| teaching.anticipation(kind))
+    }
+
+    /// Steps on at which the teacher's finger command is read: by default 10, at most the horizon.
+    pub fn finger_anticipation(&self, horizon: u32) -> u32 {
+        self.finger_anticipation.unwrap_or(10).min(horizon)
+    }
+}
+
+impl TeachingConfig {
+    pub fn demonstrations(&self, kind: TaskKind) -> u32 {
+        self.demonstrations
+            .unwrap_or(kind.defaults().demonstrations)
+    }
+
+    /// Steps per demonstration: by default those of a trial of the task.
+    pub fn steps(&self, task: &TaskConfig) -> u32 {
+        self.steps.unwrap_or_else(|| task.steps())
+    }
+
+    pub fn anticipation(&self, kind: TaskKind) -> u32 {
+        self.anticipation.unwrap_or(kind.defaults().anticipation)
+    }
+}
