@@ -8,6 +8,7 @@
 //! - [`sweep`]: the runs of one experiment over seeds, and the statistics a report tabulates
 //!   (threshold generations, final best, held-out shares).
 //! - [`replay`]: one trial of a recorded individual again, step by step, and its trajectory.
+//! - [`rescore`]: a history scored again under another formula.
 //!
 //! Simulation itself is sim-core's ([`kinevo_sim::batch`] runs the trials); the run directory's
 //! files are the master's ([`kinevo_master::run_dir`], [`kinevo_master::history`]).
@@ -15,6 +16,7 @@
 pub mod evaluation;
 pub mod individual;
 pub mod replay;
+pub mod rescore;
 pub mod sweep;
 
 pub use evaluation::{Evaluation, Spread, evaluate_run};

@@ -77,6 +77,14 @@ pub struct IndividualRecord {
     pub trials: Vec<TrialRecord>,
 }
 
+impl IndividualRecord {
+    /// The mean of component `k` (by its place in the generation's `component_names`) over the
+    /// individual's trials; 0 without trials.
+    pub fn mean_component(&self, k: usize) -> f64 {
+        self.trials.iter().map(|t| t.components[k]).sum::<f64>() / self.trials.len().max(1) as f64
+    }
+}
+
 /// One trial of one candidate.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrialRecord {

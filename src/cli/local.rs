@@ -141,11 +141,7 @@ pub fn summarise(name: &str, dir: &Path, history: &[GenerationRecord]) {
             .iter()
             .enumerate()
             .filter(|(_, c)| shown(c))
-            .map(|(k, c)| {
-                let mean = best.trials.iter().map(|t| t.components[k]).sum::<f64>()
-                    / best.trials.len().max(1) as f64;
-                format!("{c} {mean:.3}")
-            })
+            .map(|(k, c)| format!("{c} {:.3}", best.mean_component(k)))
             .collect();
         say!(
             "best individual: generation {}, candidate {candidate} (id {})",

@@ -5,6 +5,7 @@ use crate::output::say;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use kinevo_analysis::rescore::rescore;
 use kinevo_master::formula::FitnessFormula;
 use kinevo_master::history::read_history_file;
 
@@ -40,29 +41,25 @@ pub fn run(args: RescoreArgs) -> anyhow::Result<ExitCode> {
             "worst"
         );
     }
-    for record in &history {
-        let scores = record.rescore(&formula);
-        let best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let worst = scores.iter().copied().fold(f64::INFINITY, f64::min);
-        let mean = scores.iter().sum::<f64>() / scores.len().max(1) as f64;
+    for r in rescore(&history, &formula) {
         if args.json {
             let line = serde_json::json!({
-                "generation": record.generation,
-                "recorded_best": record.best_fitness,
-                "best": best,
-                "mean": mean,
-                "worst": worst,
-                "fitness": scores,
+                "generation": r.generation,
+                "recorded_best": r.recorded_best,
+                "best": r.best,
+                "mean": r.mean,
+                "worst": r.worst,
+                "fitness": r.fitness,
             });
             say!("{line}");
         } else {
             say!(
                 "{:>10} {:>12.6} {:>12.6} {:>12.6} {:>12.6}",
-                record.generation,
-                record.best_fitness,
-                best,
-                mean,
-                worst
+                r.generation,
+                r.recorded_best,
+                r.best,
+                r.mean,
+                r.worst
             );
         }
     }
