@@ -4,12 +4,12 @@
 
 #![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use support::repo;
 
 fn required() -> bool {
     std::env::var("KINEVO_CI").is_ok_and(|v| v == "1")

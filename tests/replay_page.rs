@@ -5,8 +5,12 @@
 
 #![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
+
+use support::kinevo;
 
 /// A grasp trial of the default 320 steps; the table goes away for its last steps, so a ball the
 /// hand does not hold falls to the floor.
@@ -16,12 +20,6 @@ const EXPERIMENT: &str = "name = \"viewer\"\nseed = 3\n[task]\nkind = \"grasp\"\
                           [fitness]\nformula = \"0.1*dist + 0.2*touch + 0.5*grasp + 0.2*grasp_succ\"\n";
 const WIDTH: u32 = 1000;
 const HEIGHT: u32 = 700;
-
-fn kinevo() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_kinevo"));
-    c.stdin(Stdio::null()).env("RUST_LOG", "warn");
-    c
-}
 
 fn succeeded(out: &Output) -> String {
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();

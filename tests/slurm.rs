@@ -4,9 +4,13 @@
 
 #![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+
+use support::repo;
 
 const EXPERIMENT: &str = "name = \"slurm\"\nseed = 7\n[task]\nkind = \"grasp\"\nsteps = 60\ntable_off_steps = 15\n\
                           [evolution]\nmode = \"pure\"\nparents = 3\ngenerations = GENERATIONS\n\
@@ -151,10 +155,6 @@ fn free_port() -> u16 {
         .local_addr()
         .unwrap()
         .port()
-}
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
 fn script() -> PathBuf {

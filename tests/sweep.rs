@@ -3,20 +3,18 @@
 
 #![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
+
+use support::kinevo;
 
 const SMALL: &str = "name = \"sweep\"\nseed = 7\n[task]\nkind = \"grasp\"\nsteps = 60\ntable_off_steps = 15\n\
                      [evolution]\nmode = \"pure\"\nparents = 3\ngenerations = 3\n\
                      [evolution.trials]\ninitial = 2\nincrement = 1\nthresholds = [0.3]\n\
                      [fitness]\nformula = \"0.1*dist + 0.2*touch + 0.1*open_far*close_near + 0.5*grasp + 0.2*grasp_succ\"\n";
-
-fn kinevo() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_kinevo"));
-    c.stdin(Stdio::null()).env("RUST_LOG", "warn");
-    c
-}
 
 fn write_experiment(dir: &Path) -> PathBuf {
     let file = dir.join("sweep.toml");

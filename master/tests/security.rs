@@ -6,6 +6,10 @@
 
 mod support;
 
+#[path = "../../tests/support/certificates.rs"]
+mod certificates;
+use certificates::certificates;
+
 use std::time::Duration;
 
 use kinevo_master::{Run, RunningMaster, ServiceConfig, TlsIdentity};
@@ -114,21 +118,6 @@ async fn without_the_token_or_with_a_wrong_one_calls_are_unauthenticated_and_hea
         .into_inner();
     assert_eq!(reply.status, ServingStatus::Serving as i32);
     master.stop().await.unwrap();
-}
-
-/// A CA and a certificate it signed for localhost and 127.0.0.1: (ca.pem, cert.pem, key.pem).
-fn certificates() -> (String, String, String) {
-    use rcgen::{BasicConstraints, CertificateParams, IsCa, Issuer, KeyPair};
-    let ca_key = KeyPair::generate().unwrap();
-    let mut ca_params = CertificateParams::new(Vec::<String>::new()).unwrap();
-    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    let ca = ca_params.self_signed(&ca_key).unwrap();
-    let issuer = Issuer::new(ca_params, &ca_key);
-    let key = KeyPair::generate().unwrap();
-    let params =
-        CertificateParams::new(vec!["localhost".to_owned(), "127.0.0.1".to_owned()]).unwrap();
-    let cert = params.signed_by(&key, &issuer).unwrap();
-    (ca.pem(), cert.pem(), key.serialize_pem())
 }
 
 #[tokio::test]

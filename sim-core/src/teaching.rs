@@ -32,6 +32,10 @@ pub struct TeachingFile {
     /// `[teaching.dagger]`'s rounds, in order (absent for the thesis' teaching).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub dagger_rounds: Vec<DaggerRound>,
+    /// The round (from 1) whose network these weights are, with `[teaching.dagger] keep =
+    /// "best"` (absent: the last round's, or no rounds).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kept_round: Option<u32>,
 }
 
 /// One round of teacher labels on the network's own states and the re-fit that followed.
@@ -243,6 +247,8 @@ pub fn teach(
     let mut data = data;
     let mut jacobian_shape = fit.jacobian_shape;
     let mut dagger_rounds = Vec::new();
+    // `keep = "best"`: the best round so far, by (held, mean grasp), and its weights.
+    let mut best: Option<(u32, (u32, f64), Vec<f64>)> = None;
     if let Some(dagger) = config.dagger.as_ref().filter(|d| d.relabel_demonstrations) {
         data = crate::dagger::label_demonstrations(experiment, dagger);
     }
@@ -277,8 +283,22 @@ pub fn teach(
                 closed_loop: &closed_loop,
             });
             dagger_rounds.push(record);
+            if dagger.keep == crate::experiment::DaggerKeep::Best {
+                let score = (closed_loop.held, closed_loop.means().get(Component::Grasp));
+                // Ties go to the later round, which has seen more labels.
+                if best
+                    .as_ref()
+                    .is_none_or(|(_, b, _)| score.0 > b.0 || (score.0 == b.0 && score.1 >= b.1))
+                {
+                    best = Some((round + 1, score, network.kinesthetic().to_vec()));
+                }
+            }
         }
     }
+    let kept_round = best.map(|(round, _, weights)| {
+        network.kinesthetic_mut().copy_from_slice(&weights);
+        round
+    });
     let file = TeachingFile {
         format: TEACHING_FORMAT,
         experiment: experiment.name.clone(),
@@ -288,6 +308,7 @@ pub fn teach(
         jacobian_shape,
         dataset_pairs: data.len(),
         dagger_rounds,
+        kept_round,
     };
     Ok(Taught {
         file,

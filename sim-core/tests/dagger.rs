@@ -148,3 +148,43 @@ fn dagger_teaching_adds_the_rounds_labels_and_gives_the_same_file_twice() {
         "same experiment, same teaching file bytes"
     );
 }
+
+#[test]
+fn keep_best_ends_with_the_round_that_did_best_in_closed_loop() {
+    let text = GRASP.replace(
+        "finger_anticipation = 0\n",
+        "finger_anticipation = 0\nkeep = \"best\"\n",
+    );
+    let e = Experiment::from_toml_str(&text).unwrap();
+    let mut scores = Vec::new();
+    let taught = teach(&e, |p| {
+        if let kinevo_sim::teaching::TeachingProgress::Round {
+            round, closed_loop, ..
+        } = p
+        {
+            let grasp = closed_loop.means().get(kinevo_sim::Component::Grasp);
+            scores.push((round, closed_loop.held, grasp));
+        }
+    })
+    .unwrap();
+    // The best by held, then mean grasp, ties to the later round.
+    let expected = scores
+        .iter()
+        .fold(None::<(u32, u32, f64)>, |best, &(r, h, g)| match best {
+            Some((_, bh, bg)) if h < bh || (h == bh && g < bg) => best,
+            _ => Some((r, h, g)),
+        })
+        .unwrap();
+    assert_eq!(taught.file.kept_round, Some(expected.0));
+    // The weights kept are that round's network: it scores as that round did.
+    let again = kinevo_sim::teaching::evaluate_network(
+        &e,
+        &taught.file.kinesthetic_weights,
+        kinevo_sim::teaching::CLOSED_LOOP_TRIALS,
+    );
+    assert_eq!(again.held, expected.1);
+    assert_eq!(again.means().get(kinevo_sim::Component::Grasp), expected.2);
+    // Without the option, no round is named and the file is the last round's.
+    let last = teach(&Experiment::from_toml_str(GRASP).unwrap(), |_| {}).unwrap();
+    assert_eq!(last.file.kept_round, None);
+}

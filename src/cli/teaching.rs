@@ -81,6 +81,11 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
         demonstrations.trials,
         demonstrations.line()
     );
+    if let Some(round) = file.kept_round {
+        say!(
+            "kept round {round}'s network: it held the most balls of the rounds on the fresh placements"
+        );
+    }
     let [rows, cols] = file.jacobian_shape;
     say!(
         "{name}: taught from {} pairs, Jacobian {rows} × {cols}, {} iterations, MSE {:.3e} → {:.3e}, {:.1} s",

@@ -97,6 +97,32 @@ pub struct DaggerConfig {
     /// Default: 10, or the horizon when it is shorter.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub finger_anticipation: Option<u32>,
+    /// Which round's network teaching keeps (not in DAgger's paper, which keeps the last or the
+    /// best on validation): `"last"` (default), or `"best"` — the round whose network held the
+    /// ball on most of the [`CLOSED_LOOP_TRIALS`](crate::teaching::CLOSED_LOOP_TRIALS) fresh
+    /// placements it is scored on after each re-fit (then the highest mean `grasp`, then the
+    /// later round), as robomimic reports the best checkpoint by rollouts. Those placements are a
+    /// seed stream of their own, apart from the held-out ones `kinevo evaluate` scores on. The
+    /// rounds' rollouts use each round's latest network either way.
+    #[serde(default, skip_serializing_if = "DaggerKeep::is_last")]
+    pub keep: DaggerKeep,
+}
+
+/// `[teaching.dagger] keep`: which round's network teaching ends with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DaggerKeep {
+    /// The last round's, as DAgger runs.
+    #[default]
+    Last,
+    /// The round whose network did best in closed loop after its re-fit.
+    Best,
+}
+
+impl DaggerKeep {
+    fn is_last(&self) -> bool {
+        *self == DaggerKeep::Last
+    }
 }
 
 impl Default for TeachingConfig {

@@ -40,6 +40,7 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
         jacobian_shape: [0, 0],
         dataset_pairs: 0,
         dagger_rounds: vec![],
+        kept_round: None,
     };
     // A test double for the simulation side's teacher: it waits for the test's word, then adds 1
     // to every weight in force.
