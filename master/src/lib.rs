@@ -21,6 +21,7 @@
 //! - [`handle`]: [`MasterHandle`], the run behind its lock as the services share it;
 //! - [`service`]: the network face, the gRPC services;
 //! - [`launch`]: starting a master: opening the run, serving it and its metrics;
+//! - [`service_bench`]: the service loaded by many synthetic workers (`kinevo bench service`);
 //! - [`telemetry`]: the Prometheus series.
 
 pub mod checkpoint;
@@ -40,6 +41,7 @@ pub mod run_dir;
 pub mod schedule;
 pub mod selection;
 pub mod service;
+pub mod service_bench;
 pub mod telemetry;
 pub mod views;
 

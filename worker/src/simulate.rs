@@ -20,7 +20,7 @@ pub(crate) async fn simulate(
     jobs: &[pb::Job],
 ) -> Vec<Vec<pb::TrialResult>> {
     let threads = config.threads.max(1);
-    let work: Vec<JobWork> = jobs
+    let work: Vec<JobTrials> = jobs
         .iter()
         .map(|job| {
             let seeds = job
@@ -51,7 +51,7 @@ pub(crate) async fn simulate(
 
 /// One job as the simulation threads see it: its genes and its (trial index, placement seed)
 /// pairs.
-type JobWork = (Vec<u8>, Vec<(u32, u64)>);
+type JobTrials = (Vec<u8>, Vec<(u32, u64)>);
 
 fn failed_trial(index: u32, why: &str) -> pb::TrialResult {
     pb::TrialResult {
@@ -66,7 +66,7 @@ fn failed_trial(index: u32, why: &str) -> pb::TrialResult {
 /// threads ([`run_trials`]); results per job in trial order.
 fn simulate_jobs(
     definition: &Definition,
-    jobs: &[JobWork],
+    jobs: &[JobTrials],
     threads: usize,
 ) -> Vec<Vec<pb::TrialResult>> {
     let built: Vec<Result<Network, String>> = jobs
@@ -136,7 +136,7 @@ mod tests {
     fn each_job_gets_its_trials_in_order_and_a_job_without_a_network_fails_them_all() {
         let definition = Definition::of(&reply("jobs", "h")).unwrap();
         let genes = vec![128u8; definition.shape.genetic_weights()];
-        let jobs: Vec<JobWork> = vec![
+        let jobs: Vec<JobTrials> = vec![
             (genes.clone(), vec![(3, 11), (4, 12)]),
             (vec![1, 2, 3], vec![(0, 13), (1, 14), (2, 15)]),
             (genes, vec![(0, 11), (9, 16)]),
