@@ -34,9 +34,10 @@ const DAGGER: &str = "name = \"e2e-dagger\"\nseed = 5\n[task]\nkind = \"grasp\"\
 #[test]
 fn dagger_teaching_gives_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
  {
-    let (one_dir, one) = full_run_of(DAGGER, 1);
-    let teaching = |dir: &Path| std::fs::read(dir.join("run/teaching.json")).unwrap();
-    let file: serde_json::Value = serde_json::from_slice(&teaching(one_dir.path())).unwrap();
+    let one_dir = same_teaching_and_history_with_one_worker_or_two_and_after_a_resume(DAGGER);
+    let file: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(one_dir.path().join("run/teaching.json")).unwrap())
+            .unwrap();
     assert_eq!(file["dagger_rounds"].as_array().unwrap().len(), 1);
     assert_eq!(
         file["shape"]["inputs"], 23,
@@ -55,14 +56,51 @@ fn dagger_teaching_gives_the_same_teaching_file_and_history_with_one_worker_or_t
             .all(|p| 0.0 <= p[0] && p[0] < p[1] && p[1] <= 1.0),
         "an interval within each joint's range: {scale:?}"
     );
-    let (two_dir, two) = full_run_of(DAGGER, 2);
+}
+
+/// DAgger with a wider kinesthetic group fitted by Adam (`[teaching] fitter = "adam"`): the
+/// shuffled batches come from the experiment's seed, so the teaching file and the history are
+/// the same with one worker or two and after a resume.
+const ADAM: &str = "name = \"e2e-adam\"\nseed = 5\n[task]\nkind = \"grasp\"\n\
+                    [teaching]\ndemonstrations = 2\nfitter = \"adam\"\n\
+                    [teaching.adam]\nepochs = 20\nround_epochs = 5\n\
+                    [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\n\
+                    horizon = 30\nfinger_anticipation = 0\n\
+                    [network]\nfinger_input = true\nkinesthetic_hidden = 24\n\
+                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\nparents = 3\ngenerations = 4\n\
+                    [evolution.trials]\ninitial = 2\nthresholds = []\n\
+                    [fitness]\nformula = \"0.1*dist + 0.5*grasp + 0.2*grasp_succ\"\n";
+
+#[test]
+fn adam_teaching_gives_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
+ {
+    let one_dir = same_teaching_and_history_with_one_worker_or_two_and_after_a_resume(ADAM);
+    let file: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(one_dir.path().join("run/teaching.json")).unwrap())
+            .unwrap();
+    assert_eq!(file["shape"]["kinesthetic_hidden"], 24);
+    // The first fit's 20 epochs, each with its error.
+    assert_eq!(file["mse_per_iteration"].as_array().unwrap().len(), 21);
+    let weights = file["kinesthetic_weights"].as_array().unwrap();
+    assert_eq!(weights.len(), 24 * 24 + 24 * 10 + 10);
+}
+
+/// Runs `experiment` with one worker and with two, and once more with the master killed after
+/// two generations and resumed; asserts that the three give the same history and teaching file,
+/// and returns the one-worker run's directory.
+fn same_teaching_and_history_with_one_worker_or_two_and_after_a_resume(
+    experiment: &str,
+) -> tempfile::TempDir {
+    let (one_dir, one) = full_run_of(experiment, 1);
+    let teaching = |dir: &Path| std::fs::read(dir.join("run/teaching.json")).unwrap();
+    let (two_dir, two) = full_run_of(experiment, 2);
     assert!(one == two, "1 and 2 workers gave different histories");
     assert_eq!(teaching(one_dir.path()), teaching(two_dir.path()));
 
     // The master killed after two generations, resumed: the same history.
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("dagger.toml");
-    std::fs::write(&path, DAGGER).unwrap();
+    let path = dir.path().join("experiment.toml");
+    std::fs::write(&path, experiment).unwrap();
     let run_dir = dir.path().join("run");
     let mut master = start_master(Some(&path), &run_dir, "127.0.0.1:0", false);
     let addr = master_addr(&run_dir);
@@ -84,6 +122,7 @@ fn dagger_teaching_gives_the_same_teaching_file_and_history_with_one_worker_or_t
         std::fs::read(run_dir.join("teaching.json")).unwrap(),
         teaching(one_dir.path())
     );
+    one_dir
 }
 
 /// Alternating teaching and evolution (phases before generations 2 and 4) with `demo_dist` in

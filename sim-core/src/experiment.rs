@@ -200,6 +200,45 @@ impl Experiment {
         Ok(())
     }
 
+    /// `[teaching] fitter` and `[teaching.adam]`: settings in range, and only with Adam.
+    fn validate_fitter(&self) -> Result<(), ExperimentError> {
+        let te = &self.teaching;
+        if te.fitter == Fitter::Adam
+            && (self.network.joint_scale == JointScale::Demonstrated
+                || self.network.image_gain != 1)
+        {
+            return Err(self.invalid(
+                "teaching.fitter = \"adam\" standardises the network's raw inputs; it cannot be combined with network.joint_scale = \"demonstrated\" or network.image_gain other than 1",
+            ));
+        }
+        let Some(adam) = &te.adam else {
+            return Ok(());
+        };
+        if te.fitter != Fitter::Adam {
+            return Err(self.invalid(
+                "[teaching.adam] is set but teaching.fitter is \"levenberg-marquardt\": add fitter = \"adam\" under [teaching], or remove [teaching.adam]",
+            ));
+        }
+        for (name, value) in [
+            ("epochs", adam.epochs),
+            ("round_epochs", adam.round_epochs),
+            ("batch", adam.batch),
+        ] {
+            if !(1..=100_000).contains(&value) {
+                return Err(self.invalid(format!(
+                    "teaching.adam.{name} is {value}; it must be in 1..=100000"
+                )));
+            }
+        }
+        let rate = adam.learning_rate;
+        if !(rate > 0.0 && rate <= 1.0) {
+            return Err(self.invalid(format!(
+                "teaching.adam.learning_rate is {rate}; it must be in (0, 1]"
+            )));
+        }
+        Ok(())
+    }
+
     /// Checks what serde cannot: ranges and consistency. Formula names are checked by the master,
     /// which owns the formula grammar.
     pub fn validate(&self) -> Result<(), ExperimentError> {
@@ -310,6 +349,7 @@ impl Experiment {
         if let Some(d) = &te.dagger {
             self.validate_dagger(d)?;
         }
+        self.validate_fitter()?;
         let ev = &self.evolution;
         if ev.parents == 0 {
             return Err(self.invalid("evolution.parents must be at least 1"));
@@ -597,6 +637,31 @@ pub(crate) mod tests {
                 "grasp",
                 "[network]\narm_offset = 0.2\njoint_scale = \"demonstrated\"\n",
                 "cannot be combined with network.arm_offset",
+            ),
+            (
+                "grasp",
+                "[teaching.adam]\nepochs = 10\n",
+                "[teaching.adam] is set but teaching.fitter is",
+            ),
+            (
+                "grasp",
+                "[teaching]\nfitter = \"adam\"\n[teaching.adam]\nepochs = 0\n",
+                "teaching.adam.epochs is 0; it must be in 1..=100000",
+            ),
+            (
+                "grasp",
+                "[teaching]\nfitter = \"adam\"\n[teaching.adam]\nbatch = 0\n",
+                "teaching.adam.batch is 0",
+            ),
+            (
+                "grasp",
+                "[teaching]\nfitter = \"adam\"\n[teaching.adam]\nlearning_rate = -0.1\n",
+                "teaching.adam.learning_rate is -0.1; it must be in (0, 1]",
+            ),
+            (
+                "grasp",
+                "[teaching]\nfitter = \"adam\"\n[network]\nimage_gain = 10\n",
+                "cannot be combined with network.joint_scale",
             ),
             (
                 "grasp",

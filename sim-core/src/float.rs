@@ -8,7 +8,7 @@
 //! nalgebra's and parry's math too) uses. `sqrt` and the arithmetic operators are correctly
 //! rounded by IEEE 754 and need nothing.
 
-pub use libm::{asin, exp, pow, sin};
+pub use libm::{asin, cos, exp, pow, sin};
 
 /// `(sin x, cos x)`.
 pub fn sin_cos(x: f64) -> (f64, f64) {

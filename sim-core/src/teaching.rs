@@ -1,5 +1,5 @@
-//! Kinesthetic teaching (`kinevo teach`): the demonstrations fitted by Levenberg–Marquardt
-//! ([`teach`]), the teaching file it hands to combined experiments ([`TeachingFile`]), and how a
+//! Kinesthetic teaching (`kinevo teach`): the demonstrations fitted by Levenberg–Marquardt, or
+//! by Adam (`[teaching] fitter`), with DAgger's rounds when asked ([`teach`]), the teaching file it hands to combined experiments ([`TeachingFile`]), and how a
 //! taught network does alone on fresh placements ([`evaluate_network`], [`Summary`]).
 
 use std::path::Path;
@@ -203,15 +203,16 @@ pub fn demonstration_set(
     })
 }
 
-/// Kinesthetic teaching of `experiment`: the [`demonstration_set`], Nguyen–Widrow and
-/// Levenberg–Marquardt. `progress` hears each demonstration and each LM iteration (iteration,
-/// MSE, λ).
+/// Kinesthetic teaching of `experiment`: the [`demonstration_set`], Nguyen–Widrow and the
+/// experiment's fitter (Levenberg–Marquardt or Adam), then its DAgger rounds. `progress` hears
+/// each demonstration and each iteration or epoch of the first fit (its number, MSE, and λ or
+/// Adam's step size).
 pub fn teach(
     experiment: &crate::Experiment,
     mut progress: impl FnMut(TeachingProgress),
 ) -> Result<Taught, TeachingError> {
     use crate::network::Network;
-    use crate::training::{levenberg_marquardt, nguyen_widrow};
+    use crate::training::nguyen_widrow;
 
     let config = &experiment.teaching;
     let shape = NetworkShape::of(experiment);
@@ -231,11 +232,11 @@ pub fn teach(
     progress(TeachingProgress::Fitting {
         jacobian: [data.len() * shape.outputs, shape.fitted_weights()],
     });
-    let fit = levenberg_marquardt(
+    let fit = fit_kinesthetic(
+        experiment,
         &mut network,
         &data,
-        config.max_iterations,
-        config.tolerance,
+        None,
         |iteration, mse, lambda| {
             progress(TeachingProgress::Iteration {
                 iteration,
@@ -259,13 +260,7 @@ pub fn teach(
             let pairs_added = added.len();
             data.inputs.extend(added.inputs);
             data.targets.extend(added.targets);
-            let refit = levenberg_marquardt(
-                &mut network,
-                &data,
-                dagger.iterations,
-                config.tolerance,
-                |_, _, _| {},
-            );
+            let refit = fit_kinesthetic(experiment, &mut network, &data, Some(round), |_, _, _| {});
             jacobian_shape = refit.jacobian_shape;
             let closed_loop =
                 evaluate_network(experiment, network.kinesthetic(), CLOSED_LOOP_TRIALS);
@@ -315,6 +310,50 @@ pub fn teach(
         demonstrations,
         failed,
     })
+}
+
+/// One fit of the kinesthetic weights, from those in force, by the experiment's fitter: the first
+/// fit (`round` `None`: `max_iterations`, or `[teaching.adam] epochs`) or DAgger round `round`'s
+/// re-fit (`[teaching.dagger] iterations`, or `round_epochs`).
+fn fit_kinesthetic(
+    experiment: &crate::Experiment,
+    network: &mut crate::network::Network,
+    data: &crate::training::Dataset,
+    round: Option<u32>,
+    progress: impl FnMut(usize, f64, f64),
+) -> crate::training::Fit {
+    use crate::experiment::Fitter;
+    let config = &experiment.teaching;
+    match config.fitter {
+        Fitter::LevenbergMarquardt => {
+            let iterations = match (round, &config.dagger) {
+                (Some(_), Some(d)) => d.iterations,
+                _ => config.max_iterations,
+            };
+            crate::training::levenberg_marquardt(
+                network,
+                data,
+                iterations,
+                config.tolerance,
+                progress,
+            )
+        }
+        Fitter::Adam => {
+            let adam = config.adam.clone().unwrap_or_default();
+            let epochs = if round.is_some() {
+                adam.round_epochs
+            } else {
+                adam.epochs
+            };
+            // Each fit shuffles in an order of its own, apart from every placement stream.
+            let seed = crate::placement::placement_seed(
+                experiment.seed,
+                u32::MAX - 6,
+                round.map_or(0, |r| r + 1),
+            );
+            crate::training::adam(network, data, &adam, epochs, seed, progress)
+        }
+    }
 }
 
 /// What [`teach`] reports while it works.

@@ -1,6 +1,7 @@
 //! Fitting the kinesthetic group to demonstrations (docs/algorithm.md#fitting, thesis §2.3.4,
 //! §4.4–4.5): anticipation pairs, Nguyen–Widrow initialisation and Levenberg–Marquardt with an
-//! analytic Jacobian. The genetic group's weights stay exactly 0 throughout, so the taught network
+//! analytic Jacobian — or, not in the thesis, mini-batch Adam on standardised inputs for a wider
+//! kinesthetic group ([`adam`]). The genetic group's weights stay exactly 0 throughout, so the taught network
 //! is the combined network with a silent genetic group.
 
 use nalgebra::{DMatrix, DVector};
@@ -292,6 +293,216 @@ pub fn levenberg_marquardt(
     fit
 }
 
+/// Adds the gradient of one pair's squared error, `Σ (target − output)²`, with respect to the
+/// fitted kinesthetic weights to `grad`, and returns that error. The same derivatives as
+/// [`jacobian`]'s rows, summed against the residuals (`∂/∂w = −2 Σ_o e_o J_o`) without
+/// storing them: what a first-order fit needs.
+fn add_gradient(
+    network: &mut Network,
+    x: &[f64],
+    target: &[f64],
+    y: &mut [f64],
+    delta: &mut [f64],
+    grad: &mut [f64],
+) -> f64 {
+    let s = *network.shape();
+    let (d, k, o) = (s.inputs, s.kinesthetic_hidden, s.outputs);
+    let hidden_out = (d + 1) * k;
+    let bias_at = hidden_out + k * o;
+    network.forward(x, y);
+    let mut sse = 0.0;
+    delta.iter_mut().for_each(|v| *v = 0.0);
+    for out in 0..o {
+        let e = target[out] - y[out];
+        sse += e * e;
+        let sig = network.output_sigmoid(out, y[out]);
+        let g = -2.0 * e * network.output_span(out) * sig * (1.0 - sig);
+        let h = network.kinesthetic_hidden();
+        let w = network.kinesthetic();
+        for hh in 0..k {
+            grad[hidden_out + out * k + hh] += g * h[hh];
+            delta[hh] += g * w[hidden_out + out * k + hh];
+        }
+        if !s.output_bias_in_genetic {
+            grad[bias_at + out] += g;
+        }
+    }
+    let h = network.kinesthetic_hidden().to_vec();
+    let x = network.scaled_input(x);
+    for hh in 0..k {
+        let g = delta[hh] * h[hh] * (1.0 - h[hh]);
+        let base = hh * (d + 1);
+        for i in 0..d {
+            grad[base + i] += g * x[i];
+        }
+        grad[base + d] += g;
+    }
+    sse
+}
+
+/// Mini-batch Adam on the kinesthetic weights (`[teaching] fitter = "adam"`; Kingma & Ba 2015;
+/// not in the thesis): `epochs` passes over the pairs in an order shuffled by `seed`, batches of
+/// `batch` pairs, the step size falling from `learning_rate` to a hundredth of it along a cosine.
+/// Levenberg–Marquardt's cost grows with the square of the weights (its `JᵀJ`); Adam's only
+/// linearly, which is what lets a wider kinesthetic group be fitted to DAgger's growing data in
+/// seconds. Deterministic: one thread, a seeded order.
+pub fn adam(
+    network: &mut Network,
+    data: &Dataset,
+    config: &crate::experiment::AdamConfig,
+    epochs: usize,
+    seed: u64,
+    mut progress: impl FnMut(usize, f64, f64),
+) -> Fit {
+    use rand::seq::SliceRandom;
+    const BETA1: f64 = 0.9;
+    const BETA2: f64 = 0.999;
+    const EPSILON: f64 = 1e-8;
+    let shape = *network.shape();
+    let n = shape.fitted_weights();
+    let mut fit = Fit {
+        mse: vec![mse(network, data)],
+        lambda: vec![config.learning_rate],
+        attempts: Vec::new(),
+        jacobian_shape: [data.len() * shape.outputs, n],
+    };
+    if data.is_empty() {
+        return fit;
+    }
+    // Adam's steps are per weight; with inputs in [0, 1] that barely vary (a joint's share of
+    // its range, an image offset near 0.5) the error surface is badly conditioned along them.
+    // The fit runs on inputs standardised by the pairs' own mean and spread, and the affine map
+    // is folded into the input weights and biases before and after — the same network, written
+    // in better coordinates.
+    let d = shape.inputs;
+    let (mean, spread) = input_statistics(data, d);
+    fold_standardisation(network, &mean, &spread, Fold::In);
+    let standard: Vec<Vec<f64>> = data
+        .inputs
+        .iter()
+        .map(|x| {
+            x.iter()
+                .zip(mean.iter().zip(&spread))
+                .map(|(v, (m, s))| (v - m) / s)
+                .collect()
+        })
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut order: Vec<usize> = (0..data.len()).collect();
+    let (mut m, mut v) = (vec![0.0; n], vec![0.0; n]);
+    let mut grad = vec![0.0; n];
+    let mut y = vec![0.0; shape.outputs];
+    let mut delta = vec![0.0; shape.kinesthetic_hidden];
+    let batch = config.batch.max(1);
+    let steps_per_epoch = data.len().div_ceil(batch);
+    let total = (epochs * steps_per_epoch).max(1) as f64;
+    let mut t = 0u64;
+    for epoch in 1..=epochs {
+        order.shuffle(&mut rng);
+        let mut sse = 0.0;
+        let mut rate = config.learning_rate;
+        for chunk in order.chunks(batch) {
+            grad.iter_mut().for_each(|g| *g = 0.0);
+            for &p in chunk {
+                sse += add_gradient(
+                    network,
+                    &standard[p],
+                    &data.targets[p],
+                    &mut y,
+                    &mut delta,
+                    &mut grad,
+                );
+            }
+            let scale = 1.0 / (chunk.len() * shape.outputs) as f64;
+            let progress_share = t as f64 / total;
+            rate = config.learning_rate
+                * (0.01
+                    + 0.99
+                        * 0.5
+                        * (1.0 + crate::float::cos(std::f64::consts::PI * progress_share)));
+            t += 1;
+            let (c1, c2) = (
+                1.0 - crate::float::pow(BETA1, t as f64),
+                1.0 - crate::float::pow(BETA2, t as f64),
+            );
+            let w = &mut network.kinesthetic_mut()[..n];
+            for i in 0..n {
+                let g = grad[i] * scale;
+                m[i] = BETA1 * m[i] + (1.0 - BETA1) * g;
+                v[i] = BETA2 * v[i] + (1.0 - BETA2) * g * g;
+                w[i] -= rate * (m[i] / c1) / ((v[i] / c2).sqrt() + EPSILON);
+            }
+        }
+        // The epoch's running error (weights moving within it), cheaper than another pass.
+        let running = sse / (data.len() * shape.outputs) as f64;
+        fit.mse.push(running);
+        fit.lambda.push(rate);
+        progress(epoch, running, rate);
+    }
+    fold_standardisation(network, &mean, &spread, Fold::Out);
+    if let Some(last) = fit.mse.last_mut() {
+        *last = mse(network, data);
+    }
+    fit
+}
+
+/// Each input's mean and standard deviation over the pairs (a spread of at least 10⁻³, so that
+/// an input that never varies is left as it is).
+fn input_statistics(data: &Dataset, d: usize) -> (Vec<f64>, Vec<f64>) {
+    let n = data.len().max(1) as f64;
+    let mut mean = vec![0.0; d];
+    for x in &data.inputs {
+        for (m, v) in mean.iter_mut().zip(x) {
+            *m += v / n;
+        }
+    }
+    let mut var = vec![0.0; d];
+    for x in &data.inputs {
+        for ((s, v), m) in var.iter_mut().zip(x).zip(&mean) {
+            *s += (v - m) * (v - m) / n;
+        }
+    }
+    let spread = var.iter().map(|v| v.sqrt().max(1e-3)).collect();
+    (mean, spread)
+}
+
+/// Which way [`fold_standardisation`] rewrites the input weights.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Fold {
+    /// From raw inputs to standardised ones.
+    In,
+    /// Back.
+    Out,
+}
+
+/// Rewrites the kinesthetic input weights so that the network computes the same hidden
+/// activations from standardised inputs `(x − mean)/spread` as before from raw `x` (`In`), or
+/// the reverse (`Out`): `w' = w·spread, b' = b + Σ w·mean` and its inverse.
+fn fold_standardisation(network: &mut Network, mean: &[f64], spread: &[f64], fold: Fold) {
+    let s = *network.shape();
+    let (d, k) = (s.inputs, s.kinesthetic_hidden);
+    let w = network.kinesthetic_mut();
+    for h in 0..k {
+        let unit = &mut w[h * (d + 1)..(h + 1) * (d + 1)];
+        match fold {
+            Fold::In => {
+                let shift: f64 = (0..d).map(|i| unit[i] * mean[i]).sum();
+                unit[d] += shift;
+                for i in 0..d {
+                    unit[i] *= spread[i];
+                }
+            }
+            Fold::Out => {
+                for i in 0..d {
+                    unit[i] /= spread[i];
+                }
+                let shift: f64 = (0..d).map(|i| unit[i] * mean[i]).sum();
+                unit[d] -= shift;
+            }
+        }
+    }
+}
+
 /// `C = AᵀA` for a row-major `rows × n` matrix A, into row-major `n × n` C.
 fn gram_into(rows: usize, n: usize, a: &[f64], c: &mut [f64]) {
     assert_eq!(a.len(), rows * n);
@@ -517,6 +728,98 @@ mod tests {
         assert!(
             fit.mse.windows(2).all(|w| w[1] <= w[0]),
             "the error never rises"
+        );
+    }
+
+    #[test]
+    fn the_gradient_is_the_jacobian_against_the_residuals() {
+        let shape = NetworkShape {
+            outputs: ARM_OUTPUTS + 1,
+            ..small_shape()
+        };
+        let mut target = network(shape, 3);
+        let data = synthetic(&mut target, 5);
+        let mut net = network(shape, 4);
+        let (j, e) = jacobian(&mut net, &data);
+        let expected = j.transpose_times(&e);
+        let mut grad = vec![0.0; shape.fitted_weights()];
+        let (mut y, mut delta) = (
+            vec![0.0; shape.outputs],
+            vec![0.0; shape.kinesthetic_hidden],
+        );
+        let mut sse = 0.0;
+        for (x, t) in data.inputs.iter().zip(&data.targets) {
+            sse += add_gradient(&mut net, x, t, &mut y, &mut delta, &mut grad);
+        }
+        for (g, want) in grad.iter().zip(expected.iter()) {
+            assert!(
+                (g + 2.0 * want).abs() < 1e-12,
+                "{g} against {}",
+                -2.0 * want
+            );
+        }
+        assert!((sse - e.norm_squared()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn standardising_the_inputs_and_back_leaves_the_network_as_it_was() {
+        let shape = small_shape();
+        let mut target = network(shape, 3);
+        let data = synthetic(&mut target, 50);
+        let mut net = network(shape, 4);
+        let before = net.kinesthetic().to_vec();
+        let (mean, spread) = input_statistics(&data, shape.inputs);
+        let (mut raw, mut standard) = (vec![0.0; 2], vec![0.0; 2]);
+        net.forward(&data.inputs[7], &mut raw);
+        fold_standardisation(&mut net, &mean, &spread, Fold::In);
+        let x: Vec<f64> = data.inputs[7]
+            .iter()
+            .zip(mean.iter().zip(&spread))
+            .map(|(v, (m, s))| (v - m) / s)
+            .collect();
+        net.forward(&x, &mut standard);
+        for (a, b) in raw.iter().zip(&standard) {
+            assert!((a - b).abs() < 1e-12, "{a} against {b}");
+        }
+        fold_standardisation(&mut net, &mean, &spread, Fold::Out);
+        for (a, b) in net.kinesthetic().iter().zip(&before) {
+            assert!((a - b).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn adam_fits_a_known_network_touching_only_kinesthetic_weights_and_repeats_itself() {
+        let shape = NetworkShape {
+            kinesthetic_hidden: 12,
+            ..small_shape()
+        };
+        let mut target = network(small_shape(), 3);
+        let data = synthetic(&mut target, 200);
+        let config = crate::experiment::AdamConfig::default();
+        let fit_with = |seed: u64| {
+            let mut net = network(shape, 4);
+            let fit = adam(&mut net, &data, &config, 300, seed, |_, _, _| {});
+            (net, fit)
+        };
+        let (net, fit) = fit_with(1);
+        let (first, last) = (fit.mse[0], *fit.mse.last().unwrap());
+        assert_eq!(fit.mse.len(), 301, "the error before and after every epoch");
+        assert!(last < 1e-5 && last < first / 100.0, "MSE {first} → {last}");
+        assert!(
+            net.genetic().iter().all(|&w| w == 0.0),
+            "genetic weights untouched"
+        );
+        let (again, _) = fit_with(1);
+        assert_eq!(
+            net.kinesthetic(),
+            again.kinesthetic(),
+            "same seed, same weights"
+        );
+        let (other, _) = fit_with(2);
+        assert_ne!(
+            net.kinesthetic(),
+            other.kinesthetic(),
+            "the seed orders the batches"
         );
     }
 

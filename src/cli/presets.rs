@@ -51,6 +51,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         "grasp-dagger",
         include_str!("../../experiments/grasp-dagger.toml"),
     ),
+    (
+        "grasp-dagger-adam",
+        include_str!("../../experiments/grasp-dagger-adam.toml"),
+    ),
 ];
 
 /// An experiment named by a file path or a preset name, and the folder its relative paths
@@ -116,7 +120,7 @@ mod tests {
             files, listed,
             "every file in experiments/ is a built-in preset"
         );
-        assert_eq!(PRESETS.len(), 11);
+        assert_eq!(PRESETS.len(), 12);
     }
 
     #[test]

@@ -12,8 +12,9 @@ use crate::output::say;
 
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// Experiment: a preset name (see experiments/) or a TOML file.
-    #[arg(long, short = 'e', default_value = "grasp-combined-small")]
+    /// Experiment: a preset name (see experiments/) or a TOML file. The default, kinevo's grasp,
+    /// is taught with DAgger and a wider network (README); the thesis' is grasp-combined-small.
+    #[arg(long, short = 'e', default_value = "grasp-dagger-adam")]
     pub experiment: String,
     #[command(flatten)]
     pub overrides: Overrides,

@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::Context;
 use kinevo_master::run::TeachingRequest;
 use kinevo_sim::Experiment;
+use kinevo_sim::experiment::Fitter;
 use kinevo_sim::teaching::{Taught, TeachingProgress, teach};
 
 use crate::output::say;
@@ -20,6 +21,7 @@ pub async fn teach_now(experiment: Experiment) -> anyhow::Result<Taught> {
 /// Teaches, logging progress; prints the figures a researcher checks.
 pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
     let name = experiment.name.clone();
+    let fitter = experiment.teaching.fitter;
     let started = Instant::now();
     let taught = teach(experiment, |p| match p {
         TeachingProgress::Demonstration {
@@ -37,20 +39,30 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
                 tracing::info!("demonstration {} did not do the task; left out", index + 1);
             }
         }
-        TeachingProgress::Fitting { jacobian } => {
-            tracing::info!(
+        TeachingProgress::Fitting { jacobian } => match fitter {
+            Fitter::LevenbergMarquardt => tracing::info!(
                 "Levenberg–Marquardt: Jacobian {} × {}",
                 jacobian[0],
                 jacobian[1]
-            );
-        }
+            ),
+            Fitter::Adam => {
+                tracing::info!("Adam: {} residuals, {} weights", jacobian[0], jacobian[1])
+            }
+        },
         TeachingProgress::Iteration {
             iteration,
             mse,
             lambda,
-        } => {
-            tracing::info!("iteration {iteration}: MSE {mse:.3e}, λ {lambda:.0e}");
-        }
+        } => match fitter {
+            Fitter::LevenbergMarquardt => {
+                tracing::info!("iteration {iteration}: MSE {mse:.3e}, λ {lambda:.0e}")
+            }
+            // An epoch is quick and there are a thousand: every hundredth is enough to follow.
+            Fitter::Adam if iteration % 100 == 0 => {
+                tracing::info!("epoch {iteration}: MSE {mse:.3e}, step size {lambda:.0e}")
+            }
+            Fitter::Adam => {}
+        },
         TeachingProgress::Round {
             round,
             of,
@@ -87,10 +99,15 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
         );
     }
     let [rows, cols] = file.jacobian_shape;
+    let steps = file.mse_per_iteration.len() - 1;
+    let method = match fitter {
+        Fitter::LevenbergMarquardt => format!("Jacobian {rows} × {cols}, {steps} iterations"),
+        Fitter::Adam => format!("Adam on {cols} weights, {steps} epochs"),
+    };
     say!(
-        "{name}: taught from {} pairs, Jacobian {rows} × {cols}, {} iterations, MSE {:.3e} → {:.3e}, {:.1} s",
+        "{name}: taught from {} pairs, {}, MSE {:.3e} → {:.3e}, {:.1} s",
         file.dataset_pairs,
-        file.mse_per_iteration.len() - 1,
+        method,
         file.mse_per_iteration[0],
         file.mse_per_iteration.last().copied().unwrap_or(f64::NAN),
         started.elapsed().as_secs_f64()

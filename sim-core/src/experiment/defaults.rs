@@ -95,3 +95,15 @@ pub fn trials_increment() -> u32 {
 pub fn trials_thresholds() -> Vec<f64> {
     vec![0.5, 0.6, 0.7]
 }
+pub fn adam_epochs() -> usize {
+    1000
+}
+pub fn adam_round_epochs() -> usize {
+    100
+}
+pub fn adam_batch() -> usize {
+    8
+}
+pub fn adam_learning_rate() -> f64 {
+    1e-2
+}

@@ -54,6 +54,62 @@ pub struct TeachingConfig {
     /// the thesis): see [`DaggerConfig`]. Absent: the thesis' teaching, demonstrations only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dagger: Option<DaggerConfig>,
+    /// How the kinesthetic weights are fitted: `"levenberg-marquardt"` (the thesis, default) or
+    /// `"adam"` (not in the thesis; settings in `[teaching.adam]`). LM's cost grows with the
+    /// square of the weights, so a kinesthetic group much wider than the thesis' 8 units is fitted
+    /// by Adam.
+    #[serde(default, skip_serializing_if = "Fitter::is_thesis")]
+    pub fitter: Fitter,
+    /// `[teaching.adam]`: the first-order fit's settings, used with `fitter = "adam"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adam: Option<AdamConfig>,
+}
+
+/// `[teaching] fitter`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fitter {
+    /// Levenberg–Marquardt with the analytic Jacobian (thesis §2.3.4).
+    #[default]
+    LevenbergMarquardt,
+    /// Mini-batch Adam (Kingma & Ba, ICLR 2015).
+    Adam,
+}
+
+impl Fitter {
+    fn is_thesis(&self) -> bool {
+        *self == Fitter::LevenbergMarquardt
+    }
+}
+
+/// `[teaching.adam]`: mini-batch Adam with a cosine-decayed step size
+/// ([`crate::training::adam`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdamConfig {
+    /// Passes over the demonstrations' pairs in the first fit.
+    #[serde(default = "defaults::adam_epochs")]
+    pub epochs: usize,
+    /// Passes over all pairs so far in each DAgger round's re-fit.
+    #[serde(default = "defaults::adam_round_epochs")]
+    pub round_epochs: usize,
+    /// Pairs per gradient step.
+    #[serde(default = "defaults::adam_batch")]
+    pub batch: usize,
+    /// The first step size; it falls along a cosine to a hundredth of this by the fit's end.
+    #[serde(default = "defaults::adam_learning_rate")]
+    pub learning_rate: f64,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        AdamConfig {
+            epochs: defaults::adam_epochs(),
+            round_epochs: defaults::adam_round_epochs(),
+            batch: defaults::adam_batch(),
+            learning_rate: defaults::adam_learning_rate(),
+        }
+    }
 }
 
 /// `[teaching.dagger]`: the taught network drives the robot on fresh placements, and at the
@@ -137,6 +193,8 @@ impl Default for TeachingConfig {
             max_iterations: defaults::lm_iterations(),
             tolerance: defaults::lm_tolerance(),
             dagger: None,
+            fitter: Fitter::LevenbergMarquardt,
+            adam: None,
         }
     }
 }
