@@ -104,8 +104,21 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
         Fitter::LevenbergMarquardt => format!("Jacobian {rows} × {cols}, {steps} iterations"),
         Fitter::Adam => format!("Adam on {cols} weights, {steps} epochs"),
     };
+    // The first fit's error is on the demonstrations alone; after DAgger the network kept was
+    // re-fitted on every pair so far, and that error is the one it carries.
+    let kept = file
+        .kept_round
+        .map_or(file.dagger_rounds.len(), |r| r as usize);
+    let refit = match kept.checked_sub(1).and_then(|i| file.dagger_rounds.get(i)) {
+        Some(round) => format!(
+            ", round {kept}'s re-fit MSE {:.3e} on {} pairs",
+            round.mse_per_iteration.last().copied().unwrap_or(f64::NAN),
+            round.pairs
+        ),
+        None => String::new(),
+    };
     say!(
-        "{name}: taught from {} pairs, {}, MSE {:.3e} → {:.3e}, {:.1} s",
+        "{name}: taught from {} pairs, {}, MSE {:.3e} → {:.3e}{refit}, {:.1} s",
         file.dataset_pairs,
         method,
         file.mse_per_iteration[0],
