@@ -162,6 +162,7 @@ fn a_sweep_killed_mid_seed_is_finished_by_the_same_command_with_the_histories_of
         "{e}"
     );
     assert!(e["held"].as_u64().unwrap() <= 6);
+    assert!(e["placed"].is_null(), "a grasp task has no goal: {e}");
     let recorded: serde_json::Value = serde_json::from_slice(
         history(&unbroken.join("seed-1"))
             .split(|&b| b == b'\n')
@@ -317,4 +318,47 @@ fn a_sweep_serving_metrics_runs_every_seed() {
     for seed in ["seed-1", "seed-2"] {
         assert_eq!(lines(&run_dir.join(seed)), 1, "{seed}");
     }
+}
+
+#[test]
+fn evaluating_a_move_run_counts_the_balls_set_down_at_the_goal_and_the_report_carries_it() {
+    let work = tempfile::tempdir().unwrap();
+    let experiment = work.path().join("move.toml");
+    std::fs::write(
+        &experiment,
+        "name = \"move-sweep\"\nseed = 3\n[task]\nkind = \"move\"\nsteps = 60\ntable_off_at = 20\ntable_on_at = 50\n\
+         [evolution]\nmode = \"pure\"\nparents = 2\ngenerations = 1\n\
+         [evolution.trials]\ninitial = 1\nincrement = 1\nthresholds = [0.5]\n\
+         [fitness]\nformula = \"0.2*dist + 0.8*move\"\n",
+    )
+    .unwrap();
+    let sweeps = work.path().join("sweeps");
+    ok(sweep(&experiment, &sweeps).output().unwrap());
+    let json = ok(kinevo()
+        .args(["evaluate", "--placements", "3", "--json", "--run-dir"])
+        .arg(sweeps.join("seed-1"))
+        .output()
+        .unwrap());
+    let e: serde_json::Value = serde_json::from_str(&json).unwrap();
+    // An untaught network never lifts the ball: it falls when the table goes, and is not placed.
+    assert_eq!(e["placed"], 0, "{e}");
+    let text = ok(kinevo()
+        .args(["evaluate", "--placements", "3", "--run-dir"])
+        .arg(sweeps.join("seed-1"))
+        .output()
+        .unwrap());
+    assert!(
+        text.contains("placed       0/3 trials ended with the ball resting on the table within 3 cm of the goal"),
+        "{text}"
+    );
+    let report = ok(kinevo()
+        .args(["report", "--placements", "2", "--json"])
+        .arg(&sweeps)
+        .output()
+        .unwrap());
+    let r: serde_json::Value = serde_json::from_str(&report).unwrap();
+    assert_eq!(
+        r["sweeps"][0]["held_out"]["placed_fraction"]["mean"], 0.0,
+        "{r}"
+    );
 }

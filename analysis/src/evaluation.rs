@@ -5,11 +5,12 @@ use std::path::Path;
 
 use kinevo_master::formula::{FitnessFormula, individual_fitness};
 use kinevo_master::run_dir::stored_experiment;
-use kinevo_sim::batch::{TrialTask, run_trials, set_demo_dist};
+use kinevo_sim::batch::{TrialTask, run_trials_with, set_demo_dist};
 use kinevo_sim::demo_distance::TaughtReference;
+use kinevo_sim::experiment::TaskKind;
 use kinevo_sim::network::Network;
 use kinevo_sim::placement::held_out_placement_seed;
-use kinevo_sim::trial::{TrialOutcome, placement};
+use kinevo_sim::trial::{TrialOutcome, placement, run_trial_to_end};
 use kinevo_sim::{Component, Experiment};
 
 use crate::individual::{Pick, network};
@@ -57,6 +58,9 @@ pub struct Evaluation {
     pub held: usize,
     /// Trials the simulation abandoned (they score 0).
     pub failed: usize,
+    /// Move tasks: trials whose ball ended resting on the table within
+    /// [`kinevo_sim::trial::PLACED_DISTANCE`] of the goal (`None` for the other tasks, which have no goal).
+    pub placed: Option<usize>,
     /// Every trial: where the ball started and what it measured.
     pub trials: Vec<([f64; 2], TrialOutcome)>,
 }
@@ -76,6 +80,7 @@ impl Evaluation {
             "components": components,
             "fitness": self.fitness.to_json(),
             "held": self.held,
+            "placed": self.placed,
             "failed": self.failed,
         })
     }
@@ -97,6 +102,12 @@ impl Evaluation {
     /// The fraction of trials that ended with the ball held.
     pub fn held_fraction(&self) -> f64 {
         self.held as f64 / f64::from(self.placements.max(1))
+    }
+
+    /// Move tasks: the fraction of trials that ended with the ball set down at the goal.
+    pub fn placed_fraction(&self) -> Option<f64> {
+        self.placed
+            .map(|p| p as f64 / f64::from(self.placements.max(1)))
     }
 }
 
@@ -124,15 +135,24 @@ pub fn evaluate_run(
             placement_seed,
         })
         .collect();
-    let outcomes = run_trials(&experiment, std::slice::from_ref(&network), &tasks, threads)
-        .into_iter()
-        .map(|o| {
-            let mut o = o.ok_or_else(|| anyhow::anyhow!("a simulation thread panicked"))?;
-            set_demo_dist(&mut o, demo_dist);
-            Ok(o)
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let ended = run_trials_with(
+        &experiment,
+        std::slice::from_ref(&network),
+        &tasks,
+        threads,
+        run_trial_to_end,
+    )
+    .into_iter()
+    .map(|o| {
+        let (mut o, end) = o.ok_or_else(|| anyhow::anyhow!("a simulation thread panicked"))?;
+        set_demo_dist(&mut o, demo_dist);
+        Ok((o, end))
+    })
+    .collect::<anyhow::Result<Vec<_>>>()?;
+    let placed = ended.iter().filter(|(_, end)| end.placed).count();
+    let outcomes: Vec<TrialOutcome> = ended.into_iter().map(|(o, _)| o).collect();
     let mut e = summarise(&formula, individual, placements, &outcomes);
+    e.placed = (experiment.task.kind == TaskKind::Move).then_some(placed);
     e.trials = seeds
         .iter()
         .map(|&s| placement(&experiment.scene, s))
@@ -169,6 +189,7 @@ pub fn summarise(
             .filter(|o| o.failure.is_none() && o.components.get(Component::GraspSucc) >= 0.5)
             .count(),
         failed: outcomes.iter().filter(|o| o.failure.is_some()).count(),
+        placed: None,
         trials: Vec::new(),
     }
 }

@@ -27,6 +27,20 @@ pub fn seed_dirs(sweep: &Path) -> anyhow::Result<Vec<(u64, PathBuf)>> {
     Ok(dirs)
 }
 
+/// A sweep's held-out figures: each seed's last best on the same number of held-out placements,
+/// mean ± sd over the seeds.
+#[derive(Clone, Copy, Debug)]
+pub struct HeldOut {
+    /// The share of trials that ended with the ball held.
+    pub held: Spread,
+    /// Move tasks: the share that ended with the ball set down at the goal.
+    pub placed: Option<Spread>,
+    /// The mean held-out fitness.
+    pub fitness: Spread,
+    /// Placements each seed was scored on.
+    pub placements: u32,
+}
+
 /// One seed's run, as the report needs it.
 #[derive(Debug)]
 pub struct SeedRun {
@@ -133,9 +147,9 @@ impl Sweep {
         )
     }
 
-    /// The held-out share held and the held-out fitness over seeds, and the placements each was
-    /// scored on; `None` when no seed was evaluated.
-    pub fn held_out(&self) -> Option<(Spread, Spread, u32)> {
+    /// The held-out shares held (and, for move tasks, placed) and the held-out fitness over
+    /// seeds; `None` when no seed was evaluated.
+    pub fn held_out(&self) -> Option<HeldOut> {
         let evaluations: Vec<&Evaluation> = self
             .runs
             .iter()
@@ -143,8 +157,14 @@ impl Sweep {
             .collect();
         let first = evaluations.first()?;
         let held: Vec<f64> = evaluations.iter().map(|e| e.held_fraction()).collect();
+        let placed: Option<Vec<f64>> = evaluations.iter().map(|e| e.placed_fraction()).collect();
         let fitness: Vec<f64> = evaluations.iter().map(|e| e.fitness.mean).collect();
-        Some((Spread::of(&held), Spread::of(&fitness), first.placements))
+        Some(HeldOut {
+            held: Spread::of(&held),
+            placed: placed.map(|p| Spread::of(&p)),
+            fitness: Spread::of(&fitness),
+            placements: first.placements,
+        })
     }
 
     /// Mean ± sd over the seeds that reached each generation, of `value` per generation.

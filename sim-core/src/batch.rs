@@ -24,8 +24,21 @@ pub fn run_trials(
     tasks: &[TrialTask],
     threads: usize,
 ) -> Vec<Option<TrialOutcome>> {
+    run_trials_with(experiment, networks, tasks, threads, run_trial)
+}
+
+/// [`run_trials`] with every trial run by `trial` (experiment, a copy of its network, placement
+/// seed): a trial that reports more than its outcome, as [`crate::trial::run_trial_to_end`] does.
+pub fn run_trials_with<T: Send>(
+    experiment: &Experiment,
+    networks: &[Network],
+    tasks: &[TrialTask],
+    threads: usize,
+    trial: impl Fn(&Experiment, &mut Network, u64) -> T + Sync,
+) -> Vec<Option<T>> {
     let threads = threads.min(tasks.len()).max(1);
-    let mut outcomes: Vec<Option<TrialOutcome>> = vec![None; tasks.len()];
+    let mut outcomes: Vec<Option<T>> = (0..tasks.len()).map(|_| None).collect();
+    let trial = &trial;
     std::thread::scope(|scope| {
         // Round-robin shares: thread k runs tasks k, k + threads, …
         let shares: Vec<_> = (0..threads)
@@ -38,7 +51,7 @@ pub fn run_trials(
                         .step_by(threads)
                         .map(|(i, task)| {
                             let mut network = networks[task.network].clone();
-                            (i, run_trial(experiment, &mut network, task.placement_seed))
+                            (i, trial(experiment, &mut network, task.placement_seed))
                         })
                         .collect::<Vec<_>>()
                 })

@@ -72,6 +72,51 @@ pub struct StepView<'a> {
     pub scene: &'a Scene,
 }
 
+/// Move: the ball is *placed* when it ends this close to the goal's centre on the table (m).
+pub const PLACED_DISTANCE: f64 = 0.03;
+/// ... and at most this far above resting on the table top (m): a ball still held up in the hand
+/// is carried, not set down.
+const RESTING_HEIGHT: f64 = 0.005;
+
+/// Whether a ball that ended at `ball` was set down at `goal` (the goal at the height of a ball
+/// resting on the table, [`Scene::move_goal`]): resting on the table within
+/// [`PLACED_DISTANCE`] of it. `move` only rewards nearness; this is the task done.
+pub fn ball_placed(ball: &Vector3<f64>, goal: &Vector3<f64>) -> bool {
+    let horizontal = ((ball.x - goal.x).powi(2) + (ball.y - goal.y).powi(2)).sqrt();
+    horizontal < PLACED_DISTANCE && (ball.z - goal.z).abs() < RESTING_HEIGHT
+}
+
+/// How a trial ended, beyond its components: what `kinevo evaluate` counts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrialEnd {
+    /// The ball after the last step the trial ran.
+    pub ball: Vector3<f64>,
+    /// Whether the ball ended set down at the goal ([`ball_placed`]).
+    pub placed: bool,
+}
+
+/// [`run_trial`], and where its ball ended.
+pub fn run_trial_to_end(
+    experiment: &Experiment,
+    network: &mut Network,
+    placement_seed: u64,
+) -> (TrialOutcome, TrialEnd) {
+    let mut ball = None;
+    let mut goal = Vector3::zeros();
+    let outcome = run_trial_observed(experiment, network, placement_seed, |view| {
+        ball = Some(view.scene.ball_position());
+        goal = view.scene.move_goal();
+    });
+    // A trial that stopped before its first step ended where the ball was placed.
+    let ball = ball.unwrap_or_else(|| {
+        let at = placement(&experiment.scene, placement_seed);
+        let r = experiment.scene.ball_diameter / 2.0;
+        Vector3::new(at[0], at[1], experiment.scene.table_top + r)
+    });
+    let placed = outcome.failure.is_none() && ball_placed(&ball, &goal);
+    (outcome, TrialEnd { ball, placed })
+}
+
 /// Runs one trial of `experiment` with `network` on the placement of `placement_seed`.
 pub fn run_trial(
     experiment: &Experiment,

@@ -7,7 +7,7 @@ use kinevo_sim::experiment::SceneConfig;
 use kinevo_sim::kinematics::HOME_POSTURE;
 use kinevo_sim::network::{Network, SENSOR_INPUTS};
 use kinevo_sim::scene::Scene;
-use kinevo_sim::trial::{run_trial, run_trial_observed};
+use kinevo_sim::trial::{run_trial, run_trial_observed, run_trial_to_end};
 use kinevo_sim::{Experiment, NetworkShape};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -161,6 +161,34 @@ fn with_the_table_off_an_untouched_ball_falls_to_the_floor() {
         scene.step();
     }
     assert!(scene.ball_position().z < config.table_top - 0.3);
+}
+
+#[test]
+fn a_move_ball_resting_at_the_goal_is_placed_and_one_elsewhere_or_fallen_is_not() {
+    // A ball placed at (dx, dy) from the goal, a trial of `steps` steps, the table away from
+    // step `off` on: where does the ball end, and does it count as set down?
+    let end = |dx: f64, dy: f64, steps: u32, off: u32| {
+        let mut e = experiment("move", steps);
+        e.task.table_off_at = Some(off);
+        e.task.table_on_at = Some(steps);
+        let [gx, gy] = e.scene.move_goal;
+        let (x, y) = (gx + dx, gy + dy);
+        e.scene.areas = [[x - 1e-4, x + 1e-4, y - 1e-4, y + 1e-4]; 4];
+        let shape = NetworkShape::of(&e);
+        let mut net =
+            Network::from_genes(shape, vec![], &vec![128; shape.genetic_weights()]).unwrap();
+        run_trial_to_end(&e, &mut net, 5).1
+    };
+    let at_goal = end(0.0, 0.0, 10, 10);
+    assert!(at_goal.placed, "{at_goal:?}");
+    assert!(end(0.02, 0.0, 10, 10).placed, "2 cm off is within 3 cm");
+    let off = end(0.0, 0.05, 10, 10);
+    assert!(!off.placed, "5 cm from the goal: {off:?}");
+    let fallen = end(0.0, 0.0, 60, 5);
+    assert!(
+        !fallen.placed && fallen.ball.z < SceneConfig::default().table_top,
+        "{fallen:?}"
+    );
 }
 
 #[test]

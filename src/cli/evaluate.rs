@@ -78,6 +78,14 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<ExitCode> {
         e.held,
         e.placements
     );
+    if let Some(placed) = e.placed {
+        say!(
+            "placed       {}/{} trials ended with the ball resting on the table within {:.0} cm of the goal",
+            placed,
+            e.placements,
+            100.0 * kinevo_sim::trial::PLACED_DISTANCE
+        );
+    }
     if e.failed > 0 {
         say!(
             "failed       {} trials were abandoned by the simulation (scored 0)",

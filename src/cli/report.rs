@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
+use kinevo_analysis::evaluation::Spread;
 use kinevo_analysis::sweep::{Sweep, load_sweep};
 
 use crate::figures::draw_sweeps;
@@ -102,13 +103,21 @@ fn print_table(sweeps: &[Sweep], thresholds: &[f64]) {
         if f.mean.is_finite() {
             say!("  final best fitness: {:.3} ± {:.3}", f.mean, f.sd);
         }
-        if let Some((held, fitness, placements)) = s.held_out() {
+        if let Some(h) = s.held_out() {
+            let placed = h.placed.map_or(String::new(), |p| {
+                format!(
+                    ", set down at the goal {:.1} % ± {:.1}",
+                    100.0 * p.mean,
+                    100.0 * p.sd
+                )
+            });
             say!(
-                "  held-out ({placements} placements, last best of each seed): ball held {:.1} % ± {:.1}, fitness {:.3} ± {:.3}",
-                100.0 * held.mean,
-                100.0 * held.sd,
-                fitness.mean,
-                fitness.sd
+                "  held-out ({} placements, last best of each seed): ball held {:.1} % ± {:.1}{placed}, fitness {:.3} ± {:.3}",
+                h.placements,
+                100.0 * h.held.mean,
+                100.0 * h.held.sd,
+                h.fitness.mean,
+                h.fitness.sd
             );
         }
         for r in s.runs.iter().filter(|r| !r.teaching.is_empty()) {
@@ -206,8 +215,13 @@ fn to_json(sweeps: &[Sweep], thresholds: &[f64]) -> serde_json::Value {
                     })
                 })
                 .collect();
-            let held = s.held_out().map(|(held, fitness, placements)| {
-                serde_json::json!({ "placements": placements, "held_fraction": held.to_json(), "fitness": fitness.to_json() })
+            let held = s.held_out().map(|h| {
+                serde_json::json!({
+                    "placements": h.placements,
+                    "held_fraction": h.held.to_json(),
+                    "placed_fraction": h.placed.map(Spread::to_json),
+                    "fitness": h.fitness.to_json(),
+                })
             });
             let f = s.final_best();
             serde_json::json!({
