@@ -201,3 +201,26 @@ fn alternating_teaching_gives_the_same_history_with_one_worker_or_two_and_after_
     let phases = std::fs::read_to_string(run_dir.join("teaching-phases.jsonl")).unwrap();
     assert_eq!(phases.lines().count(), 2, "each phase stored once");
 }
+
+/// The move task taught by DAgger with the clock input (`[network] clock_input`): the teacher
+/// reads the trial's step, the network its clock; the teaching file and the history are the
+/// same with one worker or two and after a resume.
+const MOVE: &str = "name = \"e2e-move\"\nseed = 5\n[task]\nkind = \"move\"\n\
+                    [teaching]\ndemonstrations = 2\nfitter = \"adam\"\n\
+                    [teaching.adam]\nepochs = 20\nround_epochs = 5\n\
+                    [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\n\
+                    horizon = 30\nfinger_anticipation = 10\n\
+                    [network]\nfinger_input = true\nclock_input = true\n\
+                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\nparents = 3\ngenerations = 4\n\
+                    [evolution.trials]\ninitial = 2\nthresholds = []\n\
+                    [fitness]\nformula = \"0.1*dist + 0.3*grasp + 0.2*grasp_succ + 0.5*move\"\n";
+
+#[test]
+fn move_teaching_with_the_clock_gives_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
+ {
+    let dir = same_teaching_and_history_with_one_worker_or_two_and_after_a_resume(MOVE);
+    let file: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("run/teaching.json")).unwrap())
+            .unwrap();
+    assert_eq!(file["shape"]["clock_input"], true, "{}", file["shape"]);
+}

@@ -8,7 +8,7 @@ use kinevo_sim::dagger::teacher_label;
 use kinevo_sim::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
 use kinevo_sim::scene::Scene;
 use kinevo_sim::teaching::{Summary, evaluation_seed};
-use kinevo_sim::trial::{TaskScore, placement};
+use kinevo_sim::trial::{TaskScore, ball_placed, placement};
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -24,6 +24,7 @@ fn main() {
     // The label's move from the current posture, multiplied: `now + gain·(label − now)`.
     let gain: f64 = args.next().map_or(1.0, |a| a.parse().unwrap());
     let mut summary = Summary::default();
+    let mut placed = 0;
     for i in 0..n {
         let seed = evaluation_seed(e.seed, i);
         let steps = e.task.steps();
@@ -35,7 +36,7 @@ fn main() {
             .collect();
         for t in 0..steps {
             if t % every == 0 {
-                label = teacher_label(&e, &scene, tau, finger_tau, push).unwrap_or(label);
+                label = teacher_label(&e, &scene, t, tau, finger_tau, push).unwrap_or(label);
                 let now = scene.arm_angles();
                 for (k, v) in label.iter_mut().take(ARM_DOF).enumerate() {
                     let l = &RIGHT_ARM[ARM_JOINTS[k]];
@@ -56,13 +57,17 @@ fn main() {
             scene.step();
             let contacts = scene.contacts();
             score.after_step(t, &scene, &contacts);
-            if i == 0 && t % 10 == 0 {
+            if i == std::env::var("TRACE").map_or(0, |v| v.parse().unwrap()) && t % 10 == 0 {
                 let (p, b) = (scene.palm_position(), scene.ball_position());
+                let g = scene.move_goal();
                 println!(
-                    "t {t:3} palm-ball {:+.3} {:+.3} {:+.3} closure cmd {:.2} tips {} palm {}",
+                    "t {t:3} palm-ball {:+.3} {:+.3} {:+.3} ball-goal {:+.3} {:+.3} {:+.3} closure cmd {:.2} tips {} palm {}",
                     p.x - b.x,
                     p.y - b.y,
                     p.z - b.z,
+                    b.x - g.x,
+                    b.y - g.y,
+                    b.z - g.z,
                     scene.commanded_closure(),
                     contacts.fingertips_on_ball.iter().filter(|&&c| c).count(),
                     contacts.palm_on_ball
@@ -70,8 +75,15 @@ fn main() {
             }
         }
         let c = score.finish(&scene);
-        println!("placement {i}: {:?}", c);
+        let (ball, goal) = (scene.ball_position(), scene.move_goal());
+        placed += usize::from(ball_placed(&scene));
+        println!(
+            "placement {i}: ball {:.3} from the goal at the end ({:+.3} up); {:?}",
+            (ball - goal).norm(),
+            ball.z - goal.z,
+            c
+        );
         summary.add(&c);
     }
-    println!("{}", summary.line());
+    println!("{}; placed {placed}/{n}", summary.line());
 }

@@ -56,7 +56,7 @@ fn main() {
         let mut label = vec![0.0; 10];
         for t in handoff..steps {
             if (t - handoff).is_multiple_of(4) {
-                label = teacher_label(&e, &s, 30, 10, 1.0).unwrap_or(label);
+                label = teacher_label(&e, &s, t, 30, 10, 1.0).unwrap_or(label);
             }
             let mut q = [0.0; ARM_DOF];
             for (k, q) in q.iter_mut().enumerate() {

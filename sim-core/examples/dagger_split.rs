@@ -47,10 +47,11 @@ fn main() {
         let mut contacts = scene.contacts();
         for t in 0..steps {
             sense(&scene, &mut neck, &contacts, &mut x);
-            shape.set_robot_inputs(&x, scene.commanded_closure(), &mut input);
+            let now = kinevo_sim::network::clock(t, steps);
+            shape.set_robot_inputs(&x, scene.commanded_closure(), now, &mut input);
             net.forward(&input, &mut y);
             if mode != "network" && t % 4 == 0 {
-                label = teacher_label(&e, &scene, 30, 10, 1.0).unwrap_or(label);
+                label = teacher_label(&e, &scene, t, 30, 10, 1.0).unwrap_or(label);
             }
             let arm_from = if mode == "fingers" { &label } else { &y };
             let mut finger = if mode == "arm" {

@@ -24,7 +24,7 @@ fn main() {
             let s = v.scene;
             let (p, b) = (s.palm_position(), s.ball_position());
             let c = s.contacts();
-            let label = teacher_label(&e, s, 30, 0, 1.0).expect("the copy ran");
+            let label = teacher_label(&e, s, v.step + 1, 30, 0, 1.0).expect("the copy ran");
             let err: f64 = (0..9)
                 .map(|k| (label[k] - v.outputs[k]).powi(2))
                 .sum::<f64>()

@@ -15,15 +15,26 @@
 //! commanded closed with two fingertips on the ball — lift; commanded closed with the palm on the
 //! ball — go on closing; anything else — open the hand and approach, over the ball first, then
 //! down onto it, as [`crate::demonstration`]'s teacher does.
+//!
+//! Moving, the teacher that holds the ball carries it to the goal instead of lifting it in
+//! place ([`carry_target`]): up first, then across, every target a smooth function of where the
+//! ball is, as the approach's funnel is. It holds the ball over the goal until the table has
+//! come back — a ball set down early rests in a loose grip and falls when the table goes — and
+//! then sets it down there and keeps holding it: letting go, as the demonstrations do, rolled
+//! the ball out of 3 cm of the goal (the teacher as a controller, `dagger_oracle`: 10 of 20
+//! balls set down within 3 cm with a release, 18 of 20 without). When to set down is a matter
+//! of time, which the teacher knows from the trial's step and a network only from a clock input
+//! (`[network] clock_input`).
 
 use nalgebra::Vector3;
 
 use crate::demonstration::{
-    CLOSE_STEPS, GRASP_CLOSURE, aligning_torque, palm_faces_down, posture, take_over, teacher_push,
+    CARRY_HEIGHT, CLOSE_STEPS, GRASP_CLOSURE, aligning_torque, palm_faces_down, posture, take_over,
+    teacher_push,
 };
-use crate::experiment::{DaggerConfig, Experiment};
+use crate::experiment::{DaggerConfig, Experiment, TaskKind};
 use crate::kinematics::{ARM_JOINTS, RIGHT_ARM};
-use crate::network::{ARM_OUTPUTS, Network, arm_output_target};
+use crate::network::{ARM_OUTPUTS, Network, arm_output_target, clock};
 use crate::placement::placement_seed;
 use crate::scene::Scene;
 use crate::training::Dataset;
@@ -36,6 +47,44 @@ const LIFT_HEIGHT: f64 = 0.10;
 const CLOSED: f64 = 0.5;
 /// Fingertips on the ball that make a grip the teacher lifts.
 const GRIP_FINGERTIPS: usize = 2;
+/// Move: once the table is back, within this horizontal distance of the goal the ball is set
+/// down (m).
+const OVER_GOAL: f64 = 0.02;
+/// Move: the carry height falls to the table over this much more distance from the goal (m).
+const SET_DOWN_FUNNEL: f64 = 0.025;
+
+/// Move: where the teacher that holds the ball takes the palm. The ball goes up to the carry
+/// height and across to the goal, the horizontal move scaled by how far the ball is up, so that
+/// a ball resting far from the goal is lifted straight up first rather than dragged across the
+/// table. With `set_down` (the table is back) the height aimed at falls from the carry height to
+/// resting over the last [`SET_DOWN_FUNNEL`] before the goal. `rest_palm` is the palm's height
+/// when the ball it holds rests on the table.
+fn carry_target(
+    palm: &Vector3<f64>,
+    ball: &Vector3<f64>,
+    goal: &Vector3<f64>,
+    rest_palm: f64,
+    set_down: bool,
+) -> Vector3<f64> {
+    let to_goal = Vector3::new(goal.x - ball.x, goal.y - ball.y, 0.0);
+    let d = to_goal.norm();
+    let up = (ball.z - goal.z).max(0.0);
+    let height = if set_down {
+        CARRY_HEIGHT * ((d - OVER_GOAL) / SET_DOWN_FUNNEL).clamp(0.0, 1.0)
+    } else {
+        CARRY_HEIGHT
+    };
+    let across = if set_down && d < OVER_GOAL + SET_DOWN_FUNNEL {
+        1.0
+    } else {
+        (up / (0.5 * CARRY_HEIGHT)).clamp(0.0, 1.0)
+    };
+    Vector3::new(
+        palm.x + across * to_goal.x,
+        palm.y + across * to_goal.y,
+        rest_palm + height,
+    )
+}
 
 /// Seed of rollout `index` of DAgger round `round`: placements of their own, apart from every
 /// generation's, the demonstrations', the fresh evaluations' and the teaching phases'.
@@ -55,17 +104,22 @@ enum TeacherState {
 /// The posture (output space) the teacher takes the arm to in `tau` steps from the state of
 /// `scene`, pushing `push` times as firmly as in its demonstrations, and its finger command
 /// `finger_tau` steps on, run in a copy of the world; `None` when the copy's simulation blew up
-/// (such a state gets no label).
+/// (such a state gets no label). `step` is the trial's step the state is at (the move teacher
+/// sets the ball down only once the table is back).
 pub fn teacher_label(
     experiment: &Experiment,
     scene: &Scene,
+    step: u32,
     tau: u32,
     finger_tau: u32,
     push: f64,
 ) -> Option<Vec<f64>> {
     let config = &experiment.scene;
+    let moving = experiment.task.kind == TaskKind::Move;
     let r = config.ball_diameter / 2.0;
     let rest = scene.table_top() + r;
+    let goal = scene.move_goal();
+    let table_back = experiment.task.table_window(experiment.task.steps()).1;
     let mut s = scene.clone();
     take_over(&mut s);
     s.stop_robot();
@@ -117,11 +171,18 @@ pub fn teacher_label(
                 }
                 onto
             }
+            TeacherState::Lift { from } if moving => {
+                let set_down = step + t >= table_back;
+                carry_target(&palm, &s.ball_position(), &goal, from, set_down)
+            }
             TeacherState::Lift { from } => Vector3::new(lift_xy[0], lift_xy[1], from + LIFT_HEIGHT),
         };
         if t == finger_tau {
             finger = s.commanded_closure();
         }
+        // Not firmer while carrying, as the move demonstrations are: pushed twice as hard, a
+        // hovering ball slips out of the grip (the teacher as a controller held 3 of 10 balls
+        // through the table-off window, against 9 of 10 at the grasp's push).
         let mut force = teacher_push(&target, &palm, push * experiment.teaching.force);
         if let TeacherState::Lift { .. } = phase {
             // As in the demonstrations: the teacher carries the ball's weight with the arm's.
@@ -173,11 +234,18 @@ pub fn label_rollouts(
                     data.targets.push(label);
                 }
                 if (view.step + 1) % every == 0 && view.step + 1 < steps {
-                    pending = teacher_label(experiment, view.scene, tau, finger_tau, dagger.push)
-                        .map(|mut label| {
-                            relative_to_encoders(offset, view.scene, &mut label);
-                            label
-                        });
+                    pending = teacher_label(
+                        experiment,
+                        view.scene,
+                        view.step + 1,
+                        tau,
+                        finger_tau,
+                        dagger.push,
+                    )
+                    .map(|mut label| {
+                        relative_to_encoders(offset, view.scene, &mut label);
+                        label
+                    });
                 }
             },
         );
@@ -234,17 +302,25 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
         let demo = demonstrate_observed(experiment, index, |view| {
             if let Some((label, closure)) = pending.take() {
                 let mut input = vec![0.0; shape.inputs];
-                shape.set_robot_inputs(view.inputs, closure, &mut input);
+                // The inputs of the step the label's state is sensed at.
+                let now = clock(view.step, experiment.task.steps());
+                shape.set_robot_inputs(view.inputs, closure, now, &mut input);
                 part.inputs.push(input);
                 part.targets.push(label);
             }
             if (view.step + 1) % every == 0 {
-                pending = teacher_label(experiment, view.scene, tau, finger_tau, dagger.push).map(
-                    |mut label| {
-                        relative_to_encoders(offset, view.scene, &mut label);
-                        (label, view.scene.commanded_closure())
-                    },
-                );
+                pending = teacher_label(
+                    experiment,
+                    view.scene,
+                    view.step + 1,
+                    tau,
+                    finger_tau,
+                    dagger.push,
+                )
+                .map(|mut label| {
+                    relative_to_encoders(offset, view.scene, &mut label);
+                    (label, view.scene.commanded_closure())
+                });
             }
         });
         if demo.succeeded {

@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 use crate::components::{Component, FitnessComponents};
 use crate::experiment::{Experiment, TaskKind};
 use crate::kinematics::{ARM_DOF, ARM_JOINTS, HOME_POSTURE, RIGHT_ARM};
-use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points};
+use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points, clock};
 use crate::phase::{Phase, phase_code};
 use crate::placement::placement_seed;
 use crate::scene::Scene;
@@ -36,11 +36,11 @@ pub(crate) const GRASP_CLOSURE: f64 = 1.0;
 
 /// Move: the ball is carried this far above where it was grasped (m) — enough to clear the
 /// table, low enough to be set down soon after the table comes back.
-const CARRY_HEIGHT: f64 = 0.05;
+pub(crate) const CARRY_HEIGHT: f64 = 0.05;
 /// Steps the teacher keeps pushing onto the ball while the fingers close (they close in about 10).
 pub(crate) const CLOSE_STEPS: u32 = 30;
 /// Move: the push while carrying, as a multiple of `teaching.force`.
-const CARRY_PUSH: f64 = 2.0;
+pub(crate) const CARRY_PUSH: f64 = 2.0;
 /// Move: a demonstration succeeded if the ball, held through the table-off window, ends this
 /// close to the goal (m).
 const SET_DOWN_DISTANCE: f64 = 0.06;
@@ -312,11 +312,12 @@ fn guide(
                     _ => scene.set_finger_closure(GRASP_CLOSURE),
                 }
             } else {
+                let now = clock(t, experiment.task.steps());
+                let shape = *c.network.shape();
+                shape.set_robot_inputs(&x, closure_before, now, &mut input);
                 act(
                     c.network,
                     experiment.network.arm_offset,
-                    &x,
-                    closure_before,
                     &mut input,
                     &mut y,
                     &mut scene,
@@ -391,19 +392,17 @@ pub(crate) fn take_over(scene: &mut Scene) {
     scene.set_arm_free(true);
 }
 
-/// One control step of the network, as a trial makes it: the sensors `x` and the phase units
-/// fed back in `input`, the joint set-points and the finger closure to the motors.
+/// One control step of the network, as a trial makes it: the robot's inputs
+/// ([`crate::NetworkShape::set_robot_inputs`]) and the phase units fed back in `input`, the
+/// joint set-points and the finger closure to the motors.
 fn act(
     network: &mut Network,
     arm_offset: Option<f64>,
-    x: &[f64; SENSOR_INPUTS],
-    closure_before: f64,
     input: &mut [f64],
     y: &mut [f64],
     scene: &mut Scene,
 ) {
     let shape = *network.shape();
-    shape.set_robot_inputs(x, closure_before, input);
     network.forward(input, y);
     let targets = arm_set_points(arm_offset, y, &scene.arm_angles());
     scene.set_arm_targets(&targets);

@@ -191,8 +191,8 @@ impl Experiment {
             return Err(self
                 .invalid("teaching.dagger needs a taught network: evolution.mode = \"combined\""));
         }
-        if kind != TaskKind::Grasp {
-            return Err(self.invalid("teaching.dagger's teacher labels the grasp only (approach, close, lift): it needs task.kind = \"grasp\""));
+        if kind == TaskKind::Reach {
+            return Err(self.invalid("teaching.dagger's teacher labels grasping and moving (approach, close, lift, carry): it needs task.kind = \"grasp\" or \"move\""));
         }
         if self.network.phase_units > 0 {
             return Err(self.invalid("teaching.dagger and network.phase_units cannot be combined: the teacher gives no phase labels for the network's own states; set one of them to 0"));
@@ -594,11 +594,6 @@ pub(crate) mod tests {
                 "finger_anticipation is 30; it must be in 0..=20",
             ),
             (
-                "move",
-                "[teaching.dagger]\nrounds = 2\n",
-                "task.kind = \"grasp\"",
-            ),
-            (
                 "grasp",
                 "[teaching]\nfile = \"t.json\"\n[teaching.dagger]\nrounds = 2\n",
                 "teaching.file",
@@ -627,6 +622,11 @@ pub(crate) mod tests {
                 "reach",
                 "[network]\nfinger_input = true\n",
                 "network.finger_input",
+            ),
+            (
+                "reach",
+                "[teaching.dagger]\nrounds = 2\n",
+                "it needs task.kind = \"grasp\" or \"move\"",
             ),
             (
                 "grasp",
@@ -706,6 +706,7 @@ pub(crate) mod tests {
         for lever in [
             "dagger",
             "finger_input",
+            "clock_input",
             "gene_map",
             "joint_scale",
             "image_gain",
@@ -714,7 +715,7 @@ pub(crate) mod tests {
         }
         let with = Experiment::from_toml_str(
             "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
-             gene_map = \"centred\"\n[network]\nfinger_input = true\njoint_scale = \"demonstrated\"\nimage_gain = 10\n\
+             gene_map = \"centred\"\n[network]\nfinger_input = true\nclock_input = true\njoint_scale = \"demonstrated\"\nimage_gain = 10\n\
              [teaching.dagger]\nrounds = 2\n\
              [fitness]\nformula = \"dist\"\n",
         )

@@ -64,6 +64,10 @@ pub struct NetworkShape {
     /// closure the motors were commanded in the step before (counted in `inputs`).
     #[serde(default, skip_serializing_if = "is_false")]
     pub finger_input: bool,
+    /// The clock input (`[network] clock_input`): one input after the finger input, the trial's
+    /// step over its length ([`clock`]; counted in `inputs`).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub clock_input: bool,
     /// How a gene becomes a genetic weight (`[evolution] gene_map`).
     #[serde(default, skip_serializing_if = "is_thesis_map")]
     pub gene_map: GeneMap,
@@ -82,6 +86,13 @@ pub struct NetworkShape {
 
 fn is_range_scale(scale: &JointScale) -> bool {
     *scale == JointScale::Range
+}
+
+/// The clock input at `step` of a run of `steps` steps (`[network] clock_input`): `step/steps`.
+/// Trials, demonstrations and teacher labels all read it on the task's own length, so a value
+/// means the same moment of the task in each.
+pub fn clock(step: u32, steps: u32) -> f64 {
+    f64::from(step) / f64::from(steps.max(1))
 }
 
 /// Where the two image inputs sit among the sensors.
@@ -124,32 +135,49 @@ impl NetworkShape {
         };
         let phase_units = experiment.network.phase_units;
         let finger_input = experiment.network.finger_input;
+        let clock_input = experiment.network.clock_input;
         NetworkShape {
-            inputs: SENSOR_INPUTS + usize::from(finger_input) + phase_units,
+            inputs: SENSOR_INPUTS
+                + usize::from(finger_input)
+                + usize::from(clock_input)
+                + phase_units,
             kinesthetic_hidden,
             genetic_hidden,
             outputs: outputs + phase_units,
             output_bias_in_genetic: kinesthetic_hidden == 0,
             phase_units,
             finger_input,
+            clock_input,
             gene_map: experiment.evolution.gene_map,
             joint_scale: experiment.network.joint_scale,
             image_gain: experiment.network.image_gain,
         }
     }
 
-    /// The inputs read from the robot — the 22 sensors and the finger input — before the fed-back
-    /// phase units.
+    /// The inputs read from the robot — the 22 sensors, the finger input and the clock — before
+    /// the fed-back phase units.
     pub fn robot_inputs(&self) -> usize {
         self.inputs - self.phase_units
     }
 
     /// Fills the robot's part of the network's `input`: the sensors `x`, then (with the finger
-    /// input) the closure the fingers were commanded in the step before.
-    pub fn set_robot_inputs(&self, x: &[f64; SENSOR_INPUTS], closure: f64, input: &mut [f64]) {
+    /// input) the closure the fingers were commanded in the step before, then (with the clock
+    /// input) `clock`, the value of [`clock`] at this step.
+    pub fn set_robot_inputs(
+        &self,
+        x: &[f64; SENSOR_INPUTS],
+        closure: f64,
+        clock: f64,
+        input: &mut [f64],
+    ) {
         input[..SENSOR_INPUTS].copy_from_slice(x);
+        let mut at = SENSOR_INPUTS;
         if self.finger_input {
-            input[SENSOR_INPUTS] = closure;
+            input[at] = closure;
+            at += 1;
+        }
+        if self.clock_input {
+            input[at] = clock;
         }
     }
 

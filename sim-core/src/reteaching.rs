@@ -255,6 +255,7 @@ fn corrections(
                 shape.phase_units,
                 experiment.network.arm_offset,
                 shape.finger_input,
+                shape.clock_input.then(|| experiment.task.steps()),
             );
             added += 1;
         }

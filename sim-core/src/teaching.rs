@@ -177,6 +177,10 @@ pub fn demonstration_set(
                 phase_units,
                 experiment.network.arm_offset,
                 experiment.network.finger_input,
+                experiment
+                    .network
+                    .clock_input
+                    .then(|| experiment.task.steps()),
             );
             fitted += 1;
         } else {

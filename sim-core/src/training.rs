@@ -32,7 +32,9 @@ impl Dataset {
     /// 0 (approach) at t = 0, where a trial starts — so the fit stays a feed-forward map.
     ///
     /// With `arm_offset` (`[network] arm_offset`) the arm targets are the offsets that take the
-    /// posture at t to the one at t + τ ([`arm_output_target`]).
+    /// posture at t to the one at t + τ ([`arm_output_target`]). With `finger_input` the
+    /// finger command of the step is an input, with `clock_steps` the clock on a task of that
+    /// many steps ([`crate::network::clock`]).
     pub fn add(
         &mut self,
         demo: &Demonstration,
@@ -40,6 +42,7 @@ impl Dataset {
         phase_units: usize,
         arm_offset: Option<f64>,
         finger_input: bool,
+        clock_steps: Option<u32>,
     ) {
         let n = demo.inputs.len();
         if n == 0 {
@@ -61,6 +64,10 @@ impl Dataset {
             if finger_input {
                 // What the fingers were commanded when the inputs were read: the recorded posture.
                 input.push(demo.postures[t].get(ARM_OUTPUTS).copied().unwrap_or(0.0));
+            }
+            if let Some(steps) = clock_steps {
+                // The clock input on the task's length, as a trial reads it.
+                input.push(crate::network::clock(t as u32, steps));
             }
             input.extend_from_slice(&fed_back);
             self.inputs.push(input);
@@ -562,6 +569,7 @@ mod tests {
             output_bias_in_genetic: false,
             phase_units: 0,
             finger_input: false,
+            clock_input: false,
             gene_map: Default::default(),
             joint_scale: Default::default(),
             image_gain: 1,
@@ -858,8 +866,8 @@ mod tests {
             succeeded: true,
         };
         let mut data = Dataset::default();
-        data.add(&demo(0.0, 6), 2, 0, None, false);
-        data.add(&demo(100.0, 4), 2, 0, None, false);
+        data.add(&demo(0.0, 6), 2, 0, None, false, None);
+        data.add(&demo(100.0, 4), 2, 0, None, false, None);
         let targets: Vec<f64> = data.targets.iter().map(|t| t[0]).collect();
         // t → t + 2 inside each trial; the last τ inputs map to the trial's last posture, never to
         // the next trial's first.
@@ -891,7 +899,7 @@ mod tests {
         let (units, tau) = (3, 2);
         let phases = [0, 0, 0, 1, 1, 2, 2, 2];
         let mut data = Dataset::default();
-        data.add(&phased_demo(&phases), tau, units, None, false);
+        data.add(&phased_demo(&phases), tau, units, None, false, None);
         let code = |i: usize| {
             let mut c = vec![0.0; units];
             phase_code(units, i, &mut c);
@@ -934,7 +942,7 @@ mod tests {
         };
         let phases: Vec<u8> = (0..60).map(|t| (t / 20) as u8).collect();
         let mut data = Dataset::default();
-        data.add(&phased_demo(&phases), 1, units, None, false);
+        data.add(&phased_demo(&phases), 1, units, None, false, None);
         let mut net = network(shape, 3);
         let fit = levenberg_marquardt(&mut net, &data, 60, 0.0, |_, _, _| {});
         assert_eq!(fit.jacobian_shape, [60 * 3, shape.kinesthetic_weights()]);

@@ -19,7 +19,7 @@ use crate::components::FitnessComponents;
 use crate::experiment::{Experiment, MoveStart, SceneConfig, TaskKind};
 use crate::fitness::{ComponentMeter, StepObservation, grasp_success};
 use crate::kinematics::HOME_POSTURE;
-use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points};
+use crate::network::{ARM_OUTPUTS, Network, SENSOR_INPUTS, arm_set_points, clock};
 use crate::phase::phase_code;
 use crate::scene::{Contacts, FINGERS, Scene};
 use crate::sensors::{Neck, sense};
@@ -72,18 +72,23 @@ pub struct StepView<'a> {
     pub scene: &'a Scene,
 }
 
-/// Move: the ball is *placed* when it ends this close to the goal's centre on the table (m).
+/// Move: the ball is *placed* when it ends resting on the table this near the goal (m,
+/// horizontally).
 pub const PLACED_DISTANCE: f64 = 0.03;
-/// ... and at most this far above resting on the table top (m): a ball still held up in the hand
-/// is carried, not set down.
+/// ... resting: at most this far from its height on the table (m), ...
 const RESTING_HEIGHT: f64 = 0.005;
+/// ... and borne by the table with at least this share of its weight: a ball held just above the
+/// table is carried, not set down (a hand may still hold one that rests on the table).
+const RESTING_SUPPORT: f64 = 0.5;
 
-/// Whether a ball that ended at `ball` was set down at `goal` (the goal at the height of a ball
-/// resting on the table, [`Scene::move_goal`]): resting on the table within
+/// Whether the ball of `scene` is set down at the goal: resting on the table within
 /// [`PLACED_DISTANCE`] of it. `move` only rewards nearness; this is the task done.
-pub fn ball_placed(ball: &Vector3<f64>, goal: &Vector3<f64>) -> bool {
+pub fn ball_placed(scene: &Scene) -> bool {
+    let (ball, goal) = (scene.ball_position(), scene.move_goal());
     let horizontal = ((ball.x - goal.x).powi(2) + (ball.y - goal.y).powi(2)).sqrt();
-    horizontal < PLACED_DISTANCE && (ball.z - goal.z).abs() < RESTING_HEIGHT
+    horizontal < PLACED_DISTANCE
+        && (ball.z - goal.z).abs() < RESTING_HEIGHT
+        && scene.ball_support_force() >= RESTING_SUPPORT * scene.config().ball_mass * 9.81
 }
 
 /// How a trial ended, beyond its components: what `kinevo evaluate` counts.
@@ -91,7 +96,7 @@ pub fn ball_placed(ball: &Vector3<f64>, goal: &Vector3<f64>) -> bool {
 pub struct TrialEnd {
     /// The ball after the last step the trial ran.
     pub ball: Vector3<f64>,
-    /// Whether the ball ended set down at the goal ([`ball_placed`]).
+    /// Whether the trial ran to its end with the ball set down at the goal ([`ball_placed`]).
     pub placed: bool,
 }
 
@@ -101,11 +106,12 @@ pub fn run_trial_to_end(
     network: &mut Network,
     placement_seed: u64,
 ) -> (TrialOutcome, TrialEnd) {
-    let mut ball = None;
-    let mut goal = Vector3::zeros();
+    let steps = experiment.task.steps();
+    let (mut ball, mut placed) = (None, false);
     let outcome = run_trial_observed(experiment, network, placement_seed, |view| {
         ball = Some(view.scene.ball_position());
-        goal = view.scene.move_goal();
+        // A trial that stopped early (its ball fell) never sees its last step.
+        placed = view.step + 1 == steps && ball_placed(view.scene);
     });
     // A trial that stopped before its first step ended where the ball was placed.
     let ball = ball.unwrap_or_else(|| {
@@ -113,7 +119,7 @@ pub fn run_trial_to_end(
         let r = experiment.scene.ball_diameter / 2.0;
         Vector3::new(at[0], at[1], experiment.scene.table_top + r)
     });
-    let placed = outcome.failure.is_none() && ball_placed(&ball, &goal);
+    let placed = placed && outcome.failure.is_none();
     (outcome, TrialEnd { ball, placed })
 }
 
@@ -153,7 +159,7 @@ pub fn run_trial_observed(
 
     for t in 0..steps {
         sense(&scene, &mut neck, &contacts, &mut x);
-        shape.set_robot_inputs(&x, scene.commanded_closure(), &mut input);
+        shape.set_robot_inputs(&x, scene.commanded_closure(), clock(t, steps), &mut input);
         network.forward(&input, &mut y);
         let targets = arm_set_points(arm_offset, &y, &scene.arm_angles());
         scene.set_arm_targets(&targets);

@@ -47,7 +47,7 @@ fn the_teacher_asked_at_home_takes_the_arm_towards_the_ball_with_open_fingers() 
     let scene = Scene::new(&e.scene, &HOME_POSTURE, xy);
     let before = (scene.palm_position() - scene.ball_position()).norm();
     let angles = scene.arm_angles();
-    let label = teacher_label(&e, &scene, 30, 0, 1.0).expect("the copy ran");
+    let label = teacher_label(&e, &scene, 0, 30, 0, 1.0).expect("the copy ran");
     assert_eq!(label.len(), 10);
     assert_eq!(label[9], 0.0, "the hand stays open far from the ball");
     // Asking does not move the robot: the teacher acts in a copy of the world.
@@ -187,4 +187,83 @@ fn keep_best_ends_with_the_round_that_did_best_in_closed_loop() {
     // Without the option, no round is named and the file is the last round's.
     let last = teach(&Experiment::from_toml_str(GRASP).unwrap(), |_| {}).unwrap();
     assert_eq!(last.file.kept_round, None);
+}
+
+#[test]
+fn move_labels_carry_the_clock_and_the_teacher_holds_the_ball_up_until_the_table_is_back() {
+    let e = Experiment::from_toml_str(
+        &GRASP
+            .replace("kind = \"grasp\"", "kind = \"move\"")
+            .replace(
+                "finger_input = true\n",
+                "finger_input = true\nclock_input = true\n",
+            ),
+    )
+    .unwrap();
+    let shape = NetworkShape::of(&e);
+    assert_eq!(shape.inputs, SENSOR_INPUTS + 2);
+    let net = Network::new(
+        shape,
+        vec![0.0; shape.kinesthetic_weights()],
+        vec![0.0; shape.genetic_weights()],
+    )
+    .unwrap();
+    let dagger = e.teaching.dagger.as_ref().unwrap();
+    let one = label_rollouts(&e, &net, 0, dagger, 1);
+    assert_eq!(one, label_rollouts(&e, &net, 0, dagger, 2));
+    // A label every 40 steps, each paired with the inputs sensed there, whose clock is the step
+    // over the task's length (370); an untaught network's ball falls when the table goes at 200,
+    // and the trial stops at 220: states 40, 80, …, 200 of each rollout.
+    assert_eq!(one.len(), 2 * 5);
+    for (k, x) in one.inputs.iter().take(5).enumerate() {
+        let step = 40 * (k as u32 + 1);
+        assert_eq!(x[SENSOR_INPUTS + 1], kinevo_sim::network::clock(step, 370));
+    }
+
+    // The teacher as a controller (asked every 4 steps, the arm sent to its label) takes the
+    // ball up and over the goal by step 200; asked there, it holds the ball up if the table is
+    // not back yet, and sets it down once it is.
+    let mut scene = Scene::new(&e.scene, &HOME_POSTURE, placement(&e.scene, 11));
+    let mut label = vec![0.0; 10];
+    for t in 0..200 {
+        if t % 4 == 0 {
+            label = teacher_label(&e, &scene, t, 30, 10, 1.0).unwrap_or(label);
+        }
+        let q = kinevo_sim::network::arm_set_points(None, &label, &scene.arm_angles());
+        scene.set_arm_targets(&q);
+        scene.set_finger_closure(label[9]);
+        scene.step();
+    }
+    let (ball, goal) = (scene.ball_position(), scene.move_goal());
+    assert!(
+        ball.z - goal.z > 0.02 && (ball.xy() - goal.xy()).norm() < 0.02,
+        "carried over the goal: {:?}",
+        ball - goal
+    );
+    let lifted = scene;
+    let height_after = |step: u32| {
+        let label = teacher_label(&e, &lifted, step, 30, 10, 1.0).unwrap();
+        let mut s = lifted.clone();
+        let q = kinevo_sim::network::arm_set_points(None, &label, &s.arm_angles());
+        for _ in 0..40 {
+            s.set_arm_targets(&q);
+            s.set_finger_closure(label[9]);
+            s.step();
+        }
+        (label[9], s.ball_position().z - s.move_goal().z)
+    };
+    let (closed_before, up_before) = height_after(100);
+    let (closed_after, up_after) = height_after(240);
+    assert!(
+        closed_before > 0.5 && closed_after > 0.5,
+        "the hand keeps holding the ball"
+    );
+    assert!(
+        up_before > 0.02,
+        "held up before the table is back: {up_before}"
+    );
+    assert!(
+        up_after < up_before - 0.01,
+        "set down after: {up_after} against {up_before}"
+    );
 }

@@ -55,6 +55,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         "grasp-dagger-adam",
         include_str!("../../experiments/grasp-dagger-adam.toml"),
     ),
+    (
+        "move-dagger-adam",
+        include_str!("../../experiments/move-dagger-adam.toml"),
+    ),
 ];
 
 /// An experiment named by a file path or a preset name, and the folder its relative paths
@@ -120,7 +124,7 @@ mod tests {
             files, listed,
             "every file in experiments/ is a built-in preset"
         );
-        assert_eq!(PRESETS.len(), 12);
+        assert_eq!(PRESETS.len(), 13);
     }
 
     #[test]

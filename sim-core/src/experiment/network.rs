@@ -41,6 +41,14 @@ pub struct NetworkConfig {
     /// (thesis §4.7: "the discrimination of similar sensory inputs"). Default false.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub finger_input: bool,
+    /// A clock as one more input (not in the thesis): the trial's step over its length, 0 at
+    /// the first step and nearly 1 at the last. The move task is timed — the table goes at step
+    /// 200 and comes back at 220 — and a ball set down at the goal before the table is back
+    /// rests in a loose grip and falls when it goes, so the same state asks for "hold it up"
+    /// before step 220 and "set it down" after; nothing the robot senses tells the two apart.
+    /// Default false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub clock_input: bool,
     /// How the 9 arm joints are scaled in the network's inputs and outputs (not in the thesis
     /// when `"demonstrated"`; see [`JointScale`]). Default `"range"`, the thesis' scaling.
     #[serde(default, skip_serializing_if = "JointScale::is_range")]
@@ -96,6 +104,7 @@ impl Default for NetworkConfig {
             phase_units: 0,
             arm_offset: None,
             finger_input: false,
+            clock_input: false,
             joint_scale: JointScale::Range,
             image_gain: defaults::image_gain(),
         }
