@@ -342,6 +342,24 @@ fn evaluating_a_move_run_counts_the_balls_set_down_at_the_goal_and_the_report_ca
     let e: serde_json::Value = serde_json::from_str(&json).unwrap();
     // An untaught network never lifts the ball: it falls when the table goes, and is not placed.
     assert_eq!(e["placed"], 0, "{e}");
+    let per_trial = ok(kinevo()
+        .args([
+            "evaluate",
+            "--placements",
+            "3",
+            "--json",
+            "--per-trial",
+            "--run-dir",
+        ])
+        .arg(sweeps.join("seed-1"))
+        .output()
+        .unwrap());
+    let trials = serde_json::from_str::<serde_json::Value>(&per_trial).unwrap()["trials"].clone();
+    for t in trials.as_array().unwrap() {
+        assert_eq!(t["placed"], false, "{t}");
+        let z = t["ball_end"][2].as_f64().unwrap();
+        assert!(z < -0.0826, "the ball ended below the table top: {t}");
+    }
     let text = ok(kinevo()
         .args(["evaluate", "--placements", "3", "--run-dir"])
         .arg(sweeps.join("seed-1"))

@@ -10,7 +10,7 @@ use kinevo_sim::demo_distance::TaughtReference;
 use kinevo_sim::experiment::TaskKind;
 use kinevo_sim::network::Network;
 use kinevo_sim::placement::held_out_placement_seed;
-use kinevo_sim::trial::{TrialOutcome, placement, run_trial_to_end};
+use kinevo_sim::trial::{TrialEnd, TrialOutcome, placement, run_trial_to_end};
 use kinevo_sim::{Component, Experiment};
 
 use crate::individual::{Pick, network};
@@ -63,6 +63,9 @@ pub struct Evaluation {
     pub placed: Option<usize>,
     /// Every trial: where the ball started and what it measured.
     pub trials: Vec<([f64; 2], TrialOutcome)>,
+    /// Every trial's end, in the order of `trials`: where the ball was after its last step and
+    /// whether it was set down at the goal.
+    pub ends: Vec<TrialEnd>,
 }
 
 impl Evaluation {
@@ -85,16 +88,25 @@ impl Evaluation {
         })
     }
 
-    /// Every trial: its placement, components and failure (`--per-trial`).
+    /// Every trial: its placement, components, failure, where the ball ended and (move tasks)
+    /// whether it was placed (`--per-trial`).
     pub fn trials_json(&self) -> serde_json::Value {
         self.trials
             .iter()
-            .map(|(at, o)| {
+            .enumerate()
+            .map(|(k, (at, o))| {
                 let components: serde_json::Map<String, serde_json::Value> = Component::ALL
                     .iter()
                     .map(|c| (c.name().to_owned(), o.components.get(*c).into()))
                     .collect();
-                serde_json::json!({ "placement": at, "components": components, "failure": o.failure })
+                let mut trial = serde_json::json!({ "placement": at, "components": components, "failure": o.failure });
+                if let Some(end) = self.ends.get(k) {
+                    trial["ball_end"] = serde_json::json!([end.ball.x, end.ball.y, end.ball.z]);
+                    if self.placed.is_some() {
+                        trial["placed"] = end.placed.into();
+                    }
+                }
+                trial
             })
             .collect()
     }
@@ -150,9 +162,10 @@ pub fn evaluate_run(
     })
     .collect::<anyhow::Result<Vec<_>>>()?;
     let placed = ended.iter().filter(|(_, end)| end.placed).count();
-    let outcomes: Vec<TrialOutcome> = ended.into_iter().map(|(o, _)| o).collect();
+    let (outcomes, ends): (Vec<TrialOutcome>, Vec<TrialEnd>) = ended.into_iter().unzip();
     let mut e = summarise(&formula, individual, placements, &outcomes);
     e.placed = (experiment.task.kind == TaskKind::Move).then_some(placed);
+    e.ends = ends;
     e.trials = seeds
         .iter()
         .map(|&s| placement(&experiment.scene, s))
@@ -191,6 +204,7 @@ pub fn summarise(
         failed: outcomes.iter().filter(|o| o.failure.is_some()).count(),
         placed: None,
         trials: Vec::new(),
+        ends: Vec::new(),
     }
 }
 
