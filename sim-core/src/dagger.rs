@@ -202,6 +202,21 @@ pub fn teacher_label(
     Some(posture(&s.arm_angles(), finger, experiment.task.kind))
 }
 
+/// The teacher's label of the state `scene` is in at trial step `step`, in the network's output
+/// space (offsets from the encoder angles with `[network] arm_offset`).
+fn label_state(
+    experiment: &Experiment,
+    scene: &Scene,
+    step: u32,
+    tau: u32,
+    finger_tau: u32,
+    dagger: &DaggerConfig,
+) -> Option<Vec<f64>> {
+    let mut label = teacher_label(experiment, scene, step, tau, finger_tau, dagger.push)?;
+    relative_to_encoders(experiment.network.arm_offset, scene, &mut label);
+    Some(label)
+}
+
 /// Round `round`'s labels: `network` drives the robot on `rollouts` fresh placements as in a
 /// trial, and every `label_every` steps the state it reached is labelled by the teacher. The
 /// rollouts run on up to `threads` threads; the pairs come in rollout order, so the result does
@@ -216,7 +231,6 @@ pub fn label_rollouts(
     let tau = dagger.horizon(&experiment.teaching, experiment.task.kind);
     let finger_tau = dagger.finger_anticipation(tau);
     let every = dagger.label_every.max(1);
-    let offset = experiment.network.arm_offset;
     let rollout = |index: u32| {
         let mut data = Dataset::default();
         let mut net = network.clone();
@@ -234,18 +248,14 @@ pub fn label_rollouts(
                     data.targets.push(label);
                 }
                 if (view.step + 1) % every == 0 && view.step + 1 < steps {
-                    pending = teacher_label(
+                    pending = label_state(
                         experiment,
                         view.scene,
                         view.step + 1,
                         tau,
                         finger_tau,
-                        dagger.push,
-                    )
-                    .map(|mut label| {
-                        relative_to_encoders(offset, view.scene, &mut label);
-                        label
-                    });
+                        dagger,
+                    );
                 }
             },
         );
@@ -292,7 +302,6 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
     let tau = dagger.horizon(&experiment.teaching, experiment.task.kind);
     let finger_tau = dagger.finger_anticipation(tau);
     let every = dagger.label_every.max(1);
-    let offset = experiment.network.arm_offset;
     let wanted = experiment.teaching.demonstrations(experiment.task.kind);
     let mut data = Dataset::default();
     let (mut fitted, mut index) = (0, 0);
@@ -309,18 +318,15 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
                 part.targets.push(label);
             }
             if (view.step + 1) % every == 0 {
-                pending = teacher_label(
+                pending = label_state(
                     experiment,
                     view.scene,
                     view.step + 1,
                     tau,
                     finger_tau,
-                    dagger.push,
+                    dagger,
                 )
-                .map(|mut label| {
-                    relative_to_encoders(offset, view.scene, &mut label);
-                    (label, view.scene.commanded_closure())
-                });
+                .map(|label| (label, view.scene.commanded_closure()));
             }
         });
         if demo.succeeded {
