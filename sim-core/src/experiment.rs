@@ -153,6 +153,11 @@ impl Experiment {
             ),
             ("iterations", d.iterations as u64, 1..=1000),
             (
+                "score_placements",
+                u64::from(d.score_placements()),
+                1..=MAX_SCORE_PLACEMENTS,
+            ),
+            (
                 "horizon",
                 u64::from(d.horizon.unwrap_or(tau)),
                 1..=u64::from(self.task.steps()),
@@ -463,6 +468,10 @@ const MAX_TRIALS: u64 = 10_000;
 const MAX_STEPS: u64 = 1_000_000;
 const MAX_HIDDEN: u64 = 10_000;
 const MAX_DEMONSTRATIONS: u64 = 100_000;
+/// Fresh placements a DAgger round is scored on at most: `kinevo evaluate`'s held-out 50 four
+/// times over costs a round's scoring about what its rollouts cost.
+const MAX_SCORE_PLACEMENTS: u64 = 200;
+
 /// DAgger rounds beyond this only add labels where the network already goes.
 const MAX_DAGGER_ROUNDS: u64 = 20;
 
@@ -582,6 +591,11 @@ pub(crate) mod tests {
                 "grasp",
                 "[teaching.dagger]\nrounds = 2\nlabel_every = 0\n",
                 "label_every",
+            ),
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 2\nscore_placements = 0\n",
+                "teaching.dagger.score_placements is 0; it must be in 1..=200",
             ),
             (
                 "grasp",

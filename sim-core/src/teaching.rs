@@ -48,12 +48,13 @@ pub struct DaggerRound {
     pub pairs: usize,
     /// Mean squared error after each LM iteration of the re-fit.
     pub mse_per_iteration: Vec<f64>,
-    /// The re-fitted network alone on [`CLOSED_LOOP_TRIALS`] fresh placements.
+    /// The re-fitted network alone on `[teaching.dagger] score_placements` fresh placements.
     pub touched: u32,
     pub held: u32,
 }
 
-/// Fresh placements a taught network is scored on after each re-fit round.
+/// Fresh placements a taught network is scored on after each re-fit round, unless
+/// `[teaching.dagger] score_placements` says otherwise.
 pub const CLOSED_LOOP_TRIALS: u32 = 20;
 
 /// Why a teaching file could not be used.
@@ -267,7 +268,7 @@ pub fn teach(
             let refit = fit_kinesthetic(experiment, &mut network, &data, Some(round), |_, _, _| {});
             jacobian_shape = refit.jacobian_shape;
             let closed_loop =
-                evaluate_network(experiment, network.kinesthetic(), CLOSED_LOOP_TRIALS);
+                evaluate_network(experiment, network.kinesthetic(), dagger.score_placements());
             let record = DaggerRound {
                 pairs_added,
                 pairs: data.len(),
@@ -379,7 +380,7 @@ pub enum TeachingProgress<'a> {
         lambda: f64,
     },
     /// `[teaching.dagger]` round `round` of `of` labelled and re-fitted; the network alone on
-    /// [`CLOSED_LOOP_TRIALS`] fresh placements.
+    /// its `score_placements` fresh placements.
     Round {
         round: u32,
         of: u32,
@@ -435,14 +436,15 @@ impl Summary {
 }
 
 /// The taught network alone (genetic weights 0) on `trials` fresh placements — seeds that no
-/// demonstration and no generation uses.
+/// demonstration and no generation uses — on every core. The trials are summed in placement
+/// order, so the summary does not depend on the thread count.
 pub fn evaluate_network(
     experiment: &crate::Experiment,
     kinesthetic: &[f64],
     trials: u32,
 ) -> Summary {
+    use crate::batch::{TrialTask, run_trials};
     use crate::network::Network;
-    use crate::trial::run_trial;
     let shape = NetworkShape::of(experiment);
     let network = Network::new(
         shape,
@@ -450,10 +452,16 @@ pub fn evaluate_network(
         vec![0.0; shape.genetic_weights()],
     )
     .expect("teaching fits its shape");
+    let tasks: Vec<TrialTask> = (0..trials)
+        .map(|i| TrialTask {
+            network: 0,
+            placement_seed: evaluation_seed(experiment.seed, i),
+        })
+        .collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut summary = Summary::default();
-    for i in 0..trials {
-        let seed = evaluation_seed(experiment.seed, i);
-        summary.add(&run_trial(experiment, &mut network.clone(), seed).components);
+    for outcome in run_trials(experiment, &[network], &tasks, threads) {
+        summary.add(&outcome.expect("a trial thread panicked").components);
     }
     summary
 }

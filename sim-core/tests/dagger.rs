@@ -151,9 +151,10 @@ fn dagger_teaching_adds_the_rounds_labels_and_gives_the_same_file_twice() {
 
 #[test]
 fn keep_best_ends_with_the_round_that_did_best_in_closed_loop() {
+    // Scored on 6 placements a round (`score_placements`) rather than the default 20.
     let text = GRASP.replace(
         "finger_anticipation = 0\n",
-        "finger_anticipation = 0\nkeep = \"best\"\n",
+        "finger_anticipation = 0\nkeep = \"best\"\nscore_placements = 6\n",
     );
     let e = Experiment::from_toml_str(&text).unwrap();
     let mut scores = Vec::new();
@@ -162,6 +163,10 @@ fn keep_best_ends_with_the_round_that_did_best_in_closed_loop() {
             round, closed_loop, ..
         } = p
         {
+            assert_eq!(
+                closed_loop.trials, 6,
+                "round {round} scored on 6 placements"
+            );
             let grasp = closed_loop.means().get(kinevo_sim::Component::Grasp);
             scores.push((round, closed_loop.held, grasp));
         }
@@ -177,11 +182,7 @@ fn keep_best_ends_with_the_round_that_did_best_in_closed_loop() {
         .unwrap();
     assert_eq!(taught.file.kept_round, Some(expected.0));
     // The weights kept are that round's network: it scores as that round did.
-    let again = kinevo_sim::teaching::evaluate_network(
-        &e,
-        &taught.file.kinesthetic_weights,
-        kinevo_sim::teaching::CLOSED_LOOP_TRIALS,
-    );
+    let again = kinevo_sim::teaching::evaluate_network(&e, &taught.file.kinesthetic_weights, 6);
     assert_eq!(again.held, expected.1);
     assert_eq!(again.means().get(kinevo_sim::Component::Grasp), expected.2);
     // Without the option, no round is named and the file is the last round's.

@@ -155,13 +155,18 @@ pub struct DaggerConfig {
     pub finger_anticipation: Option<u32>,
     /// Which round's network teaching keeps (not in DAgger's paper, which keeps the last or the
     /// best on validation): `"last"` (default), or `"best"` — the round whose network held the
-    /// ball on most of the [`CLOSED_LOOP_TRIALS`](crate::teaching::CLOSED_LOOP_TRIALS) fresh
-    /// placements it is scored on after each re-fit (then the highest mean `grasp`, then the
+    /// ball on most of the `score_placements` fresh placements it is scored on after each re-fit (then the highest mean `grasp`, then the
     /// later round), as robomimic reports the best checkpoint by rollouts. Those placements are a
     /// seed stream of their own, apart from the held-out ones `kinevo evaluate` scores on. The
     /// rounds' rollouts use each round's latest network either way.
     #[serde(default, skip_serializing_if = "DaggerKeep::is_last")]
     pub keep: DaggerKeep,
+    /// Fresh placements each round's re-fitted network is scored on, the score `keep = "best"`
+    /// chooses by. Default [`CLOSED_LOOP_TRIALS`](crate::teaching::CLOSED_LOOP_TRIALS) (20): a
+    /// round's held count on 20 is a coin of ±2 balls, and the best of 16 such coins is a
+    /// lucky round more often than a good one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub score_placements: Option<u32>,
 }
 
 /// `[teaching.dagger] keep`: which round's network teaching ends with.
@@ -208,6 +213,12 @@ impl DaggerConfig {
     /// Steps on at which the teacher's finger command is read: by default 10, at most the horizon.
     pub fn finger_anticipation(&self, horizon: u32) -> u32 {
         self.finger_anticipation.unwrap_or(10).min(horizon)
+    }
+
+    /// Fresh placements each round is scored on (`score_placements` or its default).
+    pub fn score_placements(&self) -> u32 {
+        self.score_placements
+            .unwrap_or(crate::teaching::CLOSED_LOOP_TRIALS)
     }
 }
 
