@@ -8,9 +8,11 @@ Every trial is one of:
                   (carried, hovering; the "carry and hover" minimum when it is near the goal)
   set down off    held through the window, resting on the table but more than 3 cm from the goal
   dropped         held through the window, ended below the table top (fell or was thrown)
-  never held, on table    not held through the window; the ball is still on the table
-  never held, off table   not held through the window; the ball left the table (pushed, launched)
-and, for each class, the mean horizontal distance of the ball from the goal at the last step.
+  lost in the window  not held when the table went (step 200): it fell with the table, which ends
+                  the trial — a grasp never made (`grasp` < 0.3 on nearly all of them) or let go
+and, for each class, the mean horizontal distance of the ball from the goal at the last step
+(lost balls: their mean `grasp` instead). A ball launched towards the goal (§4.7.4) is one not
+held that ends near it: the table's absence ends such trials too, so it shows as lost.
 
 usage: move_ends.py EVALUATION.json [EVALUATION.json ...]   (prints one table, all files pooled,
 and one row per file)"""
@@ -20,8 +22,7 @@ import json, math, sys
 TABLE_TOP, R = -0.0826, 0.035
 GOAL = (-0.43, 0.0)
 REST = TABLE_TOP + R
-CLASSES = ["placed", "held up", "set down off", "dropped", "never held, on table",
-           "never held, off table"]
+CLASSES = ["placed", "held up", "set down off", "dropped", "lost in the window"]
 
 
 def classify(trial):
@@ -36,7 +37,7 @@ def classify(trial):
         if end[2] > REST + 0.005:
             return "held up", off_goal
         return "set down off", off_goal
-    return ("never held, on table" if end[2] > TABLE_TOP else "never held, off table"), off_goal
+    return "lost in the window", trial["components"]["grasp"]
 
 
 def table(rows):
@@ -48,7 +49,12 @@ def table(rows):
     cells = []
     for c in CLASSES:
         ds = counts[c]
-        mean = f"{100 * sum(ds) / len(ds):.1f} cm" if ds else "–"
+        if not ds:
+            mean = "–"
+        elif c == "lost in the window":
+            mean = f"grasp {sum(ds) / len(ds):.2f}"
+        else:
+            mean = f"{100 * sum(ds) / len(ds):.1f} cm"
         cells.append(f"{c}: {len(ds)}/{n} ({mean})")
     return cells
 
