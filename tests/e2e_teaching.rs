@@ -203,14 +203,15 @@ fn alternating_teaching_gives_the_same_history_with_one_worker_or_two_and_after_
 }
 
 /// The move task taught by DAgger with the clock input (`[network] clock_input`), the best round
-/// kept by its score on 3 placements (`score_placements`): the teacher reads the trial's step,
-/// the network its clock; the teaching file and the history are the same with one worker or two
-/// and after a resume.
+/// kept by its score on 3 placements (`score_placements`), the demonstrations relabelled and the
+/// grip's labels fitted twice (`grip_weight`): the teacher reads the trial's step, the network
+/// its clock; the teaching file and the history are the same with one worker or two and after a
+/// resume.
 const MOVE: &str = "name = \"e2e-move\"\nseed = 5\n[task]\nkind = \"move\"\n\
                     [teaching]\ndemonstrations = 2\nfitter = \"adam\"\n\
                     [teaching.adam]\nepochs = 20\nround_epochs = 5\n\
                     [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\n\
-                    horizon = 30\nfinger_anticipation = 10\nkeep = \"best\"\nscore_placements = 3\n\
+                    horizon = 30\nfinger_anticipation = 10\nkeep = \"best\"\nscore_placements = 3\ngrip_weight = 2\nrelabel_demonstrations = true\n\
                     [network]\nfinger_input = true\nclock_input = true\n\
                     [evolution]\nmode = \"combined\"\ninit = \"zero\"\nparents = 3\ngenerations = 4\n\
                     [evolution.trials]\ninitial = 2\nthresholds = []\n\

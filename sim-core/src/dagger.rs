@@ -202,6 +202,34 @@ pub fn teacher_label(
     Some(posture(&s.arm_angles(), finger, experiment.task.kind))
 }
 
+/// Whether the state `scene` is in at trial step `step` is one of the grip's (`grip_weight`):
+/// before the table goes, the ball within [`GRIP_BALL_RISE`] of its resting height and the palm
+/// within [`GRIP_PALM_REACH`] of its surface.
+fn is_grip_state(experiment: &Experiment, scene: &Scene, step: u32) -> bool {
+    let r = experiment.scene.ball_diameter / 2.0;
+    let ball = scene.ball_position();
+    let table_off = experiment.task.table_window(experiment.task.steps()).0;
+    step < table_off
+        && ball.z - (scene.table_top() + r) < GRIP_BALL_RISE
+        && (scene.palm_position() - ball).norm() < r + GRIP_PALM_REACH
+}
+
+/// Grip states: the ball no more than this above where it rests (m).
+const GRIP_BALL_RISE: f64 = 0.01;
+/// Grip states: the palm no farther than this from the ball's surface (m).
+const GRIP_PALM_REACH: f64 = 0.03;
+
+/// Times the label of the state `scene` is in at `step` enters the fit: `grip_weight` for a grip
+/// state, else once.
+fn label_copies(experiment: &Experiment, scene: &Scene, step: u32, dagger: &DaggerConfig) -> u32 {
+    let weight = dagger.grip_weight();
+    if weight > 1 && is_grip_state(experiment, scene, step) {
+        weight
+    } else {
+        1
+    }
+}
+
 /// The teacher's label of the state `scene` is in at trial step `step`, in the network's output
 /// space (offsets from the encoder angles with `[network] arm_offset`).
 fn label_state(
@@ -237,25 +265,22 @@ pub fn label_rollouts(
         let steps = experiment.task.steps();
         // The label of the state after step t pairs with the inputs sensed from that state, which
         // the observer sees with step t + 1.
-        let mut pending: Option<Vec<f64>> = None;
+        let mut pending: Option<(Vec<f64>, u32)> = None;
         run_trial_observed(
             experiment,
             &mut net,
             rollout_seed(experiment.seed, round, index),
             |view| {
-                if let Some(label) = pending.take() {
-                    data.inputs.push(view.network_inputs.to_vec());
-                    data.targets.push(label);
+                if let Some((label, copies)) = pending.take() {
+                    for _ in 0..copies {
+                        data.inputs.push(view.network_inputs.to_vec());
+                        data.targets.push(label.clone());
+                    }
                 }
                 if (view.step + 1) % every == 0 && view.step + 1 < steps {
-                    pending = label_state(
-                        experiment,
-                        view.scene,
-                        view.step + 1,
-                        tau,
-                        finger_tau,
-                        dagger,
-                    );
+                    let step = view.step + 1;
+                    pending = label_state(experiment, view.scene, step, tau, finger_tau, dagger)
+                        .map(|label| (label, label_copies(experiment, view.scene, step, dagger)));
                 }
             },
         );
@@ -307,26 +332,26 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
     let (mut fitted, mut index) = (0, 0);
     while fitted < wanted && index < wanted.saturating_mul(DEMONSTRATION_ATTEMPTS) {
         let mut part = Dataset::default();
-        let mut pending: Option<(Vec<f64>, f64)> = None;
+        let mut pending: Option<(Vec<f64>, f64, u32)> = None;
         let demo = demonstrate_observed(experiment, index, |view| {
-            if let Some((label, closure)) = pending.take() {
+            if let Some((label, closure, copies)) = pending.take() {
                 let mut input = vec![0.0; shape.inputs];
                 // The inputs of the step the label's state is sensed at.
                 let now = clock(view.step, experiment.task.steps());
                 shape.set_robot_inputs(view.inputs, closure, now, &mut input);
-                part.inputs.push(input);
-                part.targets.push(label);
+                for _ in 0..copies {
+                    part.inputs.push(input.clone());
+                    part.targets.push(label.clone());
+                }
             }
             if (view.step + 1) % every == 0 {
-                pending = label_state(
-                    experiment,
-                    view.scene,
-                    view.step + 1,
-                    tau,
-                    finger_tau,
-                    dagger,
-                )
-                .map(|label| (label, view.scene.commanded_closure()));
+                let step = view.step + 1;
+                pending = label_state(experiment, view.scene, step, tau, finger_tau, dagger).map(
+                    |label| {
+                        let copies = label_copies(experiment, view.scene, step, dagger);
+                        (label, view.scene.commanded_closure(), copies)
+                    },
+                );
             }
         });
         if demo.succeeded {

@@ -158,6 +158,11 @@ impl Experiment {
                 1..=MAX_SCORE_PLACEMENTS,
             ),
             (
+                "grip_weight",
+                u64::from(d.grip_weight()),
+                1..=MAX_GRIP_WEIGHT,
+            ),
+            (
                 "horizon",
                 u64::from(d.horizon.unwrap_or(tau)),
                 1..=u64::from(self.task.steps()),
@@ -472,6 +477,10 @@ const MAX_DEMONSTRATIONS: u64 = 100_000;
 /// times over costs a round's scoring about what its rollouts cost.
 const MAX_SCORE_PLACEMENTS: u64 = 200;
 
+/// A grip state's label entering the fit more often than this would make the rest of the task a
+/// rounding error of the fit.
+const MAX_GRIP_WEIGHT: u64 = 20;
+
 /// DAgger rounds beyond this only add labels where the network already goes.
 const MAX_DAGGER_ROUNDS: u64 = 20;
 
@@ -596,6 +605,11 @@ pub(crate) mod tests {
                 "grasp",
                 "[teaching.dagger]\nrounds = 2\nscore_placements = 0\n",
                 "teaching.dagger.score_placements is 0; it must be in 1..=200",
+            ),
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 2\ngrip_weight = 0\n",
+                "teaching.dagger.grip_weight is 0; it must be in 1..=20",
             ),
             (
                 "grasp",

@@ -268,3 +268,44 @@ fn move_labels_carry_the_clock_and_the_teacher_holds_the_ball_up_until_the_table
         "set down after: {up_after} against {up_before}"
     );
 }
+
+/// `grip_weight = 3`: the labels of the grip's states (ball resting, palm within 3 cm of it,
+/// before the table goes) enter the fit three times, every other label once — the same labels
+/// as without it, in the same order.
+#[test]
+fn grip_weight_repeats_the_grip_labels_and_only_those() {
+    let text = GRASP.replace("label_every = 40\n", "label_every = 8\n");
+    let once = Experiment::from_toml_str(&text).unwrap();
+    let thrice =
+        Experiment::from_toml_str(&text.replace("rounds = 2\n", "rounds = 2\ngrip_weight = 3\n"))
+            .unwrap();
+    let a = kinevo_sim::dagger::label_demonstrations(&once, once.teaching.dagger.as_ref().unwrap());
+    let b =
+        kinevo_sim::dagger::label_demonstrations(&thrice, thrice.teaching.dagger.as_ref().unwrap());
+    let repeated = b.len() - a.len();
+    assert!(
+        repeated > 0,
+        "the demonstrations grip the ball: some labels repeat"
+    );
+    assert_eq!(repeated % 2, 0, "a grip label enters 3 times: 2 more each");
+    assert!(repeated / 2 < a.len() / 2, "most labels are not the grip's");
+    // Without the repeats, the same pairs in the same order.
+    let mut collapsed = Vec::new();
+    for (x, y) in b.inputs.iter().zip(&b.targets) {
+        if collapsed.last() != Some(&(x, y)) {
+            collapsed.push((x, y));
+        }
+    }
+    let plain: Vec<_> = a.inputs.iter().zip(&a.targets).collect();
+    assert_eq!(collapsed, plain);
+    // None is from the start: the palm starts far from the ball.
+    let first_repeat = (1..b.len())
+        .find(|&i| b.inputs[i] == b.inputs[i - 1])
+        .unwrap();
+    assert!(
+        first_repeat > 1,
+        "first repeat at pair {first_repeat} of {}, {} repeated",
+        a.len(),
+        repeated / 2
+    );
+}

@@ -167,6 +167,14 @@ pub struct DaggerConfig {
     /// lucky round more often than a good one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub score_placements: Option<u32>,
+    /// The labels of the grip's states enter the fit this many times (default 1). A grip's
+    /// state: before the table goes, the ball still resting on it (within 1 cm of its resting
+    /// height) and the palm within 3 cm of its surface — the approach's last centimetres, the
+    /// closing and the first pull. A taught network's error is about 1 % of each joint's range
+    /// everywhere, which near the ball is as large as the move the label asks for; there the
+    /// grip is made or lost (EXPERIMENTS.md, "kinevo's move").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grip_weight: Option<u32>,
 }
 
 /// `[teaching.dagger] keep`: which round's network teaching ends with.
@@ -213,6 +221,11 @@ impl DaggerConfig {
     /// Steps on at which the teacher's finger command is read: by default 10, at most the horizon.
     pub fn finger_anticipation(&self, horizon: u32) -> u32 {
         self.finger_anticipation.unwrap_or(10).min(horizon)
+    }
+
+    /// Times a grip state's label enters the fit (`grip_weight` or its default, 1).
+    pub fn grip_weight(&self) -> u32 {
+        self.grip_weight.unwrap_or(1)
     }
 
     /// Fresh placements each round is scored on (`score_placements` or its default).
