@@ -8,11 +8,12 @@ Every trial is one of:
                   (carried, hovering; the "carry and hover" minimum when it is near the goal)
   set down off    held through the window, resting on the table but more than 3 cm from the goal
   dropped         held through the window, ended below the table top (fell or was thrown)
-  lost in the window  not held when the table went (step 200): it fell with the table, which ends
-                  the trial — a grasp never made (`grasp` < 0.3 on nearly all of them) or let go
+  not held        not in the hand when the table went (step 200): it fell, which ends the trial —
+                  a grasp never made, or a grip that slipped before the table went (`grasp`, a
+                  mean over the steps before it, stays near 0.1 for a grip of 30 steps)
 and, for each class, the mean horizontal distance of the ball from the goal at the last step
-(lost balls: their mean `grasp` instead). A ball launched towards the goal (§4.7.4) is one not
-held that ends near it: the table's absence ends such trials too, so it shows as lost.
+(balls not held: their mean `grasp` instead). A ball launched towards the goal (§4.7.4) is one not
+held that ends near it: the table's absence ends such trials too, so it shows as not held.
 
 usage: move_ends.py EVALUATION.json [EVALUATION.json ...]   (prints one table, all files pooled,
 and one row per file)"""
@@ -22,7 +23,7 @@ import json, math, sys
 TABLE_TOP, R = -0.0826, 0.035
 GOAL = (-0.43, 0.0)
 REST = TABLE_TOP + R
-CLASSES = ["placed", "held up", "set down off", "dropped", "lost in the window"]
+CLASSES = ["placed", "held up", "set down off", "dropped", "not held"]
 
 
 def classify(trial):
@@ -37,7 +38,7 @@ def classify(trial):
         if end[2] > REST + 0.005:
             return "held up", off_goal
         return "set down off", off_goal
-    return "lost in the window", trial["components"]["grasp"]
+    return "not held", trial["components"]["grasp"]
 
 
 def table(rows):
@@ -51,7 +52,7 @@ def table(rows):
         ds = counts[c]
         if not ds:
             mean = "–"
-        elif c == "lost in the window":
+        elif c == "not held":
             mean = f"grasp {sum(ds) / len(ds):.2f}"
         else:
             mean = f"{100 * sum(ds) / len(ds):.1f} cm"
