@@ -8,9 +8,10 @@ Every trial is one of:
                   (carried, hovering; the "carry and hover" minimum when it is near the goal)
   set down off    held through the window, resting on the table but more than 3 cm from the goal
   dropped         held through the window, ended below the table top (fell or was thrown)
-  not held        not in the hand when the table went (step 200): it fell, which ends the trial —
-                  a grasp never made, or a grip that slipped before the table went (`grasp`, a
-                  mean over the steps before it, stays near 0.1 for a grip of 30 steps)
+  not held        not held through the table-off window (judged when the table comes back, step
+                  220): it fell, which ends the trial — a grasp never made, or a grip that
+                  slipped before or while the table was away (`grasp`, a mean over the steps
+                  before the window, stays near 0.1 for a grip of 30 steps)
 and, for each class, the mean horizontal distance of the ball from the goal at the last step
 (balls not held: their mean `grasp` instead). A ball launched towards the goal (§4.7.4) is one not
 held that ends near it: the table's absence ends such trials too, so it shows as not held.

@@ -203,8 +203,8 @@ pub fn teacher_label(
 }
 
 /// Whether the state `scene` is in at trial step `step` is one of the grip's (`grip_weight`):
-/// before the table goes, the ball within [`GRIP_BALL_RISE`] of its resting height and the palm
-/// within [`GRIP_PALM_REACH`] of its surface.
+/// before the table goes, the ball no more than [`GRIP_BALL_RISE`] above its resting height and
+/// the palm within [`GRIP_PALM_REACH`] of its surface.
 fn is_grip_state(experiment: &Experiment, scene: &Scene, step: u32) -> bool {
     let r = experiment.scene.ball_diameter / 2.0;
     let ball = scene.ball_position();
@@ -376,5 +376,43 @@ fn relative_to_encoders(offset: Option<f64>, scene: &Scene, label: &mut [f64]) {
         let l = &RIGHT_ARM[ARM_JOINTS[i]];
         let now = ((now_angles[i] - l.min) / (l.max - l.min)).clamp(0.0, 1.0);
         *v = arm_output_target(offset, now, *v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::demonstration::demonstrate_observed;
+
+    /// Along a grasp demonstration: no grip state at the start (the palm is far from the ball)
+    /// or once the table has gone; every state with the palm on a resting ball before that is
+    /// one; a lifted ball's is not.
+    #[test]
+    fn grip_states_are_those_with_the_palm_at_a_resting_ball_before_the_table_goes() {
+        let e = Experiment::from_toml_str(
+            "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
+             [fitness]\nformula = \"grasp\"\n",
+        )
+        .unwrap();
+        let off = e.task.table_window(e.task.steps()).0;
+        let rest = e.scene.table_top + e.scene.ball_diameter / 2.0;
+        let (mut on_ball, mut lifted) = (0, 0);
+        demonstrate_observed(&e, 0, |v| {
+            let grip = is_grip_state(&e, v.scene, v.step);
+            let ball = v.scene.ball_position();
+            if v.step == 0 || v.step >= off {
+                assert!(!grip, "step {}", v.step);
+            } else if v.scene.contacts().palm_on_ball && ball.z - rest < 0.005 {
+                assert!(grip, "step {}: palm on a resting ball", v.step);
+                on_ball += 1;
+            } else if ball.z - rest > 0.02 {
+                assert!(!grip, "step {}: ball {:.3} m up", v.step, ball.z - rest);
+                lifted += 1;
+            }
+        });
+        assert!(
+            on_ball > 0 && lifted > 0,
+            "on the ball {on_ball}, lifted {lifted}"
+        );
     }
 }

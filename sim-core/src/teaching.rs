@@ -42,7 +42,7 @@ pub struct TeachingFile {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DaggerRound {
-    /// Labelled states this round added.
+    /// Pairs this round added: one per labelled state, `grip_weight` per grip state.
     pub pairs_added: usize,
     /// Pairs fitted after it: the demonstrations' and every round's labels so far.
     pub pairs: usize,
@@ -52,10 +52,6 @@ pub struct DaggerRound {
     pub touched: u32,
     pub held: u32,
 }
-
-/// Fresh placements a taught network is scored on after each re-fit round, unless
-/// `[teaching.dagger] score_placements` says otherwise.
-pub const CLOSED_LOOP_TRIALS: u32 = 20;
 
 /// Why a teaching file could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -267,8 +263,12 @@ pub fn teach(
             data.targets.extend(added.targets);
             let refit = fit_kinesthetic(experiment, &mut network, &data, Some(round), |_, _, _| {});
             jacobian_shape = refit.jacobian_shape;
-            let closed_loop =
-                evaluate_network(experiment, network.kinesthetic(), dagger.score_placements());
+            let closed_loop = evaluate_network(
+                experiment,
+                network.kinesthetic(),
+                dagger.score_placements(),
+                threads,
+            );
             let record = DaggerRound {
                 pairs_added,
                 pairs: data.len(),
@@ -436,12 +436,13 @@ impl Summary {
 }
 
 /// The taught network alone (genetic weights 0) on `trials` fresh placements — seeds that no
-/// demonstration and no generation uses — on every core. The trials are summed in placement
-/// order, so the summary does not depend on the thread count.
+/// demonstration and no generation uses — on up to `threads` threads. The trials are summed in
+/// placement order, so the summary does not depend on the thread count.
 pub fn evaluate_network(
     experiment: &crate::Experiment,
     kinesthetic: &[f64],
     trials: u32,
+    threads: usize,
 ) -> Summary {
     use crate::batch::{TrialTask, run_trials};
     use crate::network::Network;
@@ -458,7 +459,6 @@ pub fn evaluate_network(
             placement_seed: evaluation_seed(experiment.seed, i),
         })
         .collect();
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut summary = Summary::default();
     for outcome in run_trials(experiment, &[network], &tasks, threads) {
         summary.add(&outcome.expect("a trial thread panicked").components);

@@ -182,7 +182,11 @@ fn keep_best_ends_with_the_round_that_did_best_in_closed_loop() {
         .unwrap();
     assert_eq!(taught.file.kept_round, Some(expected.0));
     // The weights kept are that round's network: it scores as that round did.
-    let again = kinevo_sim::teaching::evaluate_network(&e, &taught.file.kinesthetic_weights, 6);
+    let placements = e.teaching.dagger.as_ref().unwrap().score_placements();
+    assert_eq!(placements, 6);
+    // On one thread, where teaching scored on every core: the same summary.
+    let again =
+        kinevo_sim::teaching::evaluate_network(&e, &taught.file.kinesthetic_weights, placements, 1);
     assert_eq!(again.held, expected.1);
     assert_eq!(again.means().get(kinevo_sim::Component::Grasp), expected.2);
     // Without the option, no round is named and the file is the last round's.

@@ -73,8 +73,8 @@ pub async fn run(args: TeachArgs) -> anyhow::Result<ExitCode> {
         let (taught, zero) = tokio::task::spawn_blocking(move || {
             let zero = vec![0.0; weights.len()];
             (
-                evaluate_network(&experiment, &weights, n),
-                evaluate_network(&experiment, &zero, n),
+                evaluate_network(&experiment, &weights, n, super::default_threads()),
+                evaluate_network(&experiment, &zero, n, super::default_threads()),
             )
         })
         .await

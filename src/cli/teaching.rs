@@ -22,6 +22,12 @@ pub async fn teach_now(experiment: Experiment) -> anyhow::Result<Taught> {
 pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
     let name = experiment.name.clone();
     let fitter = experiment.teaching.fitter;
+    // With `grip_weight` a grip state's label enters the fit several times: the round's count is
+    // then of pairs, not of states.
+    let added = match experiment.teaching.dagger.as_ref().map(|d| d.grip_weight()) {
+        Some(k) if k > 1 => format!("pairs from the teacher's labels (a grip state's {k} times)"),
+        _ => "states labelled by the teacher".to_string(),
+    };
     let started = Instant::now();
     let taught = teach(experiment, |p| match p {
         TeachingProgress::Demonstration {
@@ -70,7 +76,7 @@ pub fn teach_blocking(experiment: &Experiment) -> anyhow::Result<Taught> {
             closed_loop,
         } => {
             say!(
-                "DAgger round {round}/{of}: {} states labelled by the teacher, {} pairs, MSE {:.3e}; \
+                "DAgger round {round}/{of}: {} {added}, {} pairs, MSE {:.3e}; \
                  the network alone on {} fresh placements: touched {}/{n}, held {}/{n}, grasp {:.2}",
                 record.pairs_added,
                 record.pairs,

@@ -11,6 +11,9 @@ pub fn dagger_label_every() -> u32 {
 pub fn dagger_iterations() -> usize {
     30
 }
+/// Fresh placements each DAgger round is scored on: the count before `score_placements`
+/// existed, so that every earlier experiment keeps its rounds.
+pub const DAGGER_SCORE_PLACEMENTS: u32 = 20;
 pub fn dagger_push() -> f64 {
     1.0
 }

@@ -155,21 +155,23 @@ pub struct DaggerConfig {
     pub finger_anticipation: Option<u32>,
     /// Which round's network teaching keeps (not in DAgger's paper, which keeps the last or the
     /// best on validation): `"last"` (default), or `"best"` — the round whose network held the
-    /// ball on most of the `score_placements` fresh placements it is scored on after each re-fit (then the highest mean `grasp`, then the
+    /// ball on most of the `score_placements` fresh placements it is scored on after each re-fit
+    /// (then the highest mean `grasp`, then the
     /// later round), as robomimic reports the best checkpoint by rollouts. Those placements are a
     /// seed stream of their own, apart from the held-out ones `kinevo evaluate` scores on. The
     /// rounds' rollouts use each round's latest network either way.
     #[serde(default, skip_serializing_if = "DaggerKeep::is_last")]
     pub keep: DaggerKeep,
     /// Fresh placements each round's re-fitted network is scored on, the score `keep = "best"`
-    /// chooses by. Default [`CLOSED_LOOP_TRIALS`](crate::teaching::CLOSED_LOOP_TRIALS) (20): a
-    /// round's held count on 20 is a coin of ±2 balls, and the best of 16 such coins is a
-    /// lucky round more often than a good one.
+    /// chooses by. Default 20, the count before this option existed; on 20 a round's held count
+    /// is ±2 balls of chance, and the best of 16 such rounds is as often a lucky one as a good
+    /// one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub score_placements: Option<u32>,
-    /// The labels of the grip's states enter the fit this many times (default 1). A grip's
-    /// state: before the table goes, the ball still resting on it (within 1 cm of its resting
-    /// height) and the palm within 3 cm of its surface — the approach's last centimetres, the
+    /// The teacher's labels of the grip's states (the rollouts', and the demonstrations' with
+    /// `relabel_demonstrations`) enter the fit this many times (default 1). A grip's state:
+    /// before the table goes, the ball still on it (no more than 1 cm above its resting height)
+    /// and the palm within 3 cm of its surface — the approach's last centimetres, the
     /// closing and the first pull. A taught network's error is about 1 % of each joint's range
     /// everywhere, which near the ball is as large as the move the label asks for; there the
     /// grip is made or lost (EXPERIMENTS.md, "kinevo's move").
@@ -231,7 +233,7 @@ impl DaggerConfig {
     /// Fresh placements each round is scored on (`score_placements` or its default).
     pub fn score_placements(&self) -> u32 {
         self.score_placements
-            .unwrap_or(crate::teaching::CLOSED_LOOP_TRIALS)
+            .unwrap_or(defaults::DAGGER_SCORE_PLACEMENTS)
     }
 }
 
