@@ -36,6 +36,9 @@ const NOT_TLS_FIX: &str = "the master does not serve TLS: use an http:// address
 /// chain in lower case):
 /// - "connection closed": hyper 1's `Error::new_canceled().with("connection closed")` when the
 ///   HTTP/2 connection ends before an answer;
+/// - "connection was not ready": hyper 1's canceled error when the connection ends before its
+///   HTTP/2 handshake is done — a TLS server's alert can end it that early (seen once, in the
+///   live test below, during a `.ci/run` on a 2-core machine);
 /// - "h2 protocol error": tonic's `Status` message for an h2 error;
 /// - "frame with invalid size": h2's `Reason::FRAME_SIZE_ERROR` (a TLS record read as an HTTP/2
 ///   frame);
@@ -44,10 +47,11 @@ const NOT_TLS_FIX: &str = "the master does not serve TLS: use an http:// address
 ///   `BrokenPipe`, "stream closed because of a broken pipe"). Read as kinds where the chain
 ///   holds the `io::Error` (hyper's `Error` gives it as its `source()`); as text where h2's
 ///   `Error` holds it, which writes it but gives no `source()`.
-const PLAINTEXT_TO_TLS: [&str; 6] = [
+const PLAINTEXT_TO_TLS: [&str; 7] = [
     "connection reset",
     "broken pipe",
     "connection closed",
+    "connection was not ready",
     "h2 protocol error",
     "frame with invalid size",
     "end of file",
@@ -206,6 +210,7 @@ mod tests {
     fn a_tls_master_dropping_a_plaintext_worker_gets_the_tls_fix() {
         let mut texts = vec![
             "operation was canceled: connection closed".to_owned(),
+            "operation was canceled: transport error: connection was not ready".to_owned(),
             "connection closed before message completed".to_owned(),
             "h2 protocol error: http2 error".to_owned(),
             "connection error detected: frame with invalid size".to_owned(),
