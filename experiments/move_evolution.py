@@ -7,13 +7,8 @@ run's wall time), and the taught network's held-out figures in TAUGHT/seed-K/tau
 import argparse
 import json
 import pathlib
-import statistics
 
-
-def spread(values):
-    mean = statistics.fmean(values)
-    sd = statistics.stdev(values) if len(values) > 1 else 0.0
-    return mean, sd
+from seed_tables import emit, mean_sd
 
 
 def seed_row(run, taught):
@@ -71,20 +66,14 @@ def main():
             f"{r['taught_placed']} · {r['taught_move']:.3f} | {r['final_best']:.3f} | "
             f"{r['trials_held']:,} of {r['trials']:,} |")
     if rows:
-        def ms(key, scale=1.0, fmt=".3f", unit=""):
-            m, sd = spread([r[key] * scale for r in rows])
-            return f"{m:{fmt}}{unit} ± {sd:{fmt}}"
+        def ms(key, *args):
+            return mean_sd(rows, key, *args)
         out.append(
             f"| mean ± sd | | {ms('best_held', 2, '.0f', ' %')} · {ms('best_placed', 2, '.0f', ' %')} · "
             f"{ms('best_move')} · {ms('best_grasp')} · {ms('best_fitness')} | "
             f"{ms('taught_held', 2, '.0f', ' %')} · {ms('taught_placed', 2, '.0f', ' %')} · "
             f"{ms('taught_move')} | {ms('final_best')} | |")
-    text = "\n".join(out)
-    print(text)
-    if a.txt:
-        a.txt.write_text(text + "\n")
-    if a.json:
-        a.json.write_text(json.dumps(rows, indent=1))
+    emit("\n".join(out), rows, a.txt, a.json)
 
 
 if __name__ == "__main__":

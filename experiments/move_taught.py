@@ -8,13 +8,8 @@ Seeds named in UNTUNED are listed apart and left out of the mean of the others.
 import argparse
 import json
 import pathlib
-import statistics
 
-
-def spread(values):
-    mean = statistics.fmean(values)
-    sd = statistics.stdev(values) if len(values) > 1 else 0.0
-    return mean, sd
+from seed_tables import emit, mean_sd, spread
 
 
 def row(run):
@@ -38,9 +33,8 @@ def line(r):
 
 
 def mean_line(label, rows):
-    def ms(key, scale=1.0, fmt=".3f", unit=""):
-        m, sd = spread([r[key] * scale for r in rows])
-        return f"{m:{fmt}}{unit} ± {sd:{fmt}}"
+    def ms(key, *args):
+        return mean_sd(rows, key, *args)
     seconds = [r["teaching_seconds"] for r in rows if r["teaching_seconds"] is not None]
     s = "" if not seconds else "{:.0f} ± {:.0f}".format(*spread(seconds))
     return (f"| {label} | {ms('held', 2, '.0f', ' %')} | {ms('placed', 2, '.0f', ' %')} | "
@@ -67,12 +61,7 @@ def main():
     out += [line(r).replace(f"| {r['seed']} |", f"| {r['seed']} (untuned) |", 1) for r in apart]
     if len(apart) > 1:
         out.append(mean_line("untuned mean ± sd", apart))
-    text = "\n".join(out)
-    print(text)
-    if a.txt:
-        a.txt.write_text(text + "\n")
-    if a.json:
-        a.json.write_text(json.dumps(rows, indent=1))
+    emit("\n".join(out), rows, a.txt, a.json)
 
 
 if __name__ == "__main__":

@@ -272,10 +272,12 @@ pub fn label_rollouts(
             rollout_seed(experiment.seed, round, index),
             |view| {
                 if let Some((label, copies)) = pending.take() {
-                    for _ in 0..copies {
+                    for _ in 1..copies {
                         data.inputs.push(view.network_inputs.to_vec());
                         data.targets.push(label.clone());
                     }
+                    data.inputs.push(view.network_inputs.to_vec());
+                    data.targets.push(label);
                 }
                 if (view.step + 1) % every == 0 && view.step + 1 < steps {
                     let step = view.step + 1;
@@ -339,10 +341,12 @@ pub fn label_demonstrations(experiment: &Experiment, dagger: &DaggerConfig) -> D
                 // The inputs of the step the label's state is sensed at.
                 let now = clock(view.step, experiment.task.steps());
                 shape.set_robot_inputs(view.inputs, closure, now, &mut input);
-                for _ in 0..copies {
+                for _ in 1..copies {
                     part.inputs.push(input.clone());
                     part.targets.push(label.clone());
                 }
+                part.inputs.push(input);
+                part.targets.push(label);
             }
             if (view.step + 1) % every == 0 {
                 let step = view.step + 1;
