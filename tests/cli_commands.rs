@@ -150,3 +150,67 @@ fn the_version_names_the_commit_target_and_profile() {
     assert!(words[2].contains("linux"), "{text}");
     assert!(["debug", "release"].contains(&words[3]), "{text}");
 }
+
+/// `bench sim --count` prints, beside the µs, the instructions per step that callgrind counted in
+/// the trials alone, and the figure is the machine's, not the moment's: the same trials counted
+/// twice give the same count.
+#[test]
+fn bench_sim_count_reports_the_same_instructions_per_step_twice() {
+    if std::process::Command::new("valgrind")
+        .arg("--version")
+        .output()
+        .is_err()
+    {
+        assert!(
+            !std::env::var("KINEVO_CI").is_ok_and(|v| v == "1"),
+            "CI must have valgrind (.ci/run installs it)"
+        );
+        eprintln!("skipped: valgrind is not installed");
+        return;
+    }
+    let count = || {
+        let out = kinevo()
+            .args([
+                "bench", "sim", "--tasks", "reach", "--trials", "1", "--count",
+            ])
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let field = |key: &str| -> u64 {
+            stdout
+                .split_whitespace()
+                .find_map(|f| f.strip_prefix(key))
+                .unwrap_or_else(|| panic!("no {key} in {stdout}"))
+                .parse()
+                .unwrap()
+        };
+        assert!(stdout.contains("us_per_step="), "{stdout}");
+        (field("steps="), field("instructions_per_step="))
+    };
+    let (steps, first) = count();
+    assert!(steps > 0);
+    // A reach step is a whole arm, hand and ball in rapier: tens of thousands of instructions at
+    // the least, and far fewer than a hundred million.
+    assert!((10_000..100_000_000).contains(&first), "{first}");
+    let (_, second) = count();
+    let drift = first.abs_diff(second) as f64 / first as f64;
+    assert!(drift < 0.01, "{first} then {second} instructions per step");
+}
+
+/// Without valgrind `--count` is one clear line naming what to install, not a panic.
+#[test]
+fn bench_sim_count_without_valgrind_says_what_to_install() {
+    let out = kinevo()
+        .args([
+            "bench", "sim", "--tasks", "reach", "--trials", "1", "--count",
+        ])
+        .env("PATH", "/nonexistent")
+        .output()
+        .unwrap();
+    support::assert_one_clear_line(&out, "apt-get install valgrind");
+}

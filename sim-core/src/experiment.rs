@@ -565,6 +565,23 @@ pub(crate) mod tests {
         assert!(err.contains("initial"), "{err}");
     }
 
+    /// rapier's two switches are written only when changed, so every file written before they
+    /// existed reads back the same, and a changed one survives the round trip.
+    #[test]
+    fn the_solver_switches_are_written_only_when_changed() {
+        let plain = minimal("grasp", "pure");
+        let text = plain.to_toml();
+        assert!(
+            !text.contains("stabilization_iterations") && !text.contains("warmstart_joints"),
+            "{text}"
+        );
+        let mut changed = plain.clone();
+        changed.scene.stabilization_iterations = 0;
+        changed.scene.warmstart_joints = true;
+        let back = Experiment::from_toml_str(&changed.to_toml()).unwrap();
+        assert_eq!(back.scene, changed.scene);
+    }
+
     #[test]
     fn nonsense_scene_and_teaching_values_are_rejected() {
         for (section, line, mentions) in [

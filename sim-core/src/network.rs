@@ -413,29 +413,29 @@ impl Network {
         hidden_layer(&self.genetic, s.inputs, inputs, &mut self.hidden_g);
         let k_out = &self.kinesthetic[(s.inputs + 1) * s.kinesthetic_hidden..];
         let g_out = &self.genetic[(s.inputs + 1) * s.genetic_hidden..];
-        let (k_bias, g_bias) = (
-            &k_out[s.kinesthetic_hidden * s.outputs..],
-            &g_out[s.genetic_hidden * s.outputs..],
+        let bias = if s.output_bias_in_genetic {
+            &g_out[s.genetic_hidden * s.outputs..]
+        } else {
+            &k_out[s.kinesthetic_hidden * s.outputs..]
+        };
+        // Each output's activation is its bias, plus the kinesthetic units' sum, plus the
+        // genetic units' sum, added in that order.
+        for_each_dot(
+            k_out,
+            s.kinesthetic_hidden,
+            s.outputs,
+            &self.hidden_k,
+            |o, sum| outputs[o] = bias[o] + sum,
         );
-        for (o, out) in outputs.iter_mut().enumerate() {
-            let mut a = if s.output_bias_in_genetic {
-                g_bias[o]
-            } else {
-                k_bias[o]
-            };
-            let wk = &k_out[o * s.kinesthetic_hidden..(o + 1) * s.kinesthetic_hidden];
-            a += wk
-                .iter()
-                .zip(&self.hidden_k)
-                .map(|(w, h)| w * h)
-                .sum::<f64>();
-            let wg = &g_out[o * s.genetic_hidden..(o + 1) * s.genetic_hidden];
-            a += wg
-                .iter()
-                .zip(&self.hidden_g)
-                .map(|(w, h)| w * h)
-                .sum::<f64>();
-            *out = sigmoid(a);
+        for_each_dot(
+            g_out,
+            s.genetic_hidden,
+            s.outputs,
+            &self.hidden_g,
+            |o, sum| outputs[o] += sum,
+        );
+        for out in outputs.iter_mut() {
+            *out = sigmoid(*out);
         }
         if let Some(scale) = &self.joint_scale {
             for (y, &(low, span)) in outputs.iter_mut().zip(scale) {
@@ -484,15 +484,55 @@ impl Network {
 }
 
 fn hidden_layer(weights: &[f64], inputs_len: usize, inputs: &[f64], hidden: &mut [f64]) {
-    for (h, out) in hidden.iter_mut().enumerate() {
-        let w = &weights[h * (inputs_len + 1)..(h + 1) * (inputs_len + 1)];
-        let a = w[inputs_len]
-            + w[..inputs_len]
-                .iter()
-                .zip(inputs)
-                .map(|(w, x)| w * x)
-                .sum::<f64>();
-        *out = sigmoid(a);
+    let stride = inputs_len + 1;
+    for_each_dot(
+        weights,
+        stride,
+        hidden.len(),
+        &inputs[..inputs_len],
+        |h, sum| {
+            hidden[h] = sigmoid(weights[h * stride + inputs_len] + sum);
+        },
+    );
+}
+
+/// `f(j, Σᵢ rows[j][i]·x[i])` for each of the first `count` rows of `rows` (row-major, `stride`
+/// apart, the first `x.len()` of each row). Every sum is taken in the plain loop's order, from
+/// −0.0 as `Iterator::sum` does, so it has exactly the bits of `iter().sum()`; but four rows go
+/// at a time, so that four independent chains of additions overlap instead of each addition
+/// waiting on the one before — the forward pass of the fit and of every control step is bound by
+/// that latency, not by the multiplications.
+fn for_each_dot(
+    rows: &[f64],
+    stride: usize,
+    count: usize,
+    x: &[f64],
+    mut f: impl FnMut(usize, f64),
+) {
+    let n = x.len();
+    let row = |j: usize| &rows[j * stride..j * stride + n];
+    let mut j = 0;
+    while j + 4 <= count {
+        let mut sum = [-0.0f64; 4];
+        for ((((&a, &b), &c), &d), &xi) in row(j)
+            .iter()
+            .zip(row(j + 1))
+            .zip(row(j + 2))
+            .zip(row(j + 3))
+            .zip(x)
+        {
+            sum[0] += a * xi;
+            sum[1] += b * xi;
+            sum[2] += c * xi;
+            sum[3] += d * xi;
+        }
+        for (q, s) in sum.into_iter().enumerate() {
+            f(j + q, s);
+        }
+        j += 4;
+    }
+    for j in j..count {
+        f(j, row(j).iter().zip(x).map(|(w, xi)| w * xi).sum::<f64>());
     }
 }
 
@@ -500,6 +540,53 @@ fn hidden_layer(weights: &[f64], inputs_len: usize, inputs: &[f64], hidden: &mut
 mod tests {
     use super::*;
     use crate::experiment::tests::minimal;
+
+    /// The interleaved sums are bit for bit the plain ones, whatever the row count (a multiple
+    /// of four or not), including zeros of either sign.
+    #[test]
+    fn interleaved_dot_products_have_the_plain_loops_bits() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (count, n, stride) in [
+            (0, 5, 6),
+            (1, 5, 6),
+            (4, 23, 24),
+            (7, 23, 24),
+            (10, 32, 32),
+            (9, 0, 1),
+        ] {
+            let rows: Vec<f64> = (0..count * stride)
+                .map(|i| match i % 7 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => rng.random_range(-3.0..3.0),
+                })
+                .collect();
+            let x: Vec<f64> = (0..n)
+                .map(|i| {
+                    if i % 5 == 0 {
+                        -0.0
+                    } else {
+                        rng.random_range(-1.0..1.0)
+                    }
+                })
+                .collect();
+            let mut got = vec![f64::NAN; count];
+            for_each_dot(&rows, stride, count, &x, |j, s| got[j] = s);
+            for (j, g) in got.iter().enumerate() {
+                let plain = rows[j * stride..j * stride + n]
+                    .iter()
+                    .zip(&x)
+                    .map(|(w, xi)| w * xi)
+                    .sum::<f64>();
+                assert_eq!(
+                    g.to_bits(),
+                    plain.to_bits(),
+                    "row {j} of {count}, {n} inputs"
+                );
+            }
+        }
+    }
 
     #[test]
     fn thesis_jacobian_widths() {

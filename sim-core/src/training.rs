@@ -317,32 +317,41 @@ fn add_gradient(
     let hidden_out = (d + 1) * k;
     let bias_at = hidden_out + k * o;
     network.forward(x, y);
+    let network = &*network;
+    // Element by element, as slices zipped: each weight's gradient gets the same one product per
+    // pair as before, and the loops vectorise.
+    let (grad_in, rest) = grad.split_at_mut(hidden_out);
+    let (grad_out, grad_bias) = rest.split_at_mut(k * o);
+    let h = network.kinesthetic_hidden();
+    let w_out = &network.kinesthetic()[hidden_out..bias_at];
     let mut sse = 0.0;
-    delta.iter_mut().for_each(|v| *v = 0.0);
+    delta.fill(0.0);
     for out in 0..o {
         let e = target[out] - y[out];
         sse += e * e;
         let sig = network.output_sigmoid(out, y[out]);
         let g = -2.0 * e * network.output_span(out) * sig * (1.0 - sig);
-        let h = network.kinesthetic_hidden();
-        let w = network.kinesthetic();
-        for hh in 0..k {
-            grad[hidden_out + out * k + hh] += g * h[hh];
-            delta[hh] += g * w[hidden_out + out * k + hh];
+        let row = out * k..(out + 1) * k;
+        for (((gw, dh), &hv), &wv) in grad_out[row.clone()]
+            .iter_mut()
+            .zip(delta.iter_mut())
+            .zip(h)
+            .zip(&w_out[row])
+        {
+            *gw += g * hv;
+            *dh += g * wv;
         }
         if !s.output_bias_in_genetic {
-            grad[bias_at + out] += g;
+            grad_bias[out] += g;
         }
     }
-    let h = network.kinesthetic_hidden().to_vec();
     let x = network.scaled_input(x);
-    for hh in 0..k {
-        let g = delta[hh] * h[hh] * (1.0 - h[hh]);
-        let base = hh * (d + 1);
-        for i in 0..d {
-            grad[base + i] += g * x[i];
+    for ((row, &dh), &hv) in grad_in.chunks_exact_mut(d + 1).zip(delta.iter()).zip(h) {
+        let g = dh * hv * (1.0 - hv);
+        for (gw, &xv) in row[..d].iter_mut().zip(x) {
+            *gw += g * xv;
         }
-        grad[base + d] += g;
+        row[d] += g;
     }
     sse
 }
@@ -433,11 +442,11 @@ pub fn adam(
                 1.0 - crate::float::pow(BETA2, t as f64),
             );
             let w = &mut network.kinesthetic_mut()[..n];
-            for i in 0..n {
-                let g = grad[i] * scale;
-                m[i] = BETA1 * m[i] + (1.0 - BETA1) * g;
-                v[i] = BETA2 * v[i] + (1.0 - BETA2) * g * g;
-                w[i] -= rate * (m[i] / c1) / ((v[i] / c2).sqrt() + EPSILON);
+            for (((w, m), v), &g) in w.iter_mut().zip(&mut m).zip(&mut v).zip(&grad) {
+                let g = g * scale;
+                *m = BETA1 * *m + (1.0 - BETA1) * g;
+                *v = BETA2 * *v + (1.0 - BETA2) * g * g;
+                *w -= rate * (*m / c1) / ((*v / c2).sqrt() + EPSILON);
             }
         }
         // The epoch's running error (weights moving within it), cheaper than another pass.

@@ -125,21 +125,50 @@ fn the_hand_holds_the_ball_in_every_area() {
     assert!(failures.is_empty(), "dropped: {failures:?}");
 }
 
-/// Not a test of behaviour: which solver settings still hold the ball, and their cost.
+/// Not a test of behaviour: which solver settings still hold the ball at the proof's 20
+/// placements, and their cost. `SWEEP="1,3,1,w;2,3,0,-"` sweeps (sub-steps, PGS iterations,
+/// stabilization iterations, `w` for warm-started joints) of one's own.
 /// `cargo test -p kinevo-sim --release --test grasp_proof sweep -- --ignored --nocapture`
 #[test]
 #[ignore]
 fn sweep_solver_settings() {
-    for (iters, pgs) in [(3, 2), (2, 3), (2, 2), (2, 4), (1, 6)] {
+    // (sub-steps, PGS iterations, stabilization iterations, warm-started joints)
+    let settings = std::env::var("SWEEP").ok().map_or_else(
+        || {
+            vec![
+                (3, 2, 1, false),
+                (2, 3, 1, false),
+                (2, 2, 1, false),
+                (2, 4, 1, false),
+                (1, 6, 1, false),
+            ]
+        },
+        |text| {
+            text.split(';')
+                .map(|s| {
+                    let f: Vec<&str> = s.split(',').collect();
+                    (
+                        f[0].parse().unwrap(),
+                        f[1].parse().unwrap(),
+                        f[2].parse().unwrap(),
+                        f[3] == "w",
+                    )
+                })
+                .collect()
+        },
+    );
+    for (iters, pgs, stabilization, warm) in settings {
         let config = SceneConfig {
             solver_iterations: iters,
             pgs_iterations: pgs,
+            stabilization_iterations: stabilization,
+            warmstart_joints: warm,
             ..SceneConfig::default()
         };
         let t = std::time::Instant::now();
         let mut held = 0;
         for area in config.areas.iter() {
-            for (fx, fy) in [(0.1, 0.1), (0.9, 0.9), (0.5, 0.5), (0.1, 0.9)] {
+            for (fx, fy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (0.5, 0.5)] {
                 let xy = [
                     area[0] + fx * (area[1] - area[0]),
                     area[2] + fy * (area[3] - area[2]),
@@ -148,7 +177,7 @@ fn sweep_solver_settings() {
             }
         }
         println!(
-            "iterations {iters} pgs {pgs}: held {held}/16 in {:.2} s",
+            "iterations {iters} pgs {pgs} stabilization {stabilization} warm joints {warm}: held {held}/20 in {:.2} s",
             t.elapsed().as_secs_f64()
         );
     }

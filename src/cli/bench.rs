@@ -26,6 +26,11 @@ pub struct SimArgs {
     /// Tasks to measure.
     #[arg(long, value_delimiter = ',', default_value = "reach,grasp,move")]
     pub tasks: Vec<String>,
+    /// Also count the instructions per step: the same trials run again under valgrind's
+    /// callgrind (about 50× slower), which counts what the CPU executes — a figure that does not
+    /// move with the clock or the load, and compares across machines. Needs valgrind.
+    #[arg(long)]
+    pub count: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -63,12 +68,27 @@ fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
             ["reach", "grasp", "move"].contains(&task.as_str()),
             "unknown task {task:?}: choose from reach, grasp, move"
         );
+    }
+    for task in &args.tasks {
         let speed = kinevo_sim::speed::measure(task, args.trials)?;
         for why in &speed.failures {
             eprintln!("task={task}: a trial failed: {why}");
         }
+        let counted = if args.count {
+            let count = count_instructions(task, args.trials)?;
+            anyhow::ensure!(
+                count.steps == speed.steps,
+                "under callgrind the {task} trials simulated {} steps, not {}: the count is \
+                 not of the same work",
+                count.steps,
+                speed.steps
+            );
+            format!(" instructions_per_step={}", count.per_step())
+        } else {
+            String::new()
+        };
         say!(
-            "task={task} trials={} steps={} us_per_step={:.1} ms_per_trial={:.2} failed={}",
+            "task={task} trials={} steps={} us_per_step={:.1} ms_per_trial={:.2} failed={}{counted}",
             speed.trials,
             speed.steps,
             speed.us_per_step(),
@@ -77,6 +97,89 @@ fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// What callgrind counted in the trials of one task.
+#[derive(Debug)]
+struct InstructionCount {
+    instructions: u64,
+    steps: u64,
+}
+
+impl InstructionCount {
+    fn per_step(&self) -> u64 {
+        self.instructions / self.steps.max(1)
+    }
+}
+
+/// `kinevo bench sim --count`: this binary runs the same `trials` trials of `task` again under
+/// callgrind, collecting only inside the trial loop ([`kinevo_sim::speed::COUNTED_FUNCTION`]):
+/// the process's start-up, the runtime and the report are not counted. Every instruction of the
+/// loop is: network, sensors, physics, scoring, and each trial's scene build.
+fn count_instructions(task: &str, trials: usize) -> anyhow::Result<InstructionCount> {
+    let exe = std::env::current_exe().context("cannot find this program's own path")?;
+    let dir = tempfile::tempdir().context("cannot make a temporary folder for callgrind")?;
+    let profile = dir.path().join("callgrind.out");
+    let out = std::process::Command::new("valgrind")
+        .arg("--tool=callgrind")
+        .arg(format!("--callgrind-out-file={}", profile.display()))
+        .arg("--collect-atstart=no")
+        .arg(format!(
+            "--toggle-collect={}",
+            kinevo_sim::speed::COUNTED_FUNCTION
+        ))
+        .arg(&exe)
+        .args(["bench", "sim", "--tasks", task, "--trials"])
+        .arg(trials.to_string())
+        .env_remove("RUST_LOG")
+        .output()
+        .map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => anyhow::anyhow!(
+                "--count runs the trials under valgrind's callgrind, and valgrind is not \
+                 installed: install it (Debian: apt-get install valgrind) or leave out --count"
+            ),
+            _ => anyhow::Error::new(e).context("cannot start valgrind"),
+        })?;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    anyhow::ensure!(
+        out.status.success(),
+        "callgrind's run of the {task} trials failed ({}): {}",
+        out.status,
+        stderr.lines().last().unwrap_or("no message")
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let steps = stdout
+        .split_whitespace()
+        .find_map(|field| field.strip_prefix("steps="))
+        .and_then(|n| n.parse().ok())
+        .with_context(|| format!("callgrind's run printed no steps= figure: {stdout}"))?;
+    let text = std::fs::read_to_string(&profile)
+        .with_context(|| format!("callgrind wrote no profile at {}", profile.display()))?;
+    let instructions = callgrind_total(&text).with_context(|| {
+        format!(
+            "callgrind's profile has no totals line ({})",
+            profile.display()
+        )
+    })?;
+    anyhow::ensure!(
+        instructions > 0,
+        "callgrind counted no instruction in {}: is this binary stripped of its symbols?",
+        kinevo_sim::speed::COUNTED_FUNCTION
+    );
+    Ok(InstructionCount {
+        instructions,
+        steps,
+    })
+}
+
+/// The event total of a callgrind profile (its one event, `Ir`: instructions executed).
+fn callgrind_total(profile: &str) -> Option<u64> {
+    profile.lines().find_map(|line| {
+        let rest = line
+            .strip_prefix("totals:")
+            .or_else(|| line.strip_prefix("summary:"))?;
+        rest.split_whitespace().next()?.parse().ok()
+    })
 }
 
 async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
@@ -128,4 +231,18 @@ async fn service(args: ServiceArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::FAILURE
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_total_of_a_callgrind_profile_is_its_totals_line() {
+        let profile = "version: 1\ncreator: callgrind-3.19.0\nevents: Ir\nfn=(1) main\n5 12\n\
+                       totals: 707882000\n";
+        assert_eq!(callgrind_total(profile), Some(707_882_000));
+        assert_eq!(callgrind_total("events: Ir\nsummary: 42\n"), Some(42));
+        assert_eq!(callgrind_total("events: Ir\nfn=(1) main\n"), None);
+    }
 }

@@ -15,6 +15,15 @@ pub struct SceneConfig {
     pub solver_iterations: usize,
     /// rapier's `num_internal_pgs_iterations` per sub-step. Default 3.
     pub pgs_iterations: usize,
+    /// rapier's `num_internal_stabilization_iterations` per sub-step: the position-error pass
+    /// after the velocity iterations. Default 1 (rapier's). Written to files only when changed.
+    #[serde(skip_serializing_if = "is_one")]
+    pub stabilization_iterations: usize,
+    /// rapier's `warmstart_joints`: each sub-step starts the joints' impulses from the last
+    /// step's instead of from zero, as it does for contacts. Default false (rapier's). Written to
+    /// files only when set.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub warmstart_joints: bool,
     /// Friction of every contact (iCub_SIM used 1). Default 1.0.
     pub friction: f64,
     /// Ball diameter 0.07 m, mass 0.25 kg.
@@ -69,6 +78,8 @@ impl Default for SceneConfig {
         SceneConfig {
             solver_iterations: 2,
             pgs_iterations: 3,
+            stabilization_iterations: 1,
+            warmstart_joints: false,
             friction: 1.0,
             ball_diameter: 0.07,
             ball_mass: 0.25,
@@ -92,4 +103,8 @@ impl Default for SceneConfig {
             finger_closure: 75.0,
         }
     }
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
 }

@@ -13,6 +13,8 @@ impl Scene {
         ip.dt = DT as f32;
         ip.num_solver_iterations = config.solver_iterations.max(1);
         ip.num_internal_pgs_iterations = config.pgs_iterations.max(1);
+        ip.num_internal_stabilization_iterations = config.stabilization_iterations;
+        ip.warmstart_joints = config.warmstart_joints;
         // CCD off: nothing here moves fast enough to tunnel (the ball falls 15 cm at most, onto a
         // 3 cm table or the floor), and its checks cost 3 % of a step.
         ip.max_ccd_substeps = 0;
