@@ -307,6 +307,11 @@ pub struct Network {
     joint_scale: Option<[(f64, f64); ARM_DOF]>,
     /// The inputs of the last forward pass after the joint scale (for back-propagation).
     scaled_input: Vec<f64>,
+    /// Every genetic weight is zero (the whole teaching phase, and a zero genotype under the
+    /// centred map): the group then adds exactly zero to every output, and the forward pass
+    /// skips it. The outputs keep their bits — an activation of −0.0 that the group's +0.0 would
+    /// have made +0.0 goes through the sigmoid to the same 0.5.
+    genetic_silent: bool,
 }
 
 /// Why weights do not fit a shape.
@@ -354,6 +359,7 @@ impl Network {
             joint_scale,
             shape,
             kinesthetic,
+            genetic_silent: genetic.iter().all(|&w| w == 0.0),
             genetic,
         })
     }
@@ -410,7 +416,9 @@ impl Network {
             inputs
         };
         hidden_layer(&self.kinesthetic, s.inputs, inputs, &mut self.hidden_k);
-        hidden_layer(&self.genetic, s.inputs, inputs, &mut self.hidden_g);
+        if !self.genetic_silent {
+            hidden_layer(&self.genetic, s.inputs, inputs, &mut self.hidden_g);
+        }
         let k_out = &self.kinesthetic[(s.inputs + 1) * s.kinesthetic_hidden..];
         let g_out = &self.genetic[(s.inputs + 1) * s.genetic_hidden..];
         let bias = if s.output_bias_in_genetic {
@@ -427,13 +435,15 @@ impl Network {
             &self.hidden_k,
             |o, sum| outputs[o] = bias[o] + sum,
         );
-        for_each_dot(
-            g_out,
-            s.genetic_hidden,
-            s.outputs,
-            &self.hidden_g,
-            |o, sum| outputs[o] += sum,
-        );
+        if !self.genetic_silent {
+            for_each_dot(
+                g_out,
+                s.genetic_hidden,
+                s.outputs,
+                &self.hidden_g,
+                |o, sum| outputs[o] += sum,
+            );
+        }
         for out in outputs.iter_mut() {
             *out = sigmoid(*out);
         }
@@ -540,6 +550,48 @@ fn for_each_dot(
 mod tests {
     use super::*;
     use crate::experiment::tests::minimal;
+
+    /// A network whose genetic weights are all zero skips its genetic group and gives the same
+    /// output bits as one that computes it, with the kinesthetic group fitted or random.
+    #[test]
+    fn a_silent_genetic_group_is_skipped_without_changing_a_bit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut e = minimal("grasp", "combined");
+        e.network.kinesthetic_hidden = 6;
+        let shape = NetworkShape::of(&e);
+        let kinesthetic: Vec<f64> = (0..shape.kinesthetic_weights())
+            .map(|i| {
+                if i % 9 == 0 {
+                    -0.0
+                } else {
+                    rng.random_range(-2.0..2.0)
+                }
+            })
+            .collect();
+        let mut silent =
+            Network::new(shape, kinesthetic, vec![0.0; shape.genetic_weights()]).unwrap();
+        assert!(silent.genetic_silent);
+        let mut computed = silent.clone();
+        computed.genetic_silent = false;
+        let (mut a, mut b) = (vec![0.0; shape.outputs], vec![0.0; shape.outputs]);
+        for _ in 0..200 {
+            let x: Vec<f64> = (0..shape.inputs)
+                .map(|_| rng.random_range(0.0..1.0))
+                .collect();
+            silent.forward(&x, &mut a);
+            computed.forward(&x, &mut b);
+            let bits = |v: &[f64]| v.iter().map(|y| y.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b));
+        }
+        let mut genes = vec![0u8; shape.genetic_weights()];
+        genes[0] = 1;
+        let loud = Network::from_genes(shape, silent.kinesthetic().to_vec(), &genes).unwrap();
+        assert!(
+            !loud.genetic_silent,
+            "one non-zero weight and the group counts"
+        );
+    }
 
     /// The interleaved sums are bit for bit the plain ones, whatever the row count (a multiple
     /// of four or not), including zeros of either sign.
