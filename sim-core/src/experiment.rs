@@ -303,6 +303,20 @@ impl Experiment {
                 self.invalid("scene.solver_iterations and scene.pgs_iterations must be at least 1")
             );
         }
+        // Each one multiplies what a step costs: past this a typo stalls every trial.
+        if [
+            sc.solver_iterations,
+            sc.pgs_iterations,
+            sc.stabilization_iterations,
+        ]
+        .iter()
+        .any(|&n| n > MAX_SOLVER_ITERATIONS)
+        {
+            return Err(self.invalid(format!(
+                "scene.solver_iterations, scene.pgs_iterations and scene.stabilization_iterations \
+                 must be at most {MAX_SOLVER_ITERATIONS}"
+            )));
+        }
         let ordered = |r: [f64; 2]| r[0].is_finite() && r[1].is_finite() && r[0] < r[1];
         if !ordered(sc.table_x)
             || !ordered(sc.table_y)
@@ -483,6 +497,8 @@ const MAX_GRIP_WEIGHT: u64 = 20;
 
 /// DAgger rounds beyond this only add labels where the network already goes.
 const MAX_DAGGER_ROUNDS: u64 = 20;
+/// Sub-steps, PGS and stabilization iterations: the grasp proof's sweeps went to 16 sub-steps.
+const MAX_SOLVER_ITERATIONS: usize = 64;
 
 fn positive(x: f64) -> bool {
     x.is_finite() && x > 0.0
@@ -587,6 +603,11 @@ pub(crate) mod tests {
         for (section, line, mentions) in [
             ("scene", "ball_mass = -1.0", "ball_mass"),
             ("scene", "solver_iterations = 0", "solver_iterations"),
+            (
+                "scene",
+                "stabilization_iterations = 1000",
+                "stabilization_iterations",
+            ),
             ("scene", "table_x = [0.1, -0.1]", "table_x"),
             ("teaching", "anticipation = 400", "anticipation"),
             ("scene", "move_goal = [0.5, 0.0]", "move_goal"),

@@ -308,9 +308,10 @@ pub struct Network {
     /// The inputs of the last forward pass after the joint scale (for back-propagation).
     scaled_input: Vec<f64>,
     /// Every genetic weight is zero (the whole teaching phase, and a zero genotype under the
-    /// centred map): the group then adds exactly zero to every output, and the forward pass
-    /// skips it. The outputs keep their bits — an activation of −0.0 that the group's +0.0 would
-    /// have made +0.0 goes through the sigmoid to the same 0.5.
+    /// centred map): for finite inputs (the sensors' are) the group then adds exactly zero to
+    /// every output, and the forward pass skips it. The outputs keep their bits — an activation
+    /// of −0.0 that the group's +0.0 would have made +0.0 goes through the sigmoid to the same
+    /// 0.5. The genetic weights never change after construction.
     genetic_silent: bool,
 }
 
@@ -552,45 +553,56 @@ mod tests {
     use crate::experiment::tests::minimal;
 
     /// A network whose genetic weights are all zero skips its genetic group and gives the same
-    /// output bits as one that computes it, with the kinesthetic group fitted or random.
+    /// output bits as one that computes it: with the kinesthetic group random, with an output
+    /// whose bias and weights are −0.0 (the activation −0.0 that the group's +0.0 would make
+    /// +0.0), and in pure mode, where the output biases are the genetic group's own.
     #[test]
     fn a_silent_genetic_group_is_skipped_without_changing_a_bit() {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let mut e = minimal("grasp", "combined");
-        e.network.kinesthetic_hidden = 6;
-        let shape = NetworkShape::of(&e);
-        let kinesthetic: Vec<f64> = (0..shape.kinesthetic_weights())
-            .map(|i| {
-                if i % 9 == 0 {
-                    -0.0
-                } else {
-                    rng.random_range(-2.0..2.0)
-                }
-            })
-            .collect();
-        let mut silent =
-            Network::new(shape, kinesthetic, vec![0.0; shape.genetic_weights()]).unwrap();
-        assert!(silent.genetic_silent);
-        let mut computed = silent.clone();
-        computed.genetic_silent = false;
-        let (mut a, mut b) = (vec![0.0; shape.outputs], vec![0.0; shape.outputs]);
-        for _ in 0..200 {
-            let x: Vec<f64> = (0..shape.inputs)
-                .map(|_| rng.random_range(0.0..1.0))
+        for (mode, hidden) in [("combined", 6), ("pure", 0)] {
+            let mut e = minimal("grasp", mode);
+            e.network.kinesthetic_hidden = hidden;
+            e.evolution.gene_map = GeneMap::Centred;
+            let shape = NetworkShape::of(&e);
+            let mut kinesthetic: Vec<f64> = (0..shape.kinesthetic_weights())
+                .map(|i| {
+                    if i % 9 == 0 {
+                        -0.0
+                    } else {
+                        rng.random_range(-2.0..2.0)
+                    }
+                })
                 .collect();
-            silent.forward(&x, &mut a);
-            computed.forward(&x, &mut b);
-            let bits = |v: &[f64]| v.iter().map(|y| y.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&a), bits(&b));
+            if hidden > 0 {
+                // Output 0: weights and bias −0.0, so its activation is exactly −0.0.
+                let out = (shape.inputs + 1) * hidden;
+                kinesthetic[out..out + hidden].fill(-0.0);
+                kinesthetic[out + hidden * shape.outputs] = -0.0;
+            }
+            let zero = vec![shape.gene_map.zero_gene(); shape.genetic_weights()];
+            let mut silent = Network::from_genes(shape, kinesthetic.clone(), &zero).unwrap();
+            assert!(silent.genetic_silent, "{mode}");
+            let mut computed = silent.clone();
+            computed.genetic_silent = false;
+            let (mut a, mut b) = (vec![0.0; shape.outputs], vec![0.0; shape.outputs]);
+            for _ in 0..200 {
+                let x: Vec<f64> = (0..shape.inputs)
+                    .map(|_| rng.random_range(0.0..1.0))
+                    .collect();
+                silent.forward(&x, &mut a);
+                computed.forward(&x, &mut b);
+                let bits = |v: &[f64]| v.iter().map(|y| y.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a), bits(&b), "{mode}");
+            }
+            let mut genes = zero;
+            genes[0] += 1;
+            let loud = Network::from_genes(shape, kinesthetic, &genes).unwrap();
+            assert!(
+                !loud.genetic_silent,
+                "{mode}: one non-zero weight and the group counts"
+            );
         }
-        let mut genes = vec![0u8; shape.genetic_weights()];
-        genes[0] = 1;
-        let loud = Network::from_genes(shape, silent.kinesthetic().to_vec(), &genes).unwrap();
-        assert!(
-            !loud.genetic_silent,
-            "one non-zero weight and the group counts"
-        );
     }
 
     /// The interleaved sums are bit for bit the plain ones, whatever the row count (a multiple

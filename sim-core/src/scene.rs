@@ -196,7 +196,8 @@ impl std::fmt::Debug for Scene {
 /// A copy of the world as it is now, to run on from this step without touching the original: a
 /// teacher asked what it would do from a state the network reached runs on a clone
 /// (`crate::dagger`). The pipelines are workspaces rebuilt fresh; warm-start impulses live in
-/// the narrow phase's manifolds and are copied with it.
+/// the narrow phase's manifolds (and, with `[scene] warmstart_joints`, in the impulse joints),
+/// and are copied with them.
 impl Clone for Scene {
     fn clone(&self) -> Scene {
         let w = &self.world;

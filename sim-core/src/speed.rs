@@ -66,3 +66,17 @@ fn simulate_trials(experiment: &Experiment, trials: usize) -> (u64, Vec<String>)
     }
     (steps, failures)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// callgrind finds the counted function by this name: a rename must rename it too.
+    #[test]
+    fn the_counted_function_is_named_as_callgrind_will_see_it() {
+        assert_eq!(
+            std::any::type_name_of_val(&simulate_trials),
+            COUNTED_FUNCTION
+        );
+    }
+}

@@ -147,12 +147,12 @@ fn sweep_solver_settings() {
             text.split(';')
                 .map(|s| {
                     let f: Vec<&str> = s.split(',').collect();
-                    (
-                        f[0].parse().unwrap(),
-                        f[1].parse().unwrap(),
-                        f[2].parse().unwrap(),
-                        f[3] == "w",
-                    )
+                    let n = |i: usize| -> usize {
+                        f.get(i).and_then(|v| v.parse().ok()).unwrap_or_else(|| {
+                            panic!("SWEEP entries are sub-steps,pgs,stabilization,w-or-: {s:?}")
+                        })
+                    };
+                    (n(0), n(1), n(2), f.get(3) == Some(&"w"))
                 })
                 .collect()
         },

@@ -69,6 +69,10 @@ fn sim(args: SimArgs) -> anyhow::Result<ExitCode> {
             "unknown task {task:?}: choose from reach, grasp, move"
         );
     }
+    if args.count {
+        // Before any trial runs: a missing valgrind should not cost the timed trials first.
+        valgrind_present()?;
+    }
     for task in &args.tasks {
         let speed = kinevo_sim::speed::measure(task, args.trials)?;
         for why in &speed.failures {
@@ -122,6 +126,8 @@ fn count_instructions(task: &str, trials: usize) -> anyhow::Result<InstructionCo
     let profile = dir.path().join("callgrind.out");
     let out = std::process::Command::new("valgrind")
         .arg("--tool=callgrind")
+        // valgrind's own report stays out of stderr, which then holds only kinevo's.
+        .arg("--quiet")
         .arg(format!("--callgrind-out-file={}", profile.display()))
         .arg("--collect-atstart=no")
         .arg(format!(
@@ -131,36 +137,41 @@ fn count_instructions(task: &str, trials: usize) -> anyhow::Result<InstructionCo
         .arg(&exe)
         .args(["bench", "sim", "--tasks", task, "--trials"])
         .arg(trials.to_string())
+        // The counted run logs nothing: what it would log is not what is being measured.
         .env_remove("RUST_LOG")
         .output()
         .map_err(|e| match e.kind() {
-            std::io::ErrorKind::NotFound => anyhow::anyhow!(
-                "--count runs the trials under valgrind's callgrind, and valgrind is not \
-                 installed: install it (Debian: apt-get install valgrind) or leave out --count"
-            ),
+            std::io::ErrorKind::NotFound => missing_valgrind(),
             _ => anyhow::Error::new(e).context("cannot start valgrind"),
         })?;
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    anyhow::ensure!(
-        out.status.success(),
-        "callgrind's run of the {task} trials failed ({}): {}",
-        out.status,
-        stderr.lines().last().unwrap_or("no message")
-    );
+    if !out.status.success() {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let why = stderr
+            .lines()
+            .rev()
+            .find_map(|l| l.strip_prefix("error: "))
+            .or_else(|| stderr.lines().rev().find(|l| !l.trim().is_empty()))
+            .unwrap_or("no message");
+        anyhow::bail!(
+            "callgrind's run of the {task} trials failed ({}): {why}",
+            out.status
+        );
+    }
     let stdout = String::from_utf8_lossy(&out.stdout);
     let steps = stdout
         .split_whitespace()
         .find_map(|field| field.strip_prefix("steps="))
         .and_then(|n| n.parse().ok())
-        .with_context(|| format!("callgrind's run printed no steps= figure: {stdout}"))?;
+        .with_context(|| {
+            format!(
+                "callgrind's run of the {task} trials printed no steps= figure: {:?}",
+                stdout.lines().next().unwrap_or("")
+            )
+        })?;
     let text = std::fs::read_to_string(&profile)
-        .with_context(|| format!("callgrind wrote no profile at {}", profile.display()))?;
-    let instructions = callgrind_total(&text).with_context(|| {
-        format!(
-            "callgrind's profile has no totals line ({})",
-            profile.display()
-        )
-    })?;
+        .context("callgrind wrote no profile of the counted run")?;
+    let instructions = callgrind_total(&text)
+        .context("callgrind's profile of the counted run has no totals line")?;
     anyhow::ensure!(
         instructions > 0,
         "callgrind counted no instruction in {}: is this binary stripped of its symbols?",
@@ -170,6 +181,25 @@ fn count_instructions(task: &str, trials: usize) -> anyhow::Result<InstructionCo
         instructions,
         steps,
     })
+}
+
+fn missing_valgrind() -> anyhow::Error {
+    anyhow::anyhow!(
+        "--count runs the trials under valgrind's callgrind, and valgrind is not installed: \
+         install it (Debian: apt-get install valgrind) or leave out --count"
+    )
+}
+
+/// Whether `valgrind` can be started at all.
+fn valgrind_present() -> anyhow::Result<()> {
+    match std::process::Command::new("valgrind")
+        .arg("--version")
+        .output()
+    {
+        Ok(_) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(missing_valgrind()),
+        Err(e) => Err(anyhow::Error::new(e).context("cannot start valgrind")),
+    }
 }
 
 /// The event total of a callgrind profile (its one event, `Ir`: instructions executed).

@@ -11,7 +11,8 @@ pub struct SceneConfig {
     /// Physics sub-steps per 0.01 s control step (rapier's `num_solver_iterations`). Default 2.
     /// Sub-steps are what a step costs (rapier rebuilds every joint's constraint rows in each);
     /// PGS iterations are cheaper. The grasp proof's 20 placements held: 2 sub-steps × 3 PGS
-    /// iterations 20 (also at friction 0.9), 2 × 2 17, 3 × 2 20 at 1.25× the cost, 1 × 6 none.
+    /// iterations 20 (also at friction 0.9), 2 × 2 17 (16 re-measured on 2026-12-23), 3 × 2 20
+    /// at 1.25× the cost, 1 × 6 none.
     pub solver_iterations: usize,
     /// rapier's `num_internal_pgs_iterations` per sub-step. Default 3.
     pub pgs_iterations: usize,
