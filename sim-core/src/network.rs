@@ -552,6 +552,26 @@ mod tests {
     use super::*;
     use crate::experiment::tests::minimal;
 
+    /// `n` values uniform in (−`bound`, `bound`), every `every`-th one −0.0: the signed zero
+    /// that a change of summation order would show.
+    fn with_negative_zeros(
+        rng: &mut rand_chacha::ChaCha8Rng,
+        n: usize,
+        every: usize,
+        bound: f64,
+    ) -> Vec<f64> {
+        use rand::RngExt;
+        (0..n)
+            .map(|i| {
+                if i % every == 0 {
+                    -0.0
+                } else {
+                    rng.random_range(-bound..bound)
+                }
+            })
+            .collect()
+    }
+
     /// A network whose genetic weights are all zero skips its genetic group and gives the same
     /// output bits as one that computes it: with the kinesthetic group random, with an output
     /// whose bias and weights are −0.0 (the activation −0.0 that the group's +0.0 would make
@@ -565,15 +585,8 @@ mod tests {
             e.network.kinesthetic_hidden = hidden;
             e.evolution.gene_map = GeneMap::Centred;
             let shape = NetworkShape::of(&e);
-            let mut kinesthetic: Vec<f64> = (0..shape.kinesthetic_weights())
-                .map(|i| {
-                    if i % 9 == 0 {
-                        -0.0
-                    } else {
-                        rng.random_range(-2.0..2.0)
-                    }
-                })
-                .collect();
+            let mut kinesthetic =
+                with_negative_zeros(&mut rng, shape.kinesthetic_weights(), 9, 2.0);
             if hidden > 0 {
                 // Output 0: weights and bias −0.0, so its activation is exactly −0.0.
                 let out = (shape.inputs + 1) * hidden;
@@ -626,15 +639,7 @@ mod tests {
                     _ => rng.random_range(-3.0..3.0),
                 })
                 .collect();
-            let x: Vec<f64> = (0..n)
-                .map(|i| {
-                    if i % 5 == 0 {
-                        -0.0
-                    } else {
-                        rng.random_range(-1.0..1.0)
-                    }
-                })
-                .collect();
+            let x = with_negative_zeros(&mut rng, n, 5, 1.0);
             let mut got = vec![f64::NAN; count];
             for_each_dot(&rows, stride, count, &x, |j, s| got[j] = s);
             for (j, g) in got.iter().enumerate() {
