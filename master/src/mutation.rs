@@ -40,6 +40,7 @@ pub struct Mutation {
     bitflip_decay: f64,
     bitflip_floor: f64,
     small_step: u8,
+    small_rate: f64,
     mixed_bitflip_probability: f64,
 }
 
@@ -51,6 +52,7 @@ impl Mutation {
             bitflip_decay: config.bitflip.decay,
             bitflip_floor: config.bitflip.floor,
             small_step: config.small.step,
+            small_rate: config.small.rate,
             mixed_bitflip_probability: config.mixed_bitflip_probability,
         }
     }
@@ -87,7 +89,10 @@ impl Mutation {
             let p = self.bitflip_rate(generation);
             (bitflip(parent, p, rng), Origin::Bitflip)
         } else {
-            (small(parent, self.small_step, rng), Origin::Small)
+            (
+                small(parent, self.small_step, self.small_rate, rng),
+                Origin::Small,
+            )
         }
     }
 }
@@ -125,12 +130,24 @@ pub fn bitflip(parent: &Genotype, p: f64, rng: &mut impl rand::Rng) -> Genotype 
     Genotype(genes)
 }
 
-pub fn small(parent: &Genotype, step: u8, rng: &mut impl rand::Rng) -> Genotype {
+/// Moves each gene with probability `rate` by a uniform integer in [−step, step], clamped to
+/// [0, 255]. At `rate` 1 (the thesis: every gene) no gene draws whether it moves, so the draws
+/// are the thesis' own.
+pub fn small(parent: &Genotype, step: u8, rate: f64, rng: &mut impl rand::Rng) -> Genotype {
+    assert!(
+        rate > 0.0 && rate <= 1.0,
+        "small-mutation rate {rate} is not in (0, 1]"
+    );
     let step = i16::from(step);
     let genes = parent
         .0
         .iter()
-        .map(|&g| (i16::from(g) + rng.random_range(-step..=step)).clamp(0, 255) as u8)
+        .map(|&g| {
+            if rate < 1.0 && !rng.random_bool(rate) {
+                return g;
+            }
+            (i16::from(g) + rng.random_range(-step..=step)).clamp(0, 255) as u8
+        })
         .collect();
     Genotype(genes)
 }
@@ -237,7 +254,7 @@ mod tests {
         let parent = Genotype(genes);
         let mut seen_extremes = (false, false);
         for _ in 0..50 {
-            let child = small(&parent, 10, &mut rng);
+            let child = small(&parent, 10, 1.0, &mut rng);
             for (&a, &b) in parent.0.iter().zip(&child.0) {
                 let d = i16::from(b) - i16::from(a);
                 assert!((-10..=10).contains(&d), "{a} -> {b}");
@@ -248,6 +265,54 @@ mod tests {
         assert!(
             seen_extremes.0 && seen_extremes.1,
             "the whole [-10, 10] is used"
+        );
+    }
+
+    #[test]
+    fn small_at_rate_one_draws_what_the_thesis_small_mutation_draws() {
+        let mut a = ChaCha8Rng::seed_from_u64(6);
+        let mut b = ChaCha8Rng::seed_from_u64(6);
+        let parent = Genotype::random(300, &mut a);
+        let _ = Genotype::random(300, &mut b);
+        for _ in 0..5 {
+            let every_gene = Genotype(
+                parent
+                    .0
+                    .iter()
+                    .map(|&g| (i16::from(g) + b.random_range(-3i16..=3)).clamp(0, 255) as u8)
+                    .collect(),
+            );
+            assert_eq!(small(&parent, 3, 1.0, &mut a), every_gene);
+        }
+        assert_eq!(
+            a.random::<u64>(),
+            b.random::<u64>(),
+            "the streams stay in step"
+        );
+    }
+
+    #[test]
+    fn small_at_a_rate_moves_that_share_of_the_genes() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let parent = Genotype::zero(2000, kinevo_sim::experiment::GeneMap::Centred);
+        let rate = 0.1;
+        let rounds = 20;
+        let mut changed = 0u32;
+        for _ in 0..rounds {
+            let child = small(&parent, 1, rate, &mut rng);
+            for (&a, &b) in parent.0.iter().zip(&child.0) {
+                assert!(a.abs_diff(b) <= 1, "{a} -> {b}");
+                changed += u32::from(a != b);
+            }
+        }
+        // A moved gene draws one of −1, 0, +1: two thirds of the moved genes change.
+        let p = rate * 2.0 / 3.0;
+        let n = f64::from(rounds) * 2000.0;
+        let share = f64::from(changed) / n;
+        let sigma = (p * (1.0 - p) / n).sqrt();
+        assert!(
+            (share - p).abs() < 5.0 * sigma,
+            "changed {share}, expected {p}"
         );
     }
 

@@ -38,7 +38,7 @@ use crate::network::{ARM_OUTPUTS, Network, arm_output_target, clock};
 use crate::placement::placement_seed;
 use crate::scene::Scene;
 use crate::training::Dataset;
-use crate::trial::run_trial_observed;
+use crate::trial::run_trial_perturbed;
 
 /// The lift: the teacher raises the ball this far above where it rests (m), as its
 /// demonstrations raise the palm 10 cm from where it grasped.
@@ -84,6 +84,44 @@ fn carry_target(
         palm.y + across * to_goal.y,
         rest_palm + height,
     )
+}
+
+/// `[teaching.dagger] rollout_noise`: the offsets added to a rollout's 9 arm outputs, each
+/// uniform in [−amplitude, amplitude] of its joint's range and held for `hold` steps, drawn from
+/// a generator of the rollout's own seed — so a rollout's noise does not depend on the thread
+/// that runs it.
+struct RolloutNoise {
+    amplitude: f64,
+    hold: u32,
+    rng: rand_chacha::ChaCha8Rng,
+    offsets: [f64; ARM_OUTPUTS],
+}
+
+impl RolloutNoise {
+    fn new(amplitude: f64, hold: u32, rollout_seed: u64) -> Self {
+        use rand::SeedableRng;
+        RolloutNoise {
+            amplitude,
+            hold: hold.max(1),
+            // Apart from the placement the same seed draws.
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(rollout_seed ^ 0x6e6f_6973_6520_6461),
+            offsets: [0.0; ARM_OUTPUTS],
+        }
+    }
+
+    /// Adds step `step`'s offsets to the arm outputs, which stay in [0, 1].
+    fn apply(&mut self, step: u32, outputs: &mut [f64]) {
+        use rand::RngExt;
+        if step.is_multiple_of(self.hold) {
+            let a = self.amplitude;
+            for o in &mut self.offsets {
+                *o = self.rng.random_range(-a..=a);
+            }
+        }
+        for (y, o) in outputs.iter_mut().zip(&self.offsets) {
+            *y = (*y + o).clamp(0.0, 1.0);
+        }
+    }
 }
 
 /// Seed of rollout `index` of DAgger round `round`: placements of their own, apart from every
@@ -266,10 +304,19 @@ pub fn label_rollouts(
         // The label of the state after step t pairs with the inputs sensed from that state, which
         // the observer sees with step t + 1.
         let mut pending: Option<(Vec<f64>, u32)> = None;
-        run_trial_observed(
+        let seed = rollout_seed(experiment.seed, round, index);
+        let mut noise = dagger
+            .rollout_noise
+            .map(|amplitude| RolloutNoise::new(amplitude, tau, seed));
+        run_trial_perturbed(
             experiment,
             &mut net,
-            rollout_seed(experiment.seed, round, index),
+            seed,
+            |step, outputs| {
+                if let Some(noise) = &mut noise {
+                    noise.apply(step, outputs);
+                }
+            },
             |view| {
                 if let Some((label, copies)) = pending.take() {
                     for _ in 1..copies {

@@ -181,6 +181,13 @@ impl Experiment {
                 )));
             }
         }
+        if let Some(a) = d.rollout_noise
+            && !(a > 0.0 && a <= 0.2)
+        {
+            return Err(self.invalid(format!(
+                "teaching.dagger.rollout_noise is {a}; it must be in (0, 0.2] (a share of each joint's range), or left out for none"
+            )));
+        }
         if !(d.push > 0.0 && d.push <= 10.0) {
             return Err(self.invalid(format!(
                 "teaching.dagger.push is {}; it must be in (0, 10] (a multiple of teaching.force)",
@@ -382,6 +389,12 @@ impl Experiment {
             return Err(self.invalid(
                 "evolution.small.step is 0: small mutations would copy their parent; use 1 to 255",
             ));
+        }
+        let rate = ev.small.rate;
+        if !(rate > 0.0 && rate <= 1.0) {
+            return Err(self.invalid(format!(
+                "evolution.small.rate is {rate}; it must be in (0, 1] (1 moves every gene, as the thesis does)"
+            )));
         }
         if ev.trials.initial == 0 {
             return Err(self.invalid("evolution.trials.initial must be at least 1"));
@@ -701,6 +714,26 @@ pub(crate) mod tests {
             ),
             (
                 "grasp",
+                "[teaching.dagger]\nrounds = 2\nrollout_noise = 0.5\n",
+                "teaching.dagger.rollout_noise is 0.5; it must be in (0, 0.2]",
+            ),
+            (
+                "grasp",
+                "[teaching.dagger]\nrounds = 2\nrollout_noise = 0\n",
+                "teaching.dagger.rollout_noise is 0",
+            ),
+            (
+                "grasp",
+                "mutation = \"small\"\n[evolution.small]\nrate = 0\n",
+                "evolution.small.rate is 0; it must be in (0, 1]",
+            ),
+            (
+                "grasp",
+                "mutation = \"small\"\n[evolution.small]\nrate = 1.5\n",
+                "evolution.small.rate is 1.5",
+            ),
+            (
+                "grasp",
                 "[network]\narm_offset = 0.2\njoint_scale = \"demonstrated\"\n",
                 "cannot be combined with network.arm_offset",
             ),
@@ -786,6 +819,21 @@ pub(crate) mod tests {
              [fitness]\nformula = \"dist\"\n",
         )
         .unwrap();
+        assert_ne!(e.content_hash(&[]), with.content_hash(&[]));
+        assert_eq!(Experiment::from_toml_str(&with.to_toml()).unwrap(), with);
+    }
+
+    #[test]
+    fn the_small_mutation_rate_is_written_only_when_set() {
+        let e = minimal("grasp", "combined");
+        assert!(!e.to_toml().contains("rate = 1"), "{}", e.to_toml());
+        let with = Experiment::from_toml_str(
+            "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
+             mutation = \"small\"\n[evolution.small]\nstep = 1\nrate = 0.125\n\
+             [fitness]\nformula = \"dist\"\n",
+        )
+        .unwrap();
+        assert_eq!(with.evolution.small.rate, 0.125);
         assert_ne!(e.content_hash(&[]), with.content_hash(&[]));
         assert_eq!(Experiment::from_toml_str(&with.to_toml()).unwrap(), with);
     }

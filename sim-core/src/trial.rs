@@ -137,6 +137,19 @@ pub fn run_trial_observed(
     experiment: &Experiment,
     network: &mut Network,
     placement_seed: u64,
+    observe: impl FnMut(&StepView<'_>),
+) -> TrialOutcome {
+    run_trial_perturbed(experiment, network, placement_seed, |_, _| {}, observe)
+}
+
+/// [`run_trial_observed`] with the network's outputs of each step changed by `perturb(step,
+/// outputs)` before they become the robot's commands (DAgger's noisy rollouts,
+/// `[teaching.dagger] rollout_noise`); the observer sees the changed outputs.
+pub fn run_trial_perturbed(
+    experiment: &Experiment,
+    network: &mut Network,
+    placement_seed: u64,
+    mut perturb: impl FnMut(u32, &mut [f64]),
     mut observe: impl FnMut(&StepView<'_>),
 ) -> TrialOutcome {
     let steps = experiment.task.steps();
@@ -161,6 +174,7 @@ pub fn run_trial_observed(
         sense(&scene, &mut neck, &contacts, &mut x);
         shape.set_robot_inputs(&x, scene.commanded_closure(), clock(t, steps), &mut input);
         network.forward(&input, &mut y);
+        perturb(t, &mut y);
         let targets = arm_set_points(arm_offset, &y, &scene.arm_angles());
         scene.set_arm_targets(&targets);
         scene.set_finger_closure(if control > ARM_OUTPUTS {

@@ -66,7 +66,7 @@ fn the_teacher_asked_at_home_takes_the_arm_towards_the_ball_with_open_fingers() 
 }
 
 #[test]
-fn rollout_labels_carry_the_finger_input_and_do_not_depend_on_the_thread_count() {
+fn rollout_labels_carry_the_finger_input_and_do_not_depend_on_the_thread_count_noise_or_none() {
     let e = Experiment::from_toml_str(GRASP).unwrap();
     let shape = NetworkShape::of(&e);
     assert_eq!(shape.inputs, SENSOR_INPUTS + 1);
@@ -111,6 +111,16 @@ fn rollout_labels_carry_the_finger_input_and_do_not_depend_on_the_thread_count()
     assert!(one.targets.iter().all(|y| y.len() == shape.outputs));
     // Another round labels other placements.
     assert_ne!(label_rollouts(&e, &net, 1, dagger, 2), one);
+
+    // Noise in the rollouts moves the arm off the network's path, so other states are labelled;
+    // the noise is the rollout's own, so the labels still do not depend on the thread count.
+    let mut noisy = dagger.clone();
+    noisy.rollout_noise = Some(0.02);
+    let shaken = label_rollouts(&e, &net, 0, &noisy, 1);
+    assert_eq!(shaken, label_rollouts(&e, &net, 0, &noisy, 2));
+    assert_eq!(shaken.len(), one.len());
+    // The arm's inputs (proprioception, indices 4–12) of the first labelled state, 40 steps in.
+    assert_ne!(shaken.inputs[0][4..13], one.inputs[0][4..13]);
 }
 
 #[test]

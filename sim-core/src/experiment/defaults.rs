@@ -89,6 +89,12 @@ pub fn lm_tolerance() -> f64 {
 pub fn small_step() -> u8 {
     10
 }
+pub fn small_rate() -> f64 {
+    1.0
+}
+pub fn is_small_rate(rate: &f64) -> bool {
+    *rate == small_rate()
+}
 pub fn trials_initial() -> u32 {
     4
 }

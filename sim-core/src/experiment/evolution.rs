@@ -165,12 +165,24 @@ pub struct SmallConfig {
     /// Largest change of one gene. Default 10.
     #[serde(default = "defaults::small_step")]
     pub step: u8,
+    /// The share of genes a small mutation moves (not in the thesis below 1): each gene is
+    /// moved with this probability, by a uniform integer in [−step, step]. Default 1, the
+    /// thesis: every gene. Under the centred gene map one step of every one of a genetic
+    /// group's genes moves a taught network's outputs by about as much as its error against
+    /// the teacher, which already costs it balls (EXPERIMENTS.md, "kinevo's move"). In (0, 1];
+    /// written to files only when set, so every experiment without it keeps its content hash.
+    #[serde(
+        default = "defaults::small_rate",
+        skip_serializing_if = "defaults::is_small_rate"
+    )]
+    pub rate: f64,
 }
 
 impl Default for SmallConfig {
     fn default() -> Self {
         SmallConfig {
             step: defaults::small_step(),
+            rate: defaults::small_rate(),
         }
     }
 }

@@ -177,6 +177,17 @@ pub struct DaggerConfig {
     /// grip is made or lost (EXPERIMENTS.md, "kinevo's move").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grip_weight: Option<u32>,
+    /// Noise in the rollouts (not in DAgger's paper; DART's, Laskey et al., CoRL 2017, where it
+    /// is put into the demonstrator's actions): each of the network's 9 arm outputs is moved by a
+    /// uniform offset in [−a, a] of its joint's range, drawn anew every `horizon` steps from the
+    /// rollout's own seed, so the arm drifts as a network a centimetre off does and the teacher
+    /// labels the states around the network's path, not only those on it. The labels are the
+    /// teacher's as ever; the rounds' scores and every trial of evolution run without noise.
+    /// Absent (default): no noise. A taught network's error is about 1 % of each joint's range
+    /// (EXPERIMENTS.md, "kinevo's move"), and one evolutionary step of that size costs it two
+    /// thirds of its balls: it has never been shown how to come back. In (0, 0.2].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rollout_noise: Option<f64>,
 }
 
 /// `[teaching.dagger] keep`: which round's network teaching ends with.
