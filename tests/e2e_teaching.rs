@@ -205,7 +205,8 @@ fn alternating_teaching_gives_the_same_history_with_one_worker_or_two_and_after_
 /// The move task taught by DAgger with the clock input (`[network] clock_input`), the best round
 /// kept by its score on 3 placements (`score_placements`), the demonstrations relabelled, the
 /// grip's labels fitted twice (`grip_weight`) and noise in the rollouts (`rollout_noise`), then
-/// evolved by small mutations that move a tenth of the genes (`[evolution.small] rate`): the
+/// evolved by small mutations that move a tenth of the genes (`[evolution.small] rate`), its
+/// parents ranked by all their trials (`parent_fitness = "lifetime"`): the
 /// teacher reads the trial's step, the network its clock; the teaching file and the history are
 /// the same with one worker or two and after a resume.
 const MOVE: &str = "name = \"e2e-move\"\nseed = 5\n[task]\nkind = \"move\"\n\
@@ -214,7 +215,7 @@ const MOVE: &str = "name = \"e2e-move\"\nseed = 5\n[task]\nkind = \"move\"\n\
                     [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\n\
                     horizon = 30\nfinger_anticipation = 10\nkeep = \"best\"\nscore_placements = 3\ngrip_weight = 2\nrelabel_demonstrations = true\nrollout_noise = 0.02\n\
                     [network]\nfinger_input = true\nclock_input = true\n\
-                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\ngene_map = \"centred\"\nmutation = \"small\"\nparents = 3\ngenerations = 4\n\
+                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\ngene_map = \"centred\"\nmutation = \"small\"\nparent_fitness = \"lifetime\"\nparents = 3\ngenerations = 4\n\
                     [evolution.small]\nstep = 1\nrate = 0.1\n\
                     [evolution.trials]\ninitial = 2\nthresholds = []\n\
                     [fitness]\nformula = \"0.1*dist + 0.3*grasp + 0.2*grasp_succ + 0.5*move\"\n";
@@ -227,4 +228,14 @@ fn move_teaching_with_the_clock_gives_the_same_teaching_file_and_history_with_on
         serde_json::from_slice(&std::fs::read(dir.path().join("run/teaching.json")).unwrap())
             .unwrap();
     assert_eq!(file["shape"]["clock_input"], true, "{}", file["shape"]);
+    // The history says what selection ranked each individual by.
+    let history = std::fs::read_to_string(dir.path().join("run/history.jsonl")).unwrap();
+    let last: serde_json::Value = serde_json::from_str(history.lines().last().unwrap()).unwrap();
+    assert!(
+        last["individuals"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|i| i["lifetime_fitness"].is_f64())
+    );
 }

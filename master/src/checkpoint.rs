@@ -16,12 +16,14 @@ use sha2::{Digest, Sha256};
 use kinevo_sim::FitnessComponents;
 use kinevo_sim::reteaching::Reteaching;
 
-use crate::evolution::{EvolutionState, TrialOutcome};
+use crate::evolution::{Candidate, EvolutionState, Lifetime, RngState, TrialOutcome};
+use crate::genotype::Genotype;
+use crate::mutation::Origin;
 
 const MAGIC: &[u8; 8] = b"KINEVOCK";
-/// The checkpoint format this build writes. Formats 1 (no finished jobs) and 2 (no teaching
-/// phases) are still read.
-pub const FORMAT_VERSION: u32 = 3;
+/// The checkpoint format this build writes. Formats 1 (no finished jobs), 2 (no teaching
+/// phases) and 3 (no candidate lifetimes) are still read.
+pub const FORMAT_VERSION: u32 = 4;
 const HEADER: usize = 8 + 4 + 8;
 const DIGEST: usize = 32;
 
@@ -86,12 +88,22 @@ impl FinishedJob {
     }
 }
 
+/// Format 3: candidates without their lifetime (`[evolution] parent_fitness`).
+#[derive(Deserialize)]
+struct CheckpointV3 {
+    experiment_hash: String,
+    history_len: u32,
+    evolution: EvolutionStateV3,
+    finished_jobs: Vec<FinishedJob>,
+    teaching_phases: Vec<Reteaching>,
+}
+
 /// Format 2: no teaching phases.
 #[derive(Deserialize)]
 struct CheckpointV2 {
     experiment_hash: String,
     history_len: u32,
-    evolution: EvolutionState,
+    evolution: EvolutionStateV3,
     finished_jobs: Vec<FinishedJob>,
 }
 
@@ -100,7 +112,47 @@ struct CheckpointV2 {
 struct CheckpointV1 {
     experiment_hash: String,
     history_len: u32,
-    evolution: EvolutionState,
+    evolution: EvolutionStateV3,
+}
+
+/// The evolution's state in formats 1–3: no candidate had a lifetime.
+#[derive(Serialize, Deserialize)]
+struct EvolutionStateV3 {
+    generation: u32,
+    trial_level: usize,
+    next_id: u64,
+    candidates: Vec<CandidateV3>,
+    rng: RngState,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CandidateV3 {
+    id: u64,
+    parent: Option<u64>,
+    origin: Origin,
+    genotype: Genotype,
+}
+
+impl From<EvolutionStateV3> for EvolutionState {
+    fn from(v3: EvolutionStateV3) -> Self {
+        EvolutionState {
+            generation: v3.generation,
+            trial_level: v3.trial_level,
+            next_id: v3.next_id,
+            candidates: v3
+                .candidates
+                .into_iter()
+                .map(|c| Candidate {
+                    id: c.id,
+                    parent: c.parent,
+                    origin: c.origin,
+                    genotype: c.genotype,
+                    lifetime: Lifetime::default(),
+                })
+                .collect(),
+            rng: v3.rng,
+        }
+    }
 }
 
 /// What can go wrong reading or writing checkpoints.
@@ -198,7 +250,7 @@ impl Checkpoint {
             return Ok(Checkpoint {
                 experiment_hash: v1.experiment_hash,
                 history_len: v1.history_len,
-                evolution: v1.evolution,
+                evolution: v1.evolution.into(),
                 finished_jobs: Vec::new(),
                 teaching_phases: Vec::new(),
             });
@@ -208,9 +260,19 @@ impl Checkpoint {
             return Ok(Checkpoint {
                 experiment_hash: v2.experiment_hash,
                 history_len: v2.history_len,
-                evolution: v2.evolution,
+                evolution: v2.evolution.into(),
                 finished_jobs: v2.finished_jobs,
                 teaching_phases: Vec::new(),
+            });
+        }
+        if version == 3 {
+            let v3: CheckpointV3 = postcard::from_bytes(&body[HEADER..]).map_err(decode_error)?;
+            return Ok(Checkpoint {
+                experiment_hash: v3.experiment_hash,
+                history_len: v3.history_len,
+                evolution: v3.evolution.into(),
+                finished_jobs: v3.finished_jobs,
+                teaching_phases: v3.teaching_phases,
             });
         }
         postcard::from_bytes(&body[HEADER..]).map_err(decode_error)
@@ -440,9 +502,15 @@ mod tests {
 
     #[test]
     fn round_trips() {
-        let c = checkpoint(3);
+        let mut c = checkpoint(3);
         assert_eq!(Checkpoint::decode(&c.encode(), Path::new("x")).unwrap(), c);
         let _: &RngState = &c.evolution.rng;
+        // A parent's lifetime (`parent_fitness = "lifetime"`) comes back to the last bit.
+        c.evolution.candidates[0].lifetime = Lifetime {
+            trials: 48,
+            score_sum: 31.123_456_789_012_345,
+        };
+        assert_eq!(Checkpoint::decode(&c.encode(), Path::new("x")).unwrap(), c);
     }
 
     #[test]
@@ -451,13 +519,13 @@ mod tests {
         struct V1<'a> {
             experiment_hash: &'a str,
             history_len: u32,
-            evolution: &'a EvolutionState,
+            evolution: EvolutionStateV3,
         }
         let c = checkpoint(4);
         let payload = postcard::to_stdvec(&V1 {
             experiment_hash: &c.experiment_hash,
             history_len: c.history_len,
-            evolution: &c.evolution,
+            evolution: without_lifetimes(&c.evolution),
         })
         .unwrap();
         let mut bytes = MAGIC.to_vec();
@@ -477,14 +545,14 @@ mod tests {
         struct V2<'a> {
             experiment_hash: &'a str,
             history_len: u32,
-            evolution: &'a EvolutionState,
+            evolution: EvolutionStateV3,
             finished_jobs: &'a [FinishedJob],
         }
         let c = checkpoint(4);
         let payload = postcard::to_stdvec(&V2 {
             experiment_hash: &c.experiment_hash,
             history_len: c.history_len,
-            evolution: &c.evolution,
+            evolution: without_lifetimes(&c.evolution),
             finished_jobs: &c.finished_jobs,
         })
         .unwrap();
@@ -505,6 +573,63 @@ mod tests {
         assert_eq!(
             outcomes[0].components.get(kinevo_sim::Component::DemoDist),
             0.0
+        );
+    }
+
+    /// `state` as formats 1–3 stored it: its candidates' lifetimes (all empty) left out.
+    fn without_lifetimes(state: &EvolutionState) -> EvolutionStateV3 {
+        assert!(
+            state
+                .candidates
+                .iter()
+                .all(|c| c.lifetime == Lifetime::default())
+        );
+        EvolutionStateV3 {
+            generation: state.generation,
+            trial_level: state.trial_level,
+            next_id: state.next_id,
+            candidates: state
+                .candidates
+                .iter()
+                .map(|c| CandidateV3 {
+                    id: c.id,
+                    parent: c.parent,
+                    origin: c.origin,
+                    genotype: c.genotype.clone(),
+                })
+                .collect(),
+            rng: state.rng.clone(),
+        }
+    }
+
+    #[test]
+    fn format_3_files_are_still_read_with_their_teaching_phases() {
+        #[derive(Serialize)]
+        struct V3<'a> {
+            experiment_hash: &'a str,
+            history_len: u32,
+            evolution: EvolutionStateV3,
+            finished_jobs: &'a [FinishedJob],
+            teaching_phases: &'a [Reteaching],
+        }
+        let c = checkpoint(4);
+        let payload = postcard::to_stdvec(&V3 {
+            experiment_hash: &c.experiment_hash,
+            history_len: c.history_len,
+            evolution: without_lifetimes(&c.evolution),
+            finished_jobs: &c.finished_jobs,
+            teaching_phases: &c.teaching_phases,
+        })
+        .unwrap();
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend_from_slice(&3u32.to_le_bytes());
+        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&payload);
+        let digest = Sha256::digest(&bytes);
+        bytes.extend_from_slice(&digest);
+        assert_eq!(
+            Checkpoint::decode(&bytes, Path::new("old.kvck")).unwrap(),
+            c
         );
     }
 

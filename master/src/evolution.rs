@@ -2,7 +2,7 @@
 //! first, then one offspring each), the trial schedule and the seeded RNG. It knows nothing of
 //! jobs, leases or files: [`crate::run::Run`] feeds it finished evaluations.
 
-use kinevo_sim::experiment::{Init, Mode};
+use kinevo_sim::experiment::{Init, Mode, ParentFitness};
 use kinevo_sim::placement::placement_seed;
 use kinevo_sim::{Component, Experiment, NetworkShape};
 use rand::SeedableRng;
@@ -24,6 +24,32 @@ pub struct Candidate {
     pub parent: Option<u64>,
     pub origin: Origin,
     pub genotype: Genotype,
+    /// Its trials of earlier generations (`[evolution] parent_fitness = "lifetime"`; empty
+    /// otherwise and for every offspring).
+    pub lifetime: Lifetime,
+}
+
+/// An individual's trials before this generation: how many, and the sum of their scores.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Lifetime {
+    pub trials: u32,
+    pub score_sum: f64,
+}
+
+impl Lifetime {
+    /// The mean score over these trials and this generation's `trials`, whose mean is `fitness`.
+    pub fn mean_with(&self, fitness: f64, trials: usize) -> f64 {
+        let n = trials as f64;
+        (self.score_sum + fitness * n) / (f64::from(self.trials) + n)
+    }
+
+    /// These trials and this generation's.
+    fn with(&self, fitness: f64, trials: usize) -> Lifetime {
+        Lifetime {
+            trials: self.trials + trials as u32,
+            score_sum: self.score_sum + fitness * trials as f64,
+        }
+    }
 }
 
 /// One trial of a generation: which ball placement.
@@ -79,6 +105,7 @@ pub struct Evolution {
     parents: usize,
     generations: u32,
     mutation: Mutation,
+    parent_fitness: ParentFitness,
     schedule: TrialSchedule,
     rng: ChaCha8Rng,
     generation: u32,
@@ -101,6 +128,7 @@ impl Evolution {
                     (Mode::Combined, Init::Zero) => Genotype::zero(genes, ev.gene_map),
                     _ => Genotype::random(genes, &mut rng),
                 },
+                lifetime: Lifetime::default(),
             })
             .collect();
         let mut evolution = Evolution {
@@ -108,6 +136,7 @@ impl Evolution {
             parents: ev.parents,
             generations: ev.generations,
             mutation: Mutation::new(ev),
+            parent_fitness: ev.parent_fitness,
             schedule: TrialSchedule::new(&ev.trials),
             rng,
             generation: 0,
@@ -132,6 +161,7 @@ impl Evolution {
             parents: ev.parents,
             generations: ev.generations,
             mutation: Mutation::new(ev),
+            parent_fitness: ev.parent_fitness,
             schedule: TrialSchedule::new(&ev.trials).with_level(state.trial_level),
             rng: state.rng.restore(),
             generation: state.generation,
@@ -215,12 +245,29 @@ impl Evolution {
             .iter()
             .map(|trials| individual_fitness(formula, trials))
             .collect();
-        let survivors = select_survivors(&fitness, self.parents);
+        // What selection ranks by: this generation's fitness, or with `parent_fitness =
+        // "lifetime"` the mean over every trial each candidate has had.
+        let lifetime = (self.parent_fitness == ParentFitness::Lifetime).then(|| {
+            self.candidates
+                .iter()
+                .zip(&fitness)
+                .zip(outcomes)
+                .map(|((c, &f), trials)| c.lifetime.mean_with(f, trials.len()))
+                .collect::<Vec<f64>>()
+        });
+        let survivors = select_survivors(lifetime.as_ref().unwrap_or(&fitness), self.parents);
         let parents: Vec<Candidate> = survivors
             .iter()
-            .map(|&i| Candidate {
-                origin: Origin::Survivor,
-                ..self.candidates[i].clone()
+            .map(|&i| {
+                let c = &self.candidates[i];
+                Candidate {
+                    origin: Origin::Survivor,
+                    lifetime: match lifetime {
+                        Some(_) => c.lifetime.with(fitness[i], outcomes[i].len()),
+                        None => Lifetime::default(),
+                    },
+                    ..c.clone()
+                }
             })
             .collect();
         // The record (every trial of every candidate) and the offspring (a random draw per
@@ -229,7 +276,7 @@ impl Evolution {
         let mut next_id = self.next_id;
         let (record, candidates) = std::thread::scope(|scope| {
             let record = scope.spawn(|| {
-                let mut record = self.record(&fitness, &survivors, outcomes);
+                let mut record = self.record(&fitness, lifetime.as_deref(), &survivors, outcomes);
                 let then = then(&mut record);
                 (record, then)
             });
@@ -256,6 +303,7 @@ impl Evolution {
     fn record(
         &self,
         fitness: &[f64],
+        lifetime: Option<&[f64]>,
         survivors: &[usize],
         outcomes: &[Vec<TrialOutcome>],
     ) -> GenerationRecord {
@@ -286,6 +334,7 @@ impl Evolution {
                 origin: c.origin,
                 genes: c.genotype.to_hex(),
                 fitness: fitness[i],
+                lifetime_fitness: lifetime.map(|l| l[i]),
                 selected: selected[i],
                 trials: trials.iter().map(TrialRecord::of).collect(),
             })
@@ -323,6 +372,7 @@ fn with_offspring(
             parent: Some(parent.id),
             origin,
             genotype,
+            lifetime: Lifetime::default(),
         });
         *next_id += 1;
     }
@@ -409,19 +459,76 @@ mod tests {
         assert_eq!(e.generation(), 1);
     }
 
+    /// Generation 0: the parents score 0.8 and their offspring 0.1; generation 1: the parents
+    /// 0.5 (bad luck) and the new offspring 0.6.
+    fn two_generations(extra: &str) -> (Evolution, GenerationRecord) {
+        let formula = FitnessFormula::parse("dist").unwrap();
+        // Four trials in both generations.
+        let fixed = format!("{extra}[evolution.trials]\nthresholds = []\n");
+        let mut e = Evolution::new(&experiment(&fixed));
+        let first: Vec<u64> = e.candidates()[..4].iter().map(|c| c.id).collect();
+        let o = outcomes_from(&e, |c| if first.contains(&c.id) { 0.8 } else { 0.1 });
+        e.advance(&formula, &o);
+        let o = outcomes_from(&e, |c| if first.contains(&c.id) { 0.5 } else { 0.6 });
+        let record = e.advance(&formula, &o);
+        (e, record)
+    }
+
+    #[test]
+    fn by_generation_an_unlucky_parent_gives_way_to_a_better_scoring_offspring() {
+        let (e, record) = two_generations("");
+        assert!(e.candidates()[..4].iter().all(|c| c.parent.is_some()));
+        assert!(
+            record
+                .individuals
+                .iter()
+                .all(|i| i.lifetime_fitness.is_none())
+        );
+        assert!(
+            e.candidates()
+                .iter()
+                .all(|c| c.lifetime == Lifetime::default())
+        );
+    }
+
+    #[test]
+    fn by_lifetime_a_parent_is_ranked_by_all_its_trials_and_keeps_its_place() {
+        let (e, record) = two_generations("parent_fitness = \"lifetime\"\n");
+        // The parents' mean over 8 trials is 0.65, above the offspring's 0.6 on their 4.
+        assert!(e.candidates()[..4].iter().all(|c| c.parent.is_none()));
+        for ind in &record.individuals {
+            let expected = if ind.candidate < 4 { 0.65 } else { 0.6 };
+            assert!((ind.lifetime_fitness.unwrap() - expected).abs() < 1e-12);
+            assert_eq!(ind.selected, ind.candidate < 4);
+        }
+        // The generation's own fitness is recorded as ever; the best is what selection ranked.
+        assert_eq!(record.best_fitness, 0.6);
+        assert!(record.best_candidate().unwrap().0 < 4);
+        let survivor = &e.candidates()[0].lifetime;
+        assert_eq!(survivor.trials, 8);
+        assert!((survivor.score_sum - (0.8 * 4.0 + 0.5 * 4.0)).abs() < 1e-12);
+        assert!(
+            e.candidates()[4..]
+                .iter()
+                .all(|c| c.lifetime == Lifetime::default())
+        );
+    }
+
     #[test]
     fn restore_continues_bit_identically() {
         let formula = FitnessFormula::parse("dist").unwrap();
         let score = |c: &Candidate| f64::from(c.genotype.0[1]) / 255.0;
-        let mut a = Evolution::new(&experiment(""));
-        let o = outcomes_from(&a, score);
-        a.advance(&formula, &o);
-        let mut b = Evolution::restore(&experiment(""), &a.state());
-        for _ in 0..3 {
-            let (oa, ob) = (outcomes_from(&a, score), outcomes_from(&b, score));
-            assert_eq!(a.advance(&formula, &oa), b.advance(&formula, &ob));
+        for extra in ["", "parent_fitness = \"lifetime\"\n"] {
+            let mut a = Evolution::new(&experiment(extra));
+            let o = outcomes_from(&a, score);
+            a.advance(&formula, &o);
+            let mut b = Evolution::restore(&experiment(extra), &a.state());
+            for _ in 0..3 {
+                let (oa, ob) = (outcomes_from(&a, score), outcomes_from(&b, score));
+                assert_eq!(a.advance(&formula, &oa), b.advance(&formula, &ob));
+            }
+            assert_eq!(a.state(), b.state());
         }
-        assert_eq!(a.state(), b.state());
     }
 
     #[test]

@@ -71,13 +71,23 @@ pub struct IndividualRecord {
     pub origin: Origin,
     /// Genes as hex, two digits each.
     pub genes: String,
+    /// The mean score over this generation's trials.
     pub fitness: f64,
+    /// With `[evolution] parent_fitness = "lifetime"`: the mean score over every trial the
+    /// individual has had, this generation's included — what selection ranked it by.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lifetime_fitness: Option<f64>,
     /// Survived into the next generation's parents.
     pub selected: bool,
     pub trials: Vec<TrialRecord>,
 }
 
 impl IndividualRecord {
+    /// What selection ranked the individual by: its lifetime fitness, or this generation's.
+    pub fn selection_fitness(&self) -> f64 {
+        self.lifetime_fitness.unwrap_or(self.fitness)
+    }
+
     /// The mean of component `k` (by its place in the generation's `component_names`) over the
     /// individual's trials; 0 without trials.
     pub fn mean_component(&self, k: usize) -> f64 {
@@ -147,12 +157,14 @@ impl GenerationRecord {
             .collect()
     }
 
-    /// The fittest candidate and its index; ties go to the lower index, as in selection.
+    /// The fittest candidate and its index, by what selection ranked (the lifetime fitness where
+    /// the run has one); ties go to the lower index, as in selection.
     pub fn best_candidate(&self) -> Option<(usize, &IndividualRecord)> {
-        self.individuals
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))
+        self.individuals.iter().enumerate().max_by(|a, b| {
+            a.1.selection_fitness()
+                .total_cmp(&b.1.selection_fitness())
+                .then(b.0.cmp(&a.0))
+        })
     }
 }
 

@@ -123,14 +123,7 @@ impl Run {
             })?;
         let index = match candidate {
             Some(c) => c as usize,
-            None => crate::selection::select_survivors(
-                &record
-                    .individuals
-                    .iter()
-                    .map(|i| i.fitness)
-                    .collect::<Vec<_>>(),
-                1,
-            )[0],
+            None => record.best_candidate().map_or(0, |(i, _)| i),
         };
         let ind = record
             .individuals

@@ -2,8 +2,9 @@
 //! the centred gene map) and MUTANTS random walks from it, each `small` mutation moving every gene
 //! by a uniform integer in [−STEP, STEP] with probability RATE (1: the thesis' small mutation);
 //! after each of the walk's lengths in LENGTHS (comma-separated, mutations applied one after
-//! another as an unselected lineage would) each mutant is scored on the first N of `kinevo
-//! teach`'s fresh placements. Prints the mean held count and `move` (or `grasp`) per length.
+//! another as an unselected lineage would) each mutant is scored on the first N held-out
+//! placements, those `kinevo evaluate` scores on. Prints the held counts and the mean `move` (or
+//! `grasp`) per length.
 //! Args: EXPERIMENT TEACHING_FILE N MUTANTS STEP RATE LENGTHS
 
 #![allow(clippy::unwrap_used)] // a test or an example: a panic is its failure report
@@ -11,7 +12,8 @@ use kinevo_sim::batch::{TrialTask, run_trials};
 use kinevo_sim::components::Component;
 use kinevo_sim::experiment::TaskKind;
 use kinevo_sim::network::Network;
-use kinevo_sim::teaching::{Summary, TeachingFile, evaluation_seed};
+use kinevo_sim::placement::held_out_placement_seed;
+use kinevo_sim::teaching::{Summary, TeachingFile};
 use kinevo_sim::{Experiment, NetworkShape};
 use rand::{RngExt, SeedableRng};
 
@@ -41,7 +43,7 @@ fn main() {
             .flat_map(|k| {
                 (0..n).map(move |i| TrialTask {
                     network: k,
-                    placement_seed: evaluation_seed(e.seed, i),
+                    placement_seed: held_out_placement_seed(e.seed, i),
                 })
             })
             .collect();

@@ -390,6 +390,11 @@ impl Experiment {
                 "evolution.small.step is 0: small mutations would copy their parent; use 1 to 255",
             ));
         }
+        if ev.parent_fitness == ParentFitness::Lifetime && ev.alternate.is_some() {
+            return Err(self.invalid(
+                "evolution.parent_fitness = \"lifetime\" and evolution.alternate cannot be combined: a teaching phase changes every individual's network, so its earlier trials no longer describe it; remove one of them",
+            ));
+        }
         let rate = ev.small.rate;
         if !(rate > 0.0 && rate <= 1.0) {
             return Err(self.invalid(format!(
@@ -724,6 +729,11 @@ pub(crate) mod tests {
             ),
             (
                 "grasp",
+                "parent_fitness = \"lifetime\"\nalternate = { every = 5 }\n",
+                "evolution.parent_fitness = \"lifetime\" and evolution.alternate cannot be combined",
+            ),
+            (
+                "grasp",
                 "mutation = \"small\"\n[evolution.small]\nrate = 0\n",
                 "evolution.small.rate is 0; it must be in (0, 1]",
             ),
@@ -824,16 +834,19 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn the_small_mutation_rate_is_written_only_when_set() {
+    fn the_small_mutation_rate_and_the_parent_fitness_are_written_only_when_set() {
         let e = minimal("grasp", "combined");
         assert!(!e.to_toml().contains("rate = 1"), "{}", e.to_toml());
+        assert!(!e.to_toml().contains("parent_fitness"), "{}", e.to_toml());
         let with = Experiment::from_toml_str(
             "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
-             mutation = \"small\"\n[evolution.small]\nstep = 1\nrate = 0.125\n\
+             mutation = \"small\"\nparent_fitness = \"lifetime\"\n\
+             [evolution.small]\nstep = 1\nrate = 0.125\n\
              [fitness]\nformula = \"dist\"\n",
         )
         .unwrap();
         assert_eq!(with.evolution.small.rate, 0.125);
+        assert_eq!(with.evolution.parent_fitness, ParentFitness::Lifetime);
         assert_ne!(e.content_hash(&[]), with.content_hash(&[]));
         assert_eq!(Experiment::from_toml_str(&with.to_toml()).unwrap(), with);
     }

@@ -48,6 +48,29 @@ impl GeneMap {
     }
 }
 
+/// `[evolution] parent_fitness`: the fitness selection ranks a parent by.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ParentFitness {
+    /// The thesis: this generation's trials only, as for an offspring.
+    #[default]
+    Generation,
+    /// Not in the thesis: the mean over every trial since the individual was born, this
+    /// generation's included (averaging over re-evaluations, Jin & Branke, IEEE TEC 9(3), 2005).
+    /// A parent is still evaluated afresh every generation, so luck is diluted instead of kept:
+    /// an offspring must beat a parent's long-run mean on its own trials, and a lucky offspring
+    /// that survives falls back as its trials accumulate. On 16 trials a taught network's
+    /// fitness swings by about ±0.1 from one generation to the next, more than most mutations
+    /// change it (EXPERIMENTS.md, "kinevo's move").
+    Lifetime,
+}
+
+impl ParentFitness {
+    fn is_generation(&self) -> bool {
+        *self == ParentFitness::Generation
+    }
+}
+
 /// Which mutation operator makes offspring.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -91,6 +114,10 @@ pub struct EvolutionConfig {
     pub mixed_bitflip_probability: f64,
     #[serde(default)]
     pub trials: TrialScheduleConfig,
+    /// What a parent is selected by. Default `generation`, the thesis'; written to files only
+    /// when set.
+    #[serde(default, skip_serializing_if = "ParentFitness::is_generation")]
+    pub parent_fitness: ParentFitness,
     /// Alternating teaching and evolution (thesis ch. 5); absent: evolution only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alternate: Option<AlternateConfig>,
@@ -129,6 +156,7 @@ impl Default for EvolutionConfig {
             small: SmallConfig::default(),
             mixed_bitflip_probability: defaults::mixed_bitflip_probability(),
             trials: TrialScheduleConfig::default(),
+            parent_fitness: ParentFitness::Generation,
             alternate: None,
         }
     }
