@@ -203,20 +203,17 @@ fn alternating_teaching_gives_the_same_history_with_one_worker_or_two_and_after_
 }
 
 /// The move task taught by DAgger with the clock input (`[network] clock_input`), the best round
-/// kept by its score on 3 placements (`score_placements`), the demonstrations relabelled, the
-/// grip's labels fitted twice (`grip_weight`) and noise in the rollouts (`rollout_noise`), then
-/// evolved by small mutations that move a tenth of the genes (`[evolution.small] rate`), its
-/// parents ranked by all their trials (`parent_fitness = "lifetime"`): the
-/// teacher reads the trial's step, the network its clock; the teaching file and the history are
-/// the same with one worker or two and after a resume.
+/// kept by its score on 3 placements (`score_placements`), the demonstrations relabelled and the
+/// grip's labels fitted twice (`grip_weight`): the teacher reads the trial's step, the network
+/// its clock; the teaching file and the history are the same with one worker or two and after a
+/// resume.
 const MOVE: &str = "name = \"e2e-move\"\nseed = 5\n[task]\nkind = \"move\"\n\
                     [teaching]\ndemonstrations = 2\nfitter = \"adam\"\n\
                     [teaching.adam]\nepochs = 20\nround_epochs = 5\n\
                     [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\n\
-                    horizon = 30\nfinger_anticipation = 10\nkeep = \"best\"\nscore_placements = 3\ngrip_weight = 2\nrelabel_demonstrations = true\nrollout_noise = 0.02\n\
+                    horizon = 30\nfinger_anticipation = 10\nkeep = \"best\"\nscore_placements = 3\ngrip_weight = 2\nrelabel_demonstrations = true\n\
                     [network]\nfinger_input = true\nclock_input = true\n\
-                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\ngene_map = \"centred\"\nmutation = \"small\"\nparent_fitness = \"lifetime\"\nparents = 3\ngenerations = 4\n\
-                    [evolution.small]\nstep = 1\nrate = 0.1\n\
+                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\nparents = 3\ngenerations = 4\n\
                     [evolution.trials]\ninitial = 2\nthresholds = []\n\
                     [fitness]\nformula = \"0.1*dist + 0.3*grasp + 0.2*grasp_succ + 0.5*move\"\n";
 
@@ -228,6 +225,28 @@ fn move_teaching_with_the_clock_gives_the_same_teaching_file_and_history_with_on
         serde_json::from_slice(&std::fs::read(dir.path().join("run/teaching.json")).unwrap())
             .unwrap();
     assert_eq!(file["shape"]["clock_input"], true, "{}", file["shape"]);
+}
+
+/// The move task's levers beyond the thesis for its teaching and evolution: noise in the DAgger
+/// rollouts (`rollout_noise`), small mutations that move a tenth of the genes (`[evolution.small]
+/// rate`) and parents ranked by all their trials (`parent_fitness = "lifetime"`, whose lifetimes
+/// the resume must find in the checkpoint): the teaching file and the history are the same with
+/// one worker or two and after a resume.
+const MOVE_BEYOND: &str = "name = \"e2e-move-beyond\"\nseed = 5\n[task]\nkind = \"move\"\n\
+                    [teaching]\ndemonstrations = 2\nfitter = \"adam\"\n\
+                    [teaching.adam]\nepochs = 20\nround_epochs = 5\n\
+                    [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\n\
+                    horizon = 30\nfinger_anticipation = 10\nkeep = \"best\"\nscore_placements = 3\ngrip_weight = 2\nrelabel_demonstrations = true\nrollout_noise = 0.02\n\
+                    [network]\nfinger_input = true\nclock_input = true\n\
+                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\ngene_map = \"centred\"\nmutation = \"small\"\nparent_fitness = \"lifetime\"\nparents = 3\ngenerations = 4\n\
+                    [evolution.small]\nstep = 1\nrate = 0.1\n\
+                    [evolution.trials]\ninitial = 2\nthresholds = []\n\
+                    [fitness]\nformula = \"0.1*dist + 0.3*grasp + 0.2*grasp_succ + 0.5*move\"\n";
+
+#[test]
+fn rollout_noise_sparse_mutations_and_lifetime_fitness_give_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
+ {
+    let dir = same_teaching_and_history_with_one_worker_or_two_and_after_a_resume(MOVE_BEYOND);
     // The history says what selection ranked each individual by.
     let history = std::fs::read_to_string(dir.path().join("run/history.jsonl")).unwrap();
     let last: serde_json::Value = serde_json::from_str(history.lines().last().unwrap()).unwrap();

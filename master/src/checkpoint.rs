@@ -115,7 +115,8 @@ struct CheckpointV1 {
     evolution: EvolutionStateV3,
 }
 
-/// The evolution's state in formats 1–3: no candidate had a lifetime.
+/// The evolution's state in formats 1–3: no candidate had a lifetime. (`Serialize` for the
+/// tests, which write such files.)
 #[derive(Serialize, Deserialize)]
 struct EvolutionStateV3 {
     generation: u32,
@@ -612,7 +613,21 @@ mod tests {
             finished_jobs: &'a [FinishedJob],
             teaching_phases: &'a [Reteaching],
         }
-        let c = checkpoint(4);
+        let mut c = checkpoint(4);
+        c.teaching_phases.push(Reteaching {
+            generation: 5,
+            genes: vec![1, 2, 3],
+            watched: vec![0.25; 9],
+            watched_trials: 8,
+            watched_held: 2,
+            subtask: kinevo_sim::reteaching::SubTask::Lift,
+            demonstrations: 4,
+            tried: 5,
+            pairs: 1200,
+            mse_before: 1e-3,
+            mse_after: 5e-4,
+            kinesthetic_weights: vec![0.5, -0.25],
+        });
         let payload = postcard::to_stdvec(&V3 {
             experiment_hash: &c.experiment_hash,
             history_len: c.history_len,

@@ -37,17 +37,18 @@ pub struct Lifetime {
 }
 
 impl Lifetime {
-    /// The mean score over these trials and this generation's `trials`, whose mean is `fitness`.
-    pub fn mean_with(&self, fitness: f64, trials: usize) -> f64 {
-        let n = trials as f64;
+    /// The mean score over these trials and this generation's `n`, whose mean is `fitness`. A
+    /// failed trial scored 0 and stays in the mean for life.
+    pub fn mean_with(&self, fitness: f64, n: usize) -> f64 {
+        let n = n as f64;
         (self.score_sum + fitness * n) / (f64::from(self.trials) + n)
     }
 
-    /// These trials and this generation's.
-    fn with(&self, fitness: f64, trials: usize) -> Lifetime {
+    /// These trials and this generation's `n`, whose mean is `fitness`.
+    fn with(&self, fitness: f64, n: usize) -> Lifetime {
         Lifetime {
-            trials: self.trials + trials as u32,
-            score_sum: self.score_sum + fitness * trials as f64,
+            trials: self.trials + n as u32,
+            score_sum: self.score_sum + fitness * n as f64,
         }
     }
 }

@@ -24,6 +24,9 @@ pub struct GenerationRecord {
     pub placement_seeds: Vec<u64>,
     /// The bit-flip probability of this generation's offspring (0 for `small` mutation).
     pub mutation_rate: f64,
+    /// The highest of the candidates' `fitness` this generation (what the trial schedule
+    /// watches). With `parent_fitness = "lifetime"` selection ranks by lifetime fitness, so
+    /// [`Self::best_candidate`] need not be the candidate with this fitness.
     pub best_fitness: f64,
     pub mean_fitness: f64,
     pub worst_fitness: f64,

@@ -58,6 +58,8 @@ pub struct IndividualView {
     /// The genes' weights under the experiment's gene map.
     pub weights: Vec<f64>,
     pub fitness: f64,
+    /// What selection ranked it by, with `parent_fitness = "lifetime"`.
+    pub lifetime_fitness: Option<f64>,
     pub selected: bool,
     pub trials: Vec<TrialView>,
 }
@@ -143,6 +145,7 @@ impl Run {
             genes: genes.clone(),
             weights: Genotype(genes).weights(self.experiment().evolution.gene_map),
             fitness: ind.fitness,
+            lifetime_fitness: ind.lifetime_fitness,
             selected: ind.selected,
             trials: ind
                 .trials

@@ -103,7 +103,8 @@ impl RolloutNoise {
         RolloutNoise {
             amplitude,
             hold: hold.max(1),
-            // Apart from the placement the same seed draws.
+            // XOR a constant: the noise is a stream apart from the placement drawn from the same
+            // seed.
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(rollout_seed ^ 0x6e6f_6973_6520_6461),
             offsets: [0.0; ARM_OUTPUTS],
         }
@@ -434,6 +435,38 @@ fn relative_to_encoders(offset: Option<f64>, scene: &Scene, label: &mut [f64]) {
 mod tests {
     use super::*;
     use crate::demonstration::demonstrate_observed;
+
+    #[test]
+    fn rollout_noise_holds_each_arm_offset_for_its_steps_within_the_amplitude() {
+        let (a, hold) = (0.02, 30);
+        let mut noise = RolloutNoise::new(a, hold, 7);
+        let mut offsets = Vec::new();
+        for step in 0..90 {
+            // Outputs at the ends of their range stay in it; the finger output is left alone.
+            let mut y = vec![0.5; ARM_OUTPUTS + 1];
+            y[0] = 0.0;
+            y[1] = 1.0;
+            y[ARM_OUTPUTS] = 0.7;
+            noise.apply(step, &mut y);
+            assert!(y.iter().all(|v| (0.0..=1.0).contains(v)));
+            assert_eq!(y[ARM_OUTPUTS], 0.7);
+            let moved: Vec<f64> = y[2..ARM_OUTPUTS].iter().map(|v| v - 0.5).collect();
+            assert!(moved.iter().all(|m| m.abs() <= a && *m != 0.0), "{moved:?}");
+            offsets.push(moved);
+        }
+        for step in 1..90 {
+            let same = offsets[step] == offsets[step - 1];
+            assert_eq!(same, step % 30 != 0, "step {step}");
+        }
+        // Another rollout's seed, other offsets.
+        let mut other = RolloutNoise::new(a, hold, 8);
+        let mut y = vec![0.5; ARM_OUTPUTS];
+        other.apply(0, &mut y);
+        assert_ne!(
+            y[2..].iter().map(|v| v - 0.5).collect::<Vec<_>>(),
+            offsets[0]
+        );
+    }
 
     /// Along a grasp demonstration: no grip state at the start (the palm is far from the ball)
     /// or once the table has gone; every state with the palm on a resting ball before that is

@@ -181,12 +181,19 @@ impl Experiment {
                 )));
             }
         }
-        if let Some(a) = d.rollout_noise
-            && !(a > 0.0 && a <= 0.2)
-        {
-            return Err(self.invalid(format!(
-                "teaching.dagger.rollout_noise is {a}; it must be in (0, 0.2] (a share of each joint's range), or left out for none"
-            )));
+        if let Some(a) = d.rollout_noise {
+            if !(a > 0.0 && a <= 0.2) {
+                return Err(self.invalid(format!(
+                    "teaching.dagger.rollout_noise is {a}; it must be in (0, 0.2] (a share of each joint's range), or left out for none"
+                )));
+            }
+            if self.network.arm_offset.is_some() {
+                // An offset output held off by `a` moves the set-point by 2·r·a every step: a
+                // drift, not the posture error the noise stands for.
+                return Err(self.invalid(
+                    "teaching.dagger.rollout_noise cannot be combined with network.arm_offset: an offset output held off would drift the arm every step; remove one of them",
+                ));
+            }
         }
         if !(d.push > 0.0 && d.push <= 10.0) {
             return Err(self.invalid(format!(
@@ -729,6 +736,11 @@ pub(crate) mod tests {
             ),
             (
                 "grasp",
+                "[network]\narm_offset = 0.2\n[teaching.dagger]\nrounds = 2\nrollout_noise = 0.02\n",
+                "rollout_noise cannot be combined with network.arm_offset",
+            ),
+            (
+                "grasp",
                 "parent_fitness = \"lifetime\"\nalternate = { every = 5 }\n",
                 "evolution.parent_fitness = \"lifetime\" and evolution.alternate cannot be combined",
             ),
@@ -834,10 +846,13 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn the_small_mutation_rate_and_the_parent_fitness_are_written_only_when_set() {
+    fn the_small_mutation_rate_the_parent_fitness_and_the_rollout_noise_are_written_only_when_set()
+    {
         let e = minimal("grasp", "combined");
-        assert!(!e.to_toml().contains("rate = 1"), "{}", e.to_toml());
-        assert!(!e.to_toml().contains("parent_fitness"), "{}", e.to_toml());
+        let table: toml::Table = toml::from_str(&e.to_toml()).unwrap();
+        let evolution = table["evolution"].as_table().unwrap();
+        assert!(!evolution["small"].as_table().unwrap().contains_key("rate"));
+        assert!(!evolution.contains_key("parent_fitness"));
         let with = Experiment::from_toml_str(
             "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
              mutation = \"small\"\nparent_fitness = \"lifetime\"\n\
@@ -847,6 +862,21 @@ pub(crate) mod tests {
         .unwrap();
         assert_eq!(with.evolution.small.rate, 0.125);
         assert_eq!(with.evolution.parent_fitness, ParentFitness::Lifetime);
+        // And DAgger's rollout noise.
+        let dagger = |extra: &str| {
+            let e = Experiment::from_toml_str(&format!(
+                "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
+                 [teaching.dagger]\nrounds = 2\n{extra}[fitness]\nformula = \"dist\"\n"
+            ))
+            .unwrap();
+            let table: toml::Table = toml::from_str(&e.to_toml()).unwrap();
+            table["teaching"]["dagger"].as_table().unwrap().clone()
+        };
+        assert!(!dagger("").contains_key("rollout_noise"));
+        assert_eq!(
+            dagger("rollout_noise = 0.02\n")["rollout_noise"].as_float(),
+            Some(0.02)
+        );
         assert_ne!(e.content_hash(&[]), with.content_hash(&[]));
         assert_eq!(Experiment::from_toml_str(&with.to_toml()).unwrap(), with);
     }

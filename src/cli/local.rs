@@ -143,8 +143,14 @@ pub fn summarise(name: &str, dir: &Path, history: &[GenerationRecord]) {
             .filter(|(_, c)| shown(c))
             .map(|(k, c)| format!("{c} {:.3}", best.mean_component(k)))
             .collect();
+        // With lifetime fitness the best is the one selection ranked first, which need not be
+        // the one with the generation's best fitness: say what it was ranked by.
+        let ranked = best
+            .lifetime_fitness
+            .map(|f| format!(", lifetime fitness {f:.4}"))
+            .unwrap_or_default();
         say!(
-            "best individual: generation {}, candidate {candidate} (id {})",
+            "best individual: generation {}, candidate {candidate} (id {}){ranked}",
             last.generation,
             best.id
         );

@@ -75,6 +75,7 @@ pub(super) fn individual(v: IndividualView) -> pb::Individual {
         weights: v.weights,
         genes: v.genes,
         fitness: v.fitness,
+        lifetime_fitness: v.lifetime_fitness,
         component_names: kinevo_sim::Component::names()
             .iter()
             .map(|n| n.to_string())
