@@ -529,12 +529,7 @@ mod tests {
             evolution: without_lifetimes(&c.evolution),
         })
         .unwrap();
-        let mut bytes = MAGIC.to_vec();
-        bytes.extend_from_slice(&1u32.to_le_bytes());
-        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        bytes.extend_from_slice(&payload);
-        let digest = Sha256::digest(&bytes);
-        bytes.extend_from_slice(&digest);
+        let bytes = file_of_format(1, &payload);
         let read = Checkpoint::decode(&bytes, Path::new("old.kvck")).unwrap();
         assert_eq!(read.evolution, c.evolution);
         assert!(read.finished_jobs.is_empty());
@@ -557,12 +552,7 @@ mod tests {
             finished_jobs: &c.finished_jobs,
         })
         .unwrap();
-        let mut bytes = MAGIC.to_vec();
-        bytes.extend_from_slice(&2u32.to_le_bytes());
-        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        bytes.extend_from_slice(&payload);
-        let digest = Sha256::digest(&bytes);
-        bytes.extend_from_slice(&digest);
+        let bytes = file_of_format(2, &payload);
         let read = Checkpoint::decode(&bytes, Path::new("old.kvck")).unwrap();
         assert_eq!(read, c);
         // Written before demo_dist existed: that component reads 0.
@@ -575,6 +565,17 @@ mod tests {
             outcomes[0].components.get(kinevo_sim::Component::DemoDist),
             0.0
         );
+    }
+
+    /// A checkpoint file of format `version` around `payload`, as that format's build wrote it.
+    fn file_of_format(version: u32, payload: &[u8]) -> Vec<u8> {
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend_from_slice(&version.to_le_bytes());
+        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(payload);
+        let digest = Sha256::digest(&bytes);
+        bytes.extend_from_slice(&digest);
+        bytes
     }
 
     /// `state` as formats 1–3 stored it: its candidates' lifetimes (all empty) left out.
@@ -636,12 +637,7 @@ mod tests {
             teaching_phases: &c.teaching_phases,
         })
         .unwrap();
-        let mut bytes = MAGIC.to_vec();
-        bytes.extend_from_slice(&3u32.to_le_bytes());
-        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        bytes.extend_from_slice(&payload);
-        let digest = Sha256::digest(&bytes);
-        bytes.extend_from_slice(&digest);
+        let bytes = file_of_format(3, &payload);
         assert_eq!(
             Checkpoint::decode(&bytes, Path::new("old.kvck")).unwrap(),
             c
