@@ -238,13 +238,13 @@ const MOVE_BEYOND: &str = "name = \"e2e-move-beyond\"\nseed = 5\n[task]\nkind = 
                     [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\n\
                     horizon = 30\nfinger_anticipation = 10\nkeep = \"best\"\nscore_placements = 3\ngrip_weight = 2\nrelabel_demonstrations = true\nrollout_noise = 0.02\n\
                     [network]\nfinger_input = true\nclock_input = true\n\
-                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\ngene_map = \"centred\"\nmutation = \"small\"\nparent_fitness = \"lifetime\"\nparents = 3\ngenerations = 4\n\
+                    [evolution]\nmode = \"combined\"\ninit = \"zero\"\ngene_map = \"centred\"\nmutation = \"small\"\nparent_fitness = \"lifetime\"\nbest = \"lower_bound\"\nparents = 3\ngenerations = 4\n\
                     [evolution.small]\nstep = 1\nrate = 0.1\n\
                     [evolution.trials]\ninitial = 2\nthresholds = []\n\
                     [fitness]\nformula = \"0.1*dist + 0.3*grasp + 0.2*grasp_succ + 0.5*move\"\n";
 
 #[test]
-fn rollout_noise_sparse_mutations_and_lifetime_fitness_give_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
+fn rollout_noise_sparse_mutations_lifetime_fitness_and_the_lower_bound_pick_give_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
  {
     let dir = same_teaching_and_history_with_one_worker_or_two_and_after_a_resume(MOVE_BEYOND);
     // The history says what selection ranked each individual by.
@@ -255,6 +255,6 @@ fn rollout_noise_sparse_mutations_and_lifetime_fitness_give_the_same_teaching_fi
             .as_array()
             .unwrap()
             .iter()
-            .all(|i| i["lifetime_fitness"].is_f64())
+            .all(|i| i["lifetime_fitness"].is_f64() && i["lower_bound"].is_f64())
     );
 }

@@ -2,7 +2,7 @@
 //! first, then one offspring each), the trial schedule and the seeded RNG. It knows nothing of
 //! jobs, leases or files: [`crate::run::Run`] feeds it finished evaluations.
 
-use kinevo_sim::experiment::{Init, Mode, ParentFitness};
+use kinevo_sim::experiment::{BestPick, Init, Mode, ParentFitness};
 use kinevo_sim::placement::placement_seed;
 use kinevo_sim::{Component, Experiment, NetworkShape};
 use rand::SeedableRng;
@@ -60,7 +60,7 @@ pub struct TrialSpec {
     pub placement_seed: u64,
 }
 
-use crate::formula::individual_fitness;
+use crate::formula::{individual_fitness, trial_scores};
 pub use kinevo_sim::trial::TrialOutcome;
 
 /// The portable state of the ChaCha generator: seed, stream and position.
@@ -107,6 +107,7 @@ pub struct Evolution {
     generations: u32,
     mutation: Mutation,
     parent_fitness: ParentFitness,
+    best: BestPick,
     schedule: TrialSchedule,
     rng: ChaCha8Rng,
     generation: u32,
@@ -138,6 +139,7 @@ impl Evolution {
             generations: ev.generations,
             mutation: Mutation::new(ev),
             parent_fitness: ev.parent_fitness,
+            best: ev.best,
             schedule: TrialSchedule::new(&ev.trials),
             rng,
             generation: 0,
@@ -163,6 +165,7 @@ impl Evolution {
             generations: ev.generations,
             mutation: Mutation::new(ev),
             parent_fitness: ev.parent_fitness,
+            best: ev.best,
             schedule: TrialSchedule::new(&ev.trials).with_level(state.trial_level),
             rng: state.rng.restore(),
             generation: state.generation,
@@ -257,6 +260,18 @@ impl Evolution {
                 .collect::<Vec<f64>>()
         });
         let survivors = select_survivors(lifetime.as_ref().unwrap_or(&fitness), self.parents);
+        // What the generation's best is picked by, with `best = "lower_bound"` (validation
+        // pairs it with lifetime fitness).
+        let lower_bound = match (self.best, &lifetime) {
+            (BestPick::LowerBound, Some(lifetime)) => Some(lower_bounds(
+                formula,
+                &self.candidates,
+                &fitness,
+                lifetime,
+                outcomes,
+            )),
+            _ => None,
+        };
         let parents: Vec<Candidate> = survivors
             .iter()
             .map(|&i| {
@@ -277,7 +292,12 @@ impl Evolution {
         let mut next_id = self.next_id;
         let (record, candidates) = std::thread::scope(|scope| {
             let record = scope.spawn(|| {
-                let mut record = self.record(&fitness, lifetime.as_deref(), &survivors, outcomes);
+                let ranks = Ranks {
+                    fitness: &fitness,
+                    lifetime: lifetime.as_deref(),
+                    lower_bound: lower_bound.as_deref(),
+                };
+                let mut record = self.record(ranks, &survivors, outcomes);
                 let then = then(&mut record);
                 (record, then)
             });
@@ -303,11 +323,11 @@ impl Evolution {
 
     fn record(
         &self,
-        fitness: &[f64],
-        lifetime: Option<&[f64]>,
+        ranks: Ranks<'_>,
         survivors: &[usize],
         outcomes: &[Vec<TrialOutcome>],
     ) -> GenerationRecord {
+        let fitness = ranks.fitness;
         let mut sums = [0.0f64; Component::COUNT];
         let mut trials = 0usize;
         let mut failed_trials = 0u32;
@@ -335,7 +355,8 @@ impl Evolution {
                 origin: c.origin,
                 genes: c.genotype.to_hex(),
                 fitness: fitness[i],
-                lifetime_fitness: lifetime.map(|l| l[i]),
+                lifetime_fitness: ranks.lifetime.map(|l| l[i]),
+                lower_bound: ranks.lower_bound.map(|l| l[i]),
                 selected: selected[i],
                 trials: trials.iter().map(TrialRecord::of).collect(),
             })
@@ -355,6 +376,54 @@ impl Evolution {
             individuals,
         }
     }
+}
+
+/// What each candidate of a generation was ranked by, in candidate order.
+#[derive(Clone, Copy)]
+struct Ranks<'a> {
+    fitness: &'a [f64],
+    lifetime: Option<&'a [f64]>,
+    lower_bound: Option<&'a [f64]>,
+}
+
+/// Standard errors a lower bound lies below the mean (`best = "lower_bound"`): about the 2.5th
+/// percentile of the mean's sampling distribution.
+const LOWER_BOUND_SIGMAS: f64 = 2.0;
+
+/// Each candidate's lifetime fitness less [`LOWER_BOUND_SIGMAS`] standard errors: the spread of
+/// one trial's score pooled over this generation's candidates (each about its own mean), over
+/// the √ of the candidate's trials since birth. Pooled because 4–16 trials of one candidate
+/// say little about its own spread; this generation's because the trial schedule may have
+/// changed how many there are.
+fn lower_bounds(
+    formula: &FitnessFormula,
+    candidates: &[Candidate],
+    fitness: &[f64],
+    lifetime: &[f64],
+    outcomes: &[Vec<TrialOutcome>],
+) -> Vec<f64> {
+    let (mut squares, mut degrees) = (0.0, 0usize);
+    for (trials, &mean) in outcomes.iter().zip(fitness) {
+        squares += trial_scores(formula, trials)
+            .map(|x| (x - mean).powi(2))
+            .sum::<f64>();
+        degrees += trials.len().saturating_sub(1);
+    }
+    // One trial each (no spread to pool): the bound is the lifetime fitness itself.
+    let spread = if degrees == 0 {
+        0.0
+    } else {
+        (squares / degrees as f64).sqrt()
+    };
+    candidates
+        .iter()
+        .zip(lifetime)
+        .zip(outcomes)
+        .map(|((c, &mean), trials)| {
+            let n = f64::from(c.lifetime.trials) + trials.len() as f64;
+            mean - LOWER_BOUND_SIGMAS * spread / n.max(1.0).sqrt()
+        })
+        .collect()
 }
 
 /// The next generation: the parents, then one offspring of each, numbered from `next_id`.
@@ -515,11 +584,79 @@ mod tests {
         );
     }
 
+    /// Like [`outcomes_from`], but a candidate's trials alternate `spread` above and below its
+    /// score.
+    fn outcomes_spread(
+        e: &Evolution,
+        score: impl Fn(&Candidate) -> f64,
+        spread: f64,
+    ) -> Vec<Vec<TrialOutcome>> {
+        let mut outcomes = outcomes_from(e, score);
+        for trials in &mut outcomes {
+            for (t, trial) in trials.iter_mut().enumerate() {
+                let sign = if t % 2 == 0 { 1.0 } else { -1.0 };
+                let v = trial.components.get(Component::Dist) + sign * spread;
+                trial.components.set(Component::Dist, v);
+            }
+        }
+        outcomes
+    }
+
+    #[test]
+    fn by_lower_bound_the_best_is_a_parent_known_over_many_trials_not_a_lucky_newcomer() {
+        let formula = FitnessFormula::parse("dist").unwrap();
+        let run = |extra: &str| {
+            let fixed = format!(
+                "parent_fitness = \"lifetime\"\n{extra}[evolution.trials]\nthresholds = []\n"
+            );
+            let mut e = Evolution::new(&experiment(&fixed));
+            let first: Vec<u64> = e.candidates()[..4].iter().map(|c| c.id).collect();
+            let o = outcomes_spread(&e, |c| if first.contains(&c.id) { 0.8 } else { 0.1 }, 0.1);
+            e.advance(&formula, &o);
+            // The parents' lifetime is 0.65 over 8 trials; the newcomers' 0.7 over 4, and a
+            // trial's score is spread by ±0.3.
+            let o = outcomes_spread(&e, |c| if first.contains(&c.id) { 0.5 } else { 0.7 }, 0.3);
+            e.advance(&formula, &o)
+        };
+        let (by_fitness, by_bound) = (run(""), run("best = \"lower_bound\"\n"));
+        // Selection is the same: the newcomers' lifetime fitness is higher.
+        let selected =
+            |r: &GenerationRecord| r.individuals.iter().map(|i| i.selected).collect::<Vec<_>>();
+        assert_eq!(selected(&by_fitness), selected(&by_bound));
+        assert!(by_bound.individuals[4..].iter().all(|i| i.selected));
+        assert!(
+            by_fitness
+                .individuals
+                .iter()
+                .all(|i| i.lower_bound.is_none())
+        );
+        assert!(by_fitness.best_candidate().unwrap().0 >= 4);
+        // Pooled spread sqrt(4 · 0.09 / 3); two standard errors below each lifetime fitness.
+        let spread = (4.0f64 * 0.09 / 3.0).sqrt();
+        for ind in &by_bound.individuals {
+            let (mean, n) = if ind.candidate < 4 {
+                (0.65, 8.0f64)
+            } else {
+                (0.7, 4.0)
+            };
+            let expected = mean - 2.0 * spread / n.sqrt();
+            assert!(
+                (ind.lower_bound.unwrap() - expected).abs() < 1e-12,
+                "{ind:?}"
+            );
+        }
+        assert!(by_bound.best_candidate().unwrap().0 < 4);
+    }
+
     #[test]
     fn restore_continues_bit_identically() {
         let formula = FitnessFormula::parse("dist").unwrap();
         let score = |c: &Candidate| f64::from(c.genotype.0[1]) / 255.0;
-        for extra in ["", "parent_fitness = \"lifetime\"\n"] {
+        for extra in [
+            "",
+            "parent_fitness = \"lifetime\"\n",
+            "parent_fitness = \"lifetime\"\nbest = \"lower_bound\"\n",
+        ] {
             let mut a = Evolution::new(&experiment(extra));
             let o = outcomes_from(&a, score);
             a.advance(&formula, &o);

@@ -459,16 +459,7 @@ pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> 
         return 0.0;
     }
     // Each trial's score once: a failed trial scores 0.
-    let raw: Vec<f64> = trials
-        .iter()
-        .map(|t| {
-            if t.failure.is_some() {
-                0.0
-            } else {
-                formula.evaluate(&t.components)
-            }
-        })
-        .collect();
+    let raw: Vec<f64> = raw_scores(formula, trials).collect();
     let non_finite = raw.iter().filter(|v| !v.is_finite()).count();
     if non_finite > 0 {
         // Parsing proved the formula finite on [0, 1]⁹: components outside it reached the
@@ -479,7 +470,7 @@ pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> 
             trials.len()
         );
     }
-    let scores = || raw.iter().map(|&v| if v.is_finite() { v } else { 0.0 });
+    let scores = || raw.iter().map(|&v| finite_or_zero(v));
     let n = trials.len() as f64;
     let mean = scores().sum::<f64>() / n;
     if mean.is_finite() {
@@ -488,6 +479,32 @@ pub fn individual_fitness(formula: &FitnessFormula, trials: &[TrialOutcome]) -> 
         // Finite scores whose sum overflows (1e308 + 1e308): divide before summing.
         scores().map(|v| v / n).sum()
     }
+}
+
+/// Each trial's score as [`individual_fitness`] averages it: 0 for a failed trial and for one
+/// the formula gives no finite number for ([`individual_fitness`] says so).
+pub fn trial_scores<'a>(
+    formula: &'a FitnessFormula,
+    trials: &'a [TrialOutcome],
+) -> impl Iterator<Item = f64> + 'a {
+    raw_scores(formula, trials).map(finite_or_zero)
+}
+
+fn raw_scores<'a>(
+    formula: &'a FitnessFormula,
+    trials: &'a [TrialOutcome],
+) -> impl Iterator<Item = f64> + 'a {
+    trials.iter().map(|t| {
+        if t.failure.is_some() {
+            0.0
+        } else {
+            formula.evaluate(&t.components)
+        }
+    })
+}
+
+fn finite_or_zero(v: f64) -> f64 {
+    if v.is_finite() { v } else { 0.0 }
 }
 
 #[cfg(test)]

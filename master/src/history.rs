@@ -80,6 +80,10 @@ pub struct IndividualRecord {
     /// individual has had, this generation's included — what selection ranked it by.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lifetime_fitness: Option<f64>,
+    /// With `[evolution] best = "lower_bound"`: the lifetime fitness less two standard errors —
+    /// what the generation's best was picked by.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lower_bound: Option<f64>,
     /// Survived into the next generation's parents.
     pub selected: bool,
     pub trials: Vec<TrialRecord>,
@@ -89,6 +93,12 @@ impl IndividualRecord {
     /// What selection ranked the individual by: its lifetime fitness, or this generation's.
     pub fn selection_fitness(&self) -> f64 {
         self.lifetime_fitness.unwrap_or(self.fitness)
+    }
+
+    /// What the generation's best is picked by: the lower bound where the run has one
+    /// (`[evolution] best = "lower_bound"`), otherwise what selection ranked.
+    pub fn pick_score(&self) -> f64 {
+        self.lower_bound.unwrap_or_else(|| self.selection_fitness())
     }
 
     /// The mean of component `k` (by its place in the generation's `component_names`) over the
@@ -160,12 +170,13 @@ impl GenerationRecord {
             .collect()
     }
 
-    /// The fittest candidate and its index, by what selection ranked (the lifetime fitness where
-    /// the run has one); ties go to the lower index, as in selection.
+    /// The generation's best and its index: the highest [`IndividualRecord::pick_score`]
+    /// (what selection ranked, or the lower bound with `best = "lower_bound"`); ties go to the
+    /// lower index, as in selection.
     pub fn best_candidate(&self) -> Option<(usize, &IndividualRecord)> {
         self.individuals.iter().enumerate().max_by(|a, b| {
-            a.1.selection_fitness()
-                .total_cmp(&b.1.selection_fitness())
+            a.1.pick_score()
+                .total_cmp(&b.1.pick_score())
                 .then(b.0.cmp(&a.0))
         })
     }

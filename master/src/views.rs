@@ -60,6 +60,8 @@ pub struct IndividualView {
     pub fitness: f64,
     /// What selection ranked it by, with `parent_fitness = "lifetime"`.
     pub lifetime_fitness: Option<f64>,
+    /// What the generation's best was picked by, with `best = "lower_bound"`.
+    pub lower_bound: Option<f64>,
     pub selected: bool,
     pub trials: Vec<TrialView>,
 }
@@ -146,6 +148,7 @@ impl Run {
             weights: Genotype(genes).weights(self.experiment().evolution.gene_map),
             fitness: ind.fitness,
             lifetime_fitness: ind.lifetime_fitness,
+            lower_bound: ind.lower_bound,
             selected: ind.selected,
             trials: ind
                 .trials

@@ -402,6 +402,11 @@ impl Experiment {
                 "evolution.parent_fitness = \"lifetime\" and evolution.alternate cannot be combined: a teaching phase changes every individual's network, so its earlier trials no longer describe it; remove one of them",
             ));
         }
+        if ev.best == BestPick::LowerBound && ev.parent_fitness != ParentFitness::Lifetime {
+            return Err(self.invalid(
+                "evolution.best = \"lower_bound\" needs evolution.parent_fitness = \"lifetime\": the bound is taken over every trial a candidate has had, which only lifetime fitness keeps",
+            ));
+        }
         let rate = ev.small.rate;
         if !(rate > 0.0 && rate <= 1.0) {
             return Err(self.invalid(format!(
@@ -746,6 +751,11 @@ pub(crate) mod tests {
             ),
             (
                 "grasp",
+                "best = \"lower_bound\"\n",
+                "evolution.best = \"lower_bound\" needs evolution.parent_fitness = \"lifetime\"",
+            ),
+            (
+                "grasp",
                 "mutation = \"small\"\n[evolution.small]\nrate = 0\n",
                 "evolution.small.rate is 0; it must be in (0, 1]",
             ),
@@ -846,22 +856,24 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn the_small_mutation_rate_the_parent_fitness_and_the_rollout_noise_are_written_only_when_set()
-    {
+    fn the_small_mutation_rate_the_parent_fitness_the_best_pick_and_the_rollout_noise_are_written_only_when_set()
+     {
         let e = minimal("grasp", "combined");
         let table: toml::Table = toml::from_str(&e.to_toml()).unwrap();
         let evolution = table["evolution"].as_table().unwrap();
         assert!(!evolution["small"].as_table().unwrap().contains_key("rate"));
         assert!(!evolution.contains_key("parent_fitness"));
+        assert!(!evolution.contains_key("best"));
         let with = Experiment::from_toml_str(
             "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
-             mutation = \"small\"\nparent_fitness = \"lifetime\"\n\
+             mutation = \"small\"\nparent_fitness = \"lifetime\"\nbest = \"lower_bound\"\n\
              [evolution.small]\nstep = 1\nrate = 0.125\n\
              [fitness]\nformula = \"dist\"\n",
         )
         .unwrap();
         assert_eq!(with.evolution.small.rate, 0.125);
         assert_eq!(with.evolution.parent_fitness, ParentFitness::Lifetime);
+        assert_eq!(with.evolution.best, BestPick::LowerBound);
         // And DAgger's rollout noise.
         let dagger = |extra: &str| {
             let e = Experiment::from_toml_str(&format!(

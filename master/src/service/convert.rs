@@ -76,6 +76,7 @@ pub(super) fn individual(v: IndividualView) -> pb::Individual {
         genes: v.genes,
         fitness: v.fitness,
         lifetime_fitness: v.lifetime_fitness,
+        lower_bound: v.lower_bound,
         component_names: kinevo_sim::Component::names()
             .iter()
             .map(|n| n.to_string())

@@ -71,6 +71,30 @@ impl ParentFitness {
     }
 }
 
+/// `[evolution] best`: which candidate of a generation is named its best — the individual the
+/// run's summary, `GetIndividual` and `kinevo evaluate` take.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BestPick {
+    /// The one selection ranked first: the highest fitness (lifetime fitness under
+    /// `parent_fitness = "lifetime"`).
+    #[default]
+    Fitness,
+    /// Not in the thesis: the highest lower bound on the mean score, lifetime fitness less two
+    /// standard errors (the generation's pooled spread of a trial's score over the √ of the
+    /// candidate's trials since birth). Needs `parent_fitness = "lifetime"`. The highest fitness
+    /// of 40 candidates on 16 trials is mostly the luckiest newcomer's (EXPERIMENTS.md, "kinevo's
+    /// move"); a parent with hundreds of trials behind it is known to within a few hundredths.
+    /// Selection is unchanged.
+    LowerBound,
+}
+
+impl BestPick {
+    fn is_fitness(&self) -> bool {
+        *self == BestPick::Fitness
+    }
+}
+
 /// Which mutation operator makes offspring.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -118,6 +142,9 @@ pub struct EvolutionConfig {
     /// when set.
     #[serde(default, skip_serializing_if = "ParentFitness::is_generation")]
     pub parent_fitness: ParentFitness,
+    /// Which candidate is a generation's best. Default `fitness`; written to files only when set.
+    #[serde(default, skip_serializing_if = "BestPick::is_fitness")]
+    pub best: BestPick,
     /// Alternating teaching and evolution (thesis ch. 5); absent: evolution only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alternate: Option<AlternateConfig>,
@@ -157,6 +184,7 @@ impl Default for EvolutionConfig {
             mixed_bitflip_probability: defaults::mixed_bitflip_probability(),
             trials: TrialScheduleConfig::default(),
             parent_fitness: ParentFitness::Generation,
+            best: BestPick::Fitness,
             alternate: None,
         }
     }
