@@ -7,7 +7,8 @@
 # experiments/move_evolution.py reads them.
 #   experiments/evolution-ablation.sh TAUGHT_DIR [OUT_DIR]    (default runs/evolution-ablation)
 # The variant's [teaching.*] tables are replaced by `[teaching] file = ...`: the teaching is the
-# file's, and every other line of the variant is what runs.
+# file's, and every other line of the variant is what runs. GENERATIONS=N runs N generations
+# instead of the variant's (kinevo run -g N).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 taught=${1:?the teaching runs: DIR/seed-K/teaching.json}
@@ -15,6 +16,8 @@ out=${2:-runs/evolution-ablation}
 kinevo=${KINEVO:-target/release/kinevo}
 seeds=${SEEDS:-"1 2 3"}
 variants=${VARIANTS:?which variants of experiments/evolution-ablation/}
+length=()
+if [ -n "${GENERATIONS:-}" ]; then length=(-g "$GENERATIONS"); fi
 mkdir -p "$out"
 for v in $variants; do
   for s in $seeds; do
@@ -27,7 +30,7 @@ for v in $variants; do
         > "$dir.toml"
       printf '\n[teaching]\nfile = "%s"\n' "$file" >> "$dir.toml"
       start=$(date +%s.%N)
-      "$kinevo" run -e "$dir.toml" --seed "$s" --workers 2 --run-dir "$dir" > "$dir.log" 2>&1
+      "$kinevo" run -e "$dir.toml" --seed "$s" "${length[@]}" --workers 2 --run-dir "$dir" > "$dir.log" 2>&1
       python3 -c "import time; print(round(time.time() - $start, 1))" > "$dir.seconds"
       "$kinevo" evaluate --run-dir "$dir" --placements 50 --json --per-trial > "$dir/best-50.json"
       echo "$v seed $s: $(python3 -c "import json; e=json.load(open('$dir/best-50.json')); print('held', e['held'], 'placed', e.get('placed'), 'of', e['placements'], 'move %.3f' % e['components']['move']['mean'])")"

@@ -244,17 +244,26 @@ const MOVE_BEYOND: &str = "name = \"e2e-move-beyond\"\nseed = 5\n[task]\nkind = 
                     [fitness]\nformula = \"0.1*dist + 0.3*grasp + 0.2*grasp_succ + 0.5*move\"\n";
 
 #[test]
-fn rollout_noise_sparse_mutations_lifetime_fitness_and_the_lower_bound_pick_give_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
+fn rollout_noise_sparse_mutations_lifetime_fitness_and_the_lower_bound_give_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
  {
-    let dir = same_teaching_and_history_with_one_worker_or_two_and_after_a_resume(MOVE_BEYOND);
-    // The history says what selection ranked each individual by.
-    let history = std::fs::read_to_string(dir.path().join("run/history.jsonl")).unwrap();
-    let last: serde_json::Value = serde_json::from_str(history.lines().last().unwrap()).unwrap();
-    assert!(
-        last["individuals"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|i| i["lifetime_fitness"].is_f64() && i["lower_bound"].is_f64())
+    // Lifetime fitness with the best picked by its lower bound, then selection by the bound.
+    let by_bound = MOVE_BEYOND.replace(
+        "parent_fitness = \"lifetime\"\nbest = \"lower_bound\"\n",
+        "parent_fitness = \"lower_bound\"\n",
     );
+    assert_ne!(by_bound, MOVE_BEYOND);
+    for experiment in [MOVE_BEYOND, by_bound.as_str()] {
+        let dir = same_teaching_and_history_with_one_worker_or_two_and_after_a_resume(experiment);
+        // The history says what selection ranked each individual by.
+        let history = std::fs::read_to_string(dir.path().join("run/history.jsonl")).unwrap();
+        let last: serde_json::Value =
+            serde_json::from_str(history.lines().last().unwrap()).unwrap();
+        assert!(
+            last["individuals"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|i| i["lifetime_fitness"].is_f64() && i["lower_bound"].is_f64())
+        );
+    }
 }

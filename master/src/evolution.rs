@@ -249,9 +249,9 @@ impl Evolution {
             .iter()
             .map(|trials| individual_fitness(formula, trials))
             .collect();
-        // What selection ranks by: this generation's fitness, or with `parent_fitness =
-        // "lifetime"` the mean over every trial each candidate has had.
-        let lifetime = (self.parent_fitness == ParentFitness::Lifetime).then(|| {
+        // With `parent_fitness = "lifetime"` or `"lower_bound"`: the mean over every trial each
+        // candidate has had.
+        let lifetime = self.parent_fitness.keeps_lifetimes().then(|| {
             self.candidates
                 .iter()
                 .zip(&fitness)
@@ -259,11 +259,12 @@ impl Evolution {
                 .map(|((c, &f), trials)| c.lifetime.mean_with(f, trials.len()))
                 .collect::<Vec<f64>>()
         });
-        let survivors = select_survivors(lifetime.as_ref().unwrap_or(&fitness), self.parents);
-        // What the generation's best is picked by, with `best = "lower_bound"` (validation
-        // pairs it with lifetime fitness).
-        let lower_bound = match (self.best, &lifetime) {
-            (BestPick::LowerBound, Some(lifetime)) => Some(lower_bounds(
+        // With `parent_fitness = "lower_bound"` or `best = "lower_bound"`: less two standard
+        // errors (validation pairs both with lifetimes).
+        let bounded =
+            self.parent_fitness == ParentFitness::LowerBound || self.best == BestPick::LowerBound;
+        let lower_bound = match &lifetime {
+            Some(lifetime) if bounded => Some(lower_bounds(
                 formula,
                 &self.candidates,
                 &fitness,
@@ -272,6 +273,13 @@ impl Evolution {
             )),
             _ => None,
         };
+        // What selection ranks by.
+        let ranked = match (self.parent_fitness, &lifetime, &lower_bound) {
+            (ParentFitness::LowerBound, _, Some(bound)) => bound,
+            (ParentFitness::Lifetime, Some(lifetime), _) => lifetime,
+            _ => &fitness,
+        };
+        let survivors = select_survivors(ranked, self.parents);
         let parents: Vec<Candidate> = survivors
             .iter()
             .map(|&i| {
@@ -393,8 +401,8 @@ const LOWER_BOUND_SIGMAS: f64 = 2.0;
 /// Each candidate's lifetime fitness less [`LOWER_BOUND_SIGMAS`] standard errors: the spread of
 /// one trial's score pooled over this generation's candidates (each about its own mean), over
 /// the √ of the candidate's trials since birth. Pooled because 4–16 trials of one candidate
-/// say little about its own spread; this generation's because the trial schedule may have
-/// changed how many there are.
+/// say little about its own spread; this generation's because its trials are the ones at hand
+/// (a lifetime keeps only a count and a sum).
 fn lower_bounds(
     formula: &FitnessFormula,
     candidates: &[Candidate],
@@ -602,23 +610,43 @@ mod tests {
         outcomes
     }
 
+    /// Generation 0: the parents score 0.8 ± 0.1, their offspring 0.1 ± 0.1; generation 1: the
+    /// parents 0.5 ± 0.3 (bad luck: lifetime 0.65 over 8 trials) and the new offspring 0.7 ±
+    /// 0.3 (their first 4 trials).
+    fn a_lucky_newcomer(parent_fitness: &str, best: &str) -> GenerationRecord {
+        let formula = FitnessFormula::parse("dist").unwrap();
+        let fixed = format!(
+            "parent_fitness = \"{parent_fitness}\"\n{best}[evolution.trials]\nthresholds = []\n"
+        );
+        let mut e = Evolution::new(&experiment(&fixed));
+        let first: Vec<u64> = e.candidates()[..4].iter().map(|c| c.id).collect();
+        let o = outcomes_spread(&e, |c| if first.contains(&c.id) { 0.8 } else { 0.1 }, 0.1);
+        e.advance(&formula, &o);
+        let o = outcomes_spread(&e, |c| if first.contains(&c.id) { 0.5 } else { 0.7 }, 0.3);
+        e.advance(&formula, &o)
+    }
+
+    /// Pooled spread sqrt(4 · 0.09 / 3); two standard errors below each lifetime fitness.
+    fn assert_bounds(record: &GenerationRecord) {
+        let spread = (4.0f64 * 0.09 / 3.0).sqrt();
+        for ind in &record.individuals {
+            let (mean, n) = if ind.candidate < 4 {
+                (0.65, 8.0f64)
+            } else {
+                (0.7, 4.0)
+            };
+            let expected = mean - 2.0 * spread / n.sqrt();
+            assert!(
+                (ind.lower_bound.unwrap() - expected).abs() < 1e-12,
+                "{ind:?}"
+            );
+        }
+    }
+
     #[test]
     fn by_lower_bound_the_best_is_a_parent_known_over_many_trials_not_a_lucky_newcomer() {
-        let formula = FitnessFormula::parse("dist").unwrap();
-        let run = |extra: &str| {
-            let fixed = format!(
-                "parent_fitness = \"lifetime\"\n{extra}[evolution.trials]\nthresholds = []\n"
-            );
-            let mut e = Evolution::new(&experiment(&fixed));
-            let first: Vec<u64> = e.candidates()[..4].iter().map(|c| c.id).collect();
-            let o = outcomes_spread(&e, |c| if first.contains(&c.id) { 0.8 } else { 0.1 }, 0.1);
-            e.advance(&formula, &o);
-            // The parents' lifetime is 0.65 over 8 trials; the newcomers' 0.7 over 4, and a
-            // trial's score is spread by ±0.3.
-            let o = outcomes_spread(&e, |c| if first.contains(&c.id) { 0.5 } else { 0.7 }, 0.3);
-            e.advance(&formula, &o)
-        };
-        let (by_fitness, by_bound) = (run(""), run("best = \"lower_bound\"\n"));
+        let by_fitness = a_lucky_newcomer("lifetime", "");
+        let by_bound = a_lucky_newcomer("lifetime", "best = \"lower_bound\"\n");
         // Selection is the same: the newcomers' lifetime fitness is higher.
         let selected =
             |r: &GenerationRecord| r.individuals.iter().map(|i| i.selected).collect::<Vec<_>>();
@@ -631,21 +659,20 @@ mod tests {
                 .all(|i| i.lower_bound.is_none())
         );
         assert!(by_fitness.best_candidate().unwrap().0 >= 4);
-        // Pooled spread sqrt(4 · 0.09 / 3); two standard errors below each lifetime fitness.
-        let spread = (4.0f64 * 0.09 / 3.0).sqrt();
-        for ind in &by_bound.individuals {
-            let (mean, n) = if ind.candidate < 4 {
-                (0.65, 8.0f64)
-            } else {
-                (0.7, 4.0)
-            };
-            let expected = mean - 2.0 * spread / n.sqrt();
-            assert!(
-                (ind.lower_bound.unwrap() - expected).abs() < 1e-12,
-                "{ind:?}"
-            );
-        }
+        assert_bounds(&by_bound);
         assert!(by_bound.best_candidate().unwrap().0 < 4);
+    }
+
+    #[test]
+    fn selected_by_lower_bound_a_parent_known_over_many_trials_keeps_its_place_against_a_lucky_newcomer()
+     {
+        let record = a_lucky_newcomer("lower_bound", "");
+        assert_bounds(&record);
+        for ind in &record.individuals {
+            assert_eq!(ind.selected, ind.candidate < 4, "{ind:?}");
+            assert!(ind.lifetime_fitness.is_some());
+        }
+        assert!(record.best_candidate().unwrap().0 < 4);
     }
 
     #[test]
@@ -656,6 +683,7 @@ mod tests {
             "",
             "parent_fitness = \"lifetime\"\n",
             "parent_fitness = \"lifetime\"\nbest = \"lower_bound\"\n",
+            "parent_fitness = \"lower_bound\"\n",
         ] {
             let mut a = Evolution::new(&experiment(extra));
             let o = outcomes_from(&a, score);

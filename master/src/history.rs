@@ -76,12 +76,14 @@ pub struct IndividualRecord {
     pub genes: String,
     /// The mean score over this generation's trials.
     pub fitness: f64,
-    /// With `[evolution] parent_fitness = "lifetime"`: the mean score over every trial the
-    /// individual has had, this generation's included — what selection ranked it by.
+    /// With `[evolution] parent_fitness = "lifetime"` (or `"lower_bound"`): the mean score over
+    /// every trial the individual has had, this generation's included — what selection ranked
+    /// it by (or what its lower bound is taken from).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lifetime_fitness: Option<f64>,
-    /// With `[evolution] best = "lower_bound"`: the lifetime fitness less two standard errors —
-    /// what the generation's best was picked by.
+    /// With `[evolution] parent_fitness` or `best = "lower_bound"`: the lifetime fitness less two
+    /// standard errors — what the generation's best was picked by (and, with the former, what
+    /// selection ranked).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lower_bound: Option<f64>,
     /// Survived into the next generation's parents.
@@ -90,15 +92,13 @@ pub struct IndividualRecord {
 }
 
 impl IndividualRecord {
-    /// What selection ranked the individual by: its lifetime fitness, or this generation's.
-    pub fn selection_fitness(&self) -> f64 {
-        self.lifetime_fitness.unwrap_or(self.fitness)
-    }
-
     /// What the generation's best is picked by: the lower bound where the run has one
-    /// (`[evolution] best = "lower_bound"`), otherwise what selection ranked.
+    /// (`parent_fitness` or `best = "lower_bound"`), else the lifetime fitness where it has one
+    /// (`parent_fitness = "lifetime"`), else this generation's fitness.
     pub fn pick_score(&self) -> f64 {
-        self.lower_bound.unwrap_or_else(|| self.selection_fitness())
+        self.lower_bound
+            .or(self.lifetime_fitness)
+            .unwrap_or(self.fitness)
     }
 
     /// The mean of component `k` (by its place in the generation's `component_names`) over the

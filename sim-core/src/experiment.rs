@@ -397,14 +397,15 @@ impl Experiment {
                 "evolution.small.step is 0: small mutations would copy their parent; use 1 to 255",
             ));
         }
-        if ev.parent_fitness == ParentFitness::Lifetime && ev.alternate.is_some() {
-            return Err(self.invalid(
-                "evolution.parent_fitness = \"lifetime\" and evolution.alternate cannot be combined: a teaching phase changes every individual's network, so its earlier trials no longer describe it; remove one of them",
-            ));
+        if ev.parent_fitness.keeps_lifetimes() && ev.alternate.is_some() {
+            return Err(self.invalid(format!(
+                "evolution.parent_fitness = \"{}\" and evolution.alternate cannot be combined: a teaching phase changes every individual's network, so its earlier trials no longer describe it; remove one of them",
+                ev.parent_fitness.name()
+            )));
         }
-        if ev.best == BestPick::LowerBound && ev.parent_fitness != ParentFitness::Lifetime {
+        if ev.best == BestPick::LowerBound && !ev.parent_fitness.keeps_lifetimes() {
             return Err(self.invalid(
-                "evolution.best = \"lower_bound\" needs evolution.parent_fitness = \"lifetime\": the bound is taken over every trial a candidate has had, which only lifetime fitness keeps",
+                "evolution.best = \"lower_bound\" needs evolution.parent_fitness = \"lifetime\" (or \"lower_bound\"): the bound is taken over every trial a candidate has had, which only those keep",
             ));
         }
         let rate = ev.small.rate;
@@ -748,6 +749,11 @@ pub(crate) mod tests {
                 "grasp",
                 "parent_fitness = \"lifetime\"\nalternate = { every = 5 }\n",
                 "evolution.parent_fitness = \"lifetime\" and evolution.alternate cannot be combined",
+            ),
+            (
+                "grasp",
+                "parent_fitness = \"lower_bound\"\nalternate = { every = 5 }\n",
+                "evolution.parent_fitness = \"lower_bound\" and evolution.alternate cannot be combined",
             ),
             (
                 "grasp",

@@ -50,7 +50,7 @@ impl GeneMap {
 
 /// `[evolution] parent_fitness`: the fitness selection ranks a parent by.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "snake_case")]
 pub enum ParentFitness {
     /// The thesis: this generation's trials only, as for an offspring.
     #[default]
@@ -63,11 +63,33 @@ pub enum ParentFitness {
     /// fitness swings by about ±0.1 from one generation to the next, more than most mutations
     /// change it (EXPERIMENTS.md, "kinevo's move").
     Lifetime,
+    /// Not in the thesis: the lifetime fitness less two standard errors (as `best =
+    /// "lower_bound"` computes it), so a newcomer must beat a parent known over many trials by
+    /// more than its own luck can explain. Under lifetime fitness a lucky newcomer still enters
+    /// on its first 16 trials and pushes out a parent whose mean is known; on seed 1 of
+    /// move-dagger-adam the taught network's copies were all gone by generation 40 and the
+    /// population's mean fell (EXPERIMENTS.md, "kinevo's move"). The best is then the one with
+    /// the highest bound.
+    LowerBound,
 }
 
 impl ParentFitness {
     fn is_generation(&self) -> bool {
         *self == ParentFitness::Generation
+    }
+
+    /// Whether candidates keep their trials since birth (every choice but `generation`).
+    pub fn keeps_lifetimes(&self) -> bool {
+        !self.is_generation()
+    }
+
+    /// The name in experiment files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ParentFitness::Generation => "generation",
+            ParentFitness::Lifetime => "lifetime",
+            ParentFitness::LowerBound => "lower_bound",
+        }
     }
 }
 
@@ -82,7 +104,8 @@ pub enum BestPick {
     Fitness,
     /// Not in the thesis: the highest lower bound on the mean score, lifetime fitness less two
     /// standard errors (the generation's pooled spread of a trial's score over the √ of the
-    /// candidate's trials since birth). Needs `parent_fitness = "lifetime"`. The highest fitness
+    /// candidate's trials since birth). Needs `parent_fitness = "lifetime"` (with
+    /// `"lower_bound"` the best is picked by the bound already). The highest fitness
     /// of 40 candidates on 16 trials is mostly the luckiest newcomer's (EXPERIMENTS.md, "kinevo's
     /// move"); a parent with hundreds of trials behind it is known to within a few hundredths.
     /// Selection is unchanged.
