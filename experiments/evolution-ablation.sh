@@ -30,7 +30,7 @@ for v in $variants; do
         > "$dir.toml"
       printf '\n[teaching]\nfile = "%s"\n' "$file" >> "$dir.toml"
       start=$(date +%s.%N)
-      "$kinevo" run -e "$dir.toml" --seed "$s" "${length[@]}" --workers 2 --run-dir "$dir" > "$dir.log" 2>&1
+      "$kinevo" run -e "$dir.toml" --seed "$s" ${length[@]+"${length[@]}"} --workers 2 --run-dir "$dir" > "$dir.log" 2>&1
       python3 -c "import time; print(round(time.time() - $start, 1))" > "$dir.seconds"
       "$kinevo" evaluate --run-dir "$dir" --placements 50 --json --per-trial > "$dir/best-50.json"
       echo "$v seed $s: $(python3 -c "import json; e=json.load(open('$dir/best-50.json')); print('held', e['held'], 'placed', e.get('placed'), 'of', e['placements'], 'move %.3f' % e['components']['move']['mean'])")"

@@ -229,9 +229,10 @@ fn move_teaching_with_the_clock_gives_the_same_teaching_file_and_history_with_on
 
 /// The move task's levers beyond the thesis for its teaching and evolution: noise in the DAgger
 /// rollouts (`rollout_noise`), small mutations that move a tenth of the genes (`[evolution.small]
-/// rate`) and parents ranked by all their trials (`parent_fitness = "lifetime"`, whose lifetimes
-/// the resume must find in the checkpoint): the teaching file and the history are the same with
-/// one worker or two and after a resume.
+/// rate`), parents ranked by all their trials (`parent_fitness = "lifetime"`, whose lifetimes
+/// the resume must find in the checkpoint) and the best named by its lower bound (`best =
+/// "lower_bound"`): the teaching file and the history are the same with one worker or two and
+/// after a resume.
 const MOVE_BEYOND: &str = "name = \"e2e-move-beyond\"\nseed = 5\n[task]\nkind = \"move\"\n\
                     [teaching]\ndemonstrations = 2\nfitter = \"adam\"\n\
                     [teaching.adam]\nepochs = 20\nround_epochs = 5\n\
@@ -246,7 +247,8 @@ const MOVE_BEYOND: &str = "name = \"e2e-move-beyond\"\nseed = 5\n[task]\nkind = 
 #[test]
 fn rollout_noise_sparse_mutations_lifetime_fitness_and_the_lower_bound_give_the_same_teaching_file_and_history_with_one_worker_or_two_and_after_a_resume()
  {
-    // Lifetime fitness with the best picked by its lower bound, then selection by the bound.
+    // Lifetime fitness with the best picked by its lower bound, then selection by the bound (plain
+    // lifetime fitness is covered by the restore unit test of the evolution).
     let by_bound = MOVE_BEYOND.replace(
         "parent_fitness = \"lifetime\"\nbest = \"lower_bound\"\n",
         "parent_fitness = \"lower_bound\"\n",

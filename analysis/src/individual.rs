@@ -13,7 +13,8 @@ use kinevo_sim::{Experiment, NetworkShape};
 /// Which network of a run.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Pick {
-    /// The fittest candidate of the generation, by its recorded fitness.
+    /// The generation's best, as the run named it (`best_candidate`: what selection ranked
+    /// first, or the highest lower bound).
     Best,
     /// A candidate of the generation by index (parents first).
     Candidate(usize),

@@ -506,7 +506,8 @@ mod tests {
         let mut c = checkpoint(3);
         assert_eq!(Checkpoint::decode(&c.encode(), Path::new("x")).unwrap(), c);
         let _: &RngState = &c.evolution.rng;
-        // A parent's lifetime (`parent_fitness = "lifetime"`) comes back to the last bit.
+        // A parent's lifetime (`parent_fitness = "lifetime"` or `"lower_bound"`) comes back to
+        // the last bit.
         c.evolution.candidates[0].lifetime = Lifetime {
             trials: 48,
             score_sum: 31.123_456_789_012_345,

@@ -24,8 +24,8 @@ pub struct Candidate {
     pub parent: Option<u64>,
     pub origin: Origin,
     pub genotype: Genotype,
-    /// Its trials of earlier generations (`[evolution] parent_fitness = "lifetime"`; empty
-    /// otherwise and for every offspring).
+    /// Its trials of earlier generations (`[evolution] parent_fitness = "lifetime"` or
+    /// `"lower_bound"`; empty otherwise and for every offspring).
     pub lifetime: Lifetime,
 }
 
@@ -394,7 +394,8 @@ struct Ranks<'a> {
     lower_bound: Option<&'a [f64]>,
 }
 
-/// Standard errors a lower bound lies below the mean (`best = "lower_bound"`): about the 2.5th
+/// Standard errors a lower bound lies below the mean (`best` or `parent_fitness =
+/// "lower_bound"`): about the 2.5th
 /// percentile of the mean's sampling distribution.
 const LOWER_BOUND_SIGMAS: f64 = 2.0;
 
@@ -417,8 +418,9 @@ fn lower_bounds(
             .sum::<f64>();
         degrees += trials.len().saturating_sub(1);
     }
-    // One trial each (no spread to pool): the bound is the lifetime fitness itself.
-    let spread = if degrees == 0 {
+    // One trial each (no spread to pool), or a formula whose squared deviations overflow: the
+    // bound is the lifetime fitness itself, never a non-finite number in the history.
+    let spread = if degrees == 0 || !squares.is_finite() {
         0.0
     } else {
         (squares / degrees as f64).sqrt()
@@ -592,18 +594,18 @@ mod tests {
         );
     }
 
-    /// Like [`outcomes_from`], but a candidate's trials alternate `spread` above and below its
-    /// score.
+    /// Like [`outcomes_from`], but a candidate's trials alternate `spread(c)` above and below
+    /// its score.
     fn outcomes_spread(
         e: &Evolution,
         score: impl Fn(&Candidate) -> f64,
-        spread: f64,
+        spread: impl Fn(&Candidate) -> f64,
     ) -> Vec<Vec<TrialOutcome>> {
         let mut outcomes = outcomes_from(e, score);
-        for trials in &mut outcomes {
+        for (c, trials) in e.candidates().iter().zip(&mut outcomes) {
             for (t, trial) in trials.iter_mut().enumerate() {
                 let sign = if t % 2 == 0 { 1.0 } else { -1.0 };
-                let v = trial.components.get(Component::Dist) + sign * spread;
+                let v = trial.components.get(Component::Dist) + sign * spread(c);
                 trial.components.set(Component::Dist, v);
             }
         }
@@ -612,23 +614,35 @@ mod tests {
 
     /// Generation 0: the parents score 0.8 ± 0.1, their offspring 0.1 ± 0.1; generation 1: the
     /// parents 0.5 ± 0.3 (bad luck: lifetime 0.65 over 8 trials) and the new offspring 0.7 ±
-    /// 0.3 (their first 4 trials).
-    fn a_lucky_newcomer(parent_fitness: &str, best: &str) -> GenerationRecord {
+    /// 0.2 (their first 4 trials). The evolution after both, and generation 1's record.
+    fn a_lucky_newcomer(parent_fitness: &str, best: &str) -> (Evolution, GenerationRecord) {
         let formula = FitnessFormula::parse("dist").unwrap();
         let fixed = format!(
             "parent_fitness = \"{parent_fitness}\"\n{best}[evolution.trials]\nthresholds = []\n"
         );
         let mut e = Evolution::new(&experiment(&fixed));
         let first: Vec<u64> = e.candidates()[..4].iter().map(|c| c.id).collect();
-        let o = outcomes_spread(&e, |c| if first.contains(&c.id) { 0.8 } else { 0.1 }, 0.1);
+        let o = outcomes_spread(
+            &e,
+            |c| if first.contains(&c.id) { 0.8 } else { 0.1 },
+            |_| 0.1,
+        );
         e.advance(&formula, &o);
-        let o = outcomes_spread(&e, |c| if first.contains(&c.id) { 0.5 } else { 0.7 }, 0.3);
-        e.advance(&formula, &o)
+        let is_first = |c: &Candidate| first.contains(&c.id);
+        let o = outcomes_spread(
+            &e,
+            |c| if is_first(c) { 0.5 } else { 0.7 },
+            |c| if is_first(c) { 0.3 } else { 0.2 },
+        );
+        let record = e.advance(&formula, &o);
+        (e, record)
     }
 
-    /// Pooled spread sqrt(4 · 0.09 / 3); two standard errors below each lifetime fitness.
+    /// Two standard errors below each lifetime fitness, the spread pooled over the generation:
+    /// sqrt((4 · 4 · 0.09 + 4 · 4 · 0.04) / (8 · 3)). (Each candidate's own spread would rank
+    /// the newcomers first: 0.7 − 0.23 against 0.65 − 0.24.)
     fn assert_bounds(record: &GenerationRecord) {
-        let spread = (4.0f64 * 0.09 / 3.0).sqrt();
+        let spread = ((16.0f64 * 0.09 + 16.0 * 0.04) / 24.0).sqrt();
         for ind in &record.individuals {
             let (mean, n) = if ind.candidate < 4 {
                 (0.65, 8.0f64)
@@ -645,34 +659,47 @@ mod tests {
 
     #[test]
     fn by_lower_bound_the_best_is_a_parent_known_over_many_trials_not_a_lucky_newcomer() {
-        let by_fitness = a_lucky_newcomer("lifetime", "");
-        let by_bound = a_lucky_newcomer("lifetime", "best = \"lower_bound\"\n");
-        // Selection is the same: the newcomers' lifetime fitness is higher.
-        let selected =
-            |r: &GenerationRecord| r.individuals.iter().map(|i| i.selected).collect::<Vec<_>>();
-        assert_eq!(selected(&by_fitness), selected(&by_bound));
+        let (e_fitness, by_fitness) = a_lucky_newcomer("lifetime", "");
+        let (e_bound, by_bound) = a_lucky_newcomer("lifetime", "best = \"lower_bound\"\n");
+        // Selection is the same (the newcomers' lifetime fitness is higher), and so is all the
+        // rest but the bounds.
         assert!(by_bound.individuals[4..].iter().all(|i| i.selected));
-        assert!(
-            by_fitness
-                .individuals
-                .iter()
-                .all(|i| i.lower_bound.is_none())
-        );
+        assert_eq!(e_fitness.state(), e_bound.state());
+        let mut unbounded = by_bound.clone();
+        for ind in &mut unbounded.individuals {
+            ind.lower_bound = None;
+        }
+        assert_eq!(unbounded, by_fitness);
         assert!(by_fitness.best_candidate().unwrap().0 >= 4);
         assert_bounds(&by_bound);
-        assert!(by_bound.best_candidate().unwrap().0 < 4);
+        // The best named is a parent that selection has just dropped.
+        let (best, ind) = by_bound.best_candidate().unwrap();
+        assert!(best < 4 && !ind.selected);
     }
 
     #[test]
     fn selected_by_lower_bound_a_parent_known_over_many_trials_keeps_its_place_against_a_lucky_newcomer()
      {
-        let record = a_lucky_newcomer("lower_bound", "");
+        let (_, record) = a_lucky_newcomer("lower_bound", "");
         assert_bounds(&record);
         for ind in &record.individuals {
             assert_eq!(ind.selected, ind.candidate < 4, "{ind:?}");
             assert!(ind.lifetime_fitness.is_some());
         }
         assert!(record.best_candidate().unwrap().0 < 4);
+    }
+
+    #[test]
+    fn with_one_trial_each_there_is_no_spread_to_pool_and_the_bound_is_the_lifetime_fitness() {
+        let formula = FitnessFormula::parse("dist").unwrap();
+        let mut e = Evolution::new(&experiment(
+            "parent_fitness = \"lower_bound\"\n[evolution.trials]\ninitial = 1\nthresholds = []\n",
+        ));
+        let o = outcomes_from(&e, |c| f64::from(c.genotype.0[0]) / 255.0);
+        let record = e.advance(&formula, &o);
+        for ind in &record.individuals {
+            assert_eq!(ind.lower_bound, ind.lifetime_fitness);
+        }
     }
 
     #[test]
@@ -690,7 +717,11 @@ mod tests {
             a.advance(&formula, &o);
             let mut b = Evolution::restore(&experiment(extra), &a.state());
             for _ in 0..3 {
-                let (oa, ob) = (outcomes_from(&a, score), outcomes_from(&b, score));
+                // Spread trials, so that the bounds are not the lifetimes themselves.
+                let (oa, ob) = (
+                    outcomes_spread(&a, score, |_| 0.01),
+                    outcomes_spread(&b, score, |_| 0.01),
+                );
                 assert_eq!(a.advance(&formula, &oa), b.advance(&formula, &ob));
             }
             assert_eq!(a.state(), b.state());

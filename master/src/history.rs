@@ -25,7 +25,8 @@ pub struct GenerationRecord {
     /// The bit-flip probability of this generation's offspring (0 for `small` mutation).
     pub mutation_rate: f64,
     /// The highest of the candidates' `fitness` this generation (what the trial schedule
-    /// watches). With `parent_fitness = "lifetime"` selection ranks by lifetime fitness, so
+    /// watches). With `parent_fitness = "lifetime"` selection ranks by lifetime fitness, and
+    /// with `best` or `parent_fitness = "lower_bound"` the best is the highest lower bound, so
     /// [`Self::best_candidate`] need not be the candidate with this fitness.
     pub best_fitness: f64,
     pub mean_fitness: f64,

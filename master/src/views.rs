@@ -58,9 +58,11 @@ pub struct IndividualView {
     /// The genes' weights under the experiment's gene map.
     pub weights: Vec<f64>,
     pub fitness: f64,
-    /// What selection ranked it by, with `parent_fitness = "lifetime"`.
+    /// Its mean over every trial since birth, with `parent_fitness = "lifetime"` (what selection
+    /// ranked it by) or `"lower_bound"`.
     pub lifetime_fitness: Option<f64>,
-    /// What the generation's best was picked by, with `best = "lower_bound"`.
+    /// What the generation's best was picked by, with `best` or `parent_fitness =
+    /// "lower_bound"`.
     pub lower_bound: Option<f64>,
     pub selected: bool,
     pub trials: Vec<TrialView>,

@@ -880,6 +880,23 @@ pub(crate) mod tests {
         assert_eq!(with.evolution.small.rate, 0.125);
         assert_eq!(with.evolution.parent_fitness, ParentFitness::Lifetime);
         assert_eq!(with.evolution.best, BestPick::LowerBound);
+        // Selection by the bound, with the best by it too, is accepted and written back.
+        let selected = Experiment::from_toml_str(
+            "name = \"t\"\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
+             parent_fitness = \"lower_bound\"\nbest = \"lower_bound\"\n\
+             [fitness]\nformula = \"dist\"\n",
+        )
+        .unwrap();
+        assert_eq!(selected.evolution.parent_fitness, ParentFitness::LowerBound);
+        let table: toml::Table = toml::from_str(&selected.to_toml()).unwrap();
+        assert_eq!(
+            table["evolution"]["parent_fitness"].as_str(),
+            Some(ParentFitness::LowerBound.name())
+        );
+        assert_eq!(
+            Experiment::from_toml_str(&selected.to_toml()).unwrap(),
+            selected
+        );
         // And DAgger's rollout noise.
         let dagger = |extra: &str| {
             let e = Experiment::from_toml_str(&format!(

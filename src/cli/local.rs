@@ -143,9 +143,9 @@ pub fn summarise(name: &str, dir: &Path, history: &[GenerationRecord]) {
             .filter(|(_, c)| shown(c))
             .map(|(k, c)| format!("{c} {:.3}", best.mean_component(k)))
             .collect();
-        // With lifetime fitness the best is the one selection ranked first, or with `best =
-        // "lower_bound"` the highest bound, which need not be the one with the generation's best
-        // fitness: say what it was ranked by.
+        // With lifetime fitness the best is the one selection ranked first, or with `best` or
+        // `parent_fitness = "lower_bound"` the highest bound, which need not be the one with
+        // the generation's best fitness: say what it was ranked by.
         let ranked = match (best.lifetime_fitness, best.lower_bound) {
             (Some(f), Some(b)) => {
                 format!(", lifetime fitness {f:.4}, lower bound {b:.4} (what it was picked by)")

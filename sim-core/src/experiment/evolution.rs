@@ -65,11 +65,11 @@ pub enum ParentFitness {
     Lifetime,
     /// Not in the thesis: the lifetime fitness less two standard errors (as `best =
     /// "lower_bound"` computes it), so a newcomer must beat a parent known over many trials by
-    /// more than its own luck can explain. Under lifetime fitness a lucky newcomer still enters
-    /// on its first 16 trials and pushes out a parent whose mean is known; on seed 1 of
-    /// move-dagger-adam the taught network's copies were all gone by generation 40 and the
-    /// population's mean fell (EXPERIMENTS.md, "kinevo's move"). The best is then the one with
-    /// the highest bound.
+    /// more than its own luck can explain; under lifetime fitness a lucky newcomer enters on its
+    /// first 16 trials and pushes out a parent whose mean is known. The best is then the one
+    /// with the highest bound. Measured on move-dagger-adam's teaching it is safe and slow: no
+    /// seed's `move` fell below its taught network's, and on one seed it kept the taught
+    /// network over better mutants (EXPERIMENTS.md, "A best that is not the luckiest").
     LowerBound,
 }
 
@@ -99,7 +99,7 @@ impl ParentFitness {
 #[serde(rename_all = "snake_case")]
 pub enum BestPick {
     /// The one selection ranked first: the highest fitness (lifetime fitness under
-    /// `parent_fitness = "lifetime"`).
+    /// `parent_fitness = "lifetime"`, the lower bound under `"lower_bound"`).
     #[default]
     Fitness,
     /// Not in the thesis: the highest lower bound on the mean score, lifetime fitness less two
@@ -108,7 +108,8 @@ pub enum BestPick {
     /// `"lower_bound"` the best is picked by the bound already). The highest fitness
     /// of 40 candidates on 16 trials is mostly the luckiest newcomer's (EXPERIMENTS.md, "kinevo's
     /// move"); a parent with hundreds of trials behind it is known to within a few hundredths.
-    /// Selection is unchanged.
+    /// Selection is unchanged, so the best may be a candidate it has just dropped. With one
+    /// trial per candidate there is no spread to pool, and the bound is the lifetime fitness.
     LowerBound,
 }
 
