@@ -397,6 +397,12 @@ impl Experiment {
                 "evolution.small.step is 0: small mutations would copy their parent; use 1 to 255",
             ));
         }
+        if ev.mutation == MutationKind::Bitflip && ev.small != SmallConfig::default() {
+            // Otherwise accepted and ignored, while it changes the experiment's hash.
+            return Err(self.invalid(
+                "[evolution.small] is set but evolution.mutation is \"bitflip\", which makes no small mutations: use mutation = \"small\" or \"mixed\", or remove [evolution.small]",
+            ));
+        }
         if ev.parent_fitness.keeps_lifetimes() && ev.alternate.is_some() {
             return Err(self.invalid(format!(
                 "evolution.parent_fitness = \"{}\" and evolution.alternate cannot be combined: a teaching phase changes every individual's network, so its earlier trials no longer describe it; remove one of them",
@@ -759,6 +765,16 @@ pub(crate) mod tests {
                 "grasp",
                 "best = \"lower_bound\"\n",
                 "evolution.best = \"lower_bound\" needs evolution.parent_fitness = \"lifetime\"",
+            ),
+            (
+                "grasp",
+                "mutation = \"bitflip\"\n[evolution.small]\nrate = 0.05\n",
+                "[evolution.small] is set but evolution.mutation is \"bitflip\"",
+            ),
+            (
+                "grasp",
+                "[evolution.small]\nstep = 3\n",
+                "[evolution.small] is set but evolution.mutation is \"bitflip\"",
             ),
             (
                 "grasp",
