@@ -395,8 +395,7 @@ struct Ranks<'a> {
 }
 
 /// Standard errors a lower bound lies below the mean (`best` or `parent_fitness =
-/// "lower_bound"`): about the 2.5th
-/// percentile of the mean's sampling distribution.
+/// "lower_bound"`): about the 2.5th percentile of the mean's sampling distribution.
 const LOWER_BOUND_SIGMAS: f64 = 2.0;
 
 /// Each candidate's lifetime fitness less [`LOWER_BOUND_SIGMAS`] standard errors: the spread of
