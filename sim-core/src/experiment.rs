@@ -532,8 +532,9 @@ const MAX_SCORE_PLACEMENTS: u64 = 200;
 /// rounding error of the fit.
 const MAX_GRIP_WEIGHT: u64 = 20;
 
-/// DAgger rounds beyond this only add labels where the network already goes.
-const MAX_DAGGER_ROUNDS: u64 = 20;
+/// Every DAgger round adds a few thousand pairs and re-fits on all of them, so each costs more
+/// than the one before: 64 rounds of the move preset's size are hours of teaching on 2 cores.
+const MAX_DAGGER_ROUNDS: u64 = 64;
 /// Sub-steps, PGS and stabilization iterations: the grasp proof's sweeps went to 16 sub-steps.
 const MAX_SOLVER_ITERATIONS: usize = 64;
 
