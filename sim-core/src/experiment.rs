@@ -533,7 +533,8 @@ const MAX_SCORE_PLACEMENTS: u64 = 200;
 const MAX_GRIP_WEIGHT: u64 = 20;
 
 /// Every DAgger round adds a few thousand pairs and re-fits on all of them, so each costs more
-/// than the one before: 64 rounds of the move preset's size are hours of teaching on 2 cores.
+/// than the one before: 32 rounds of the move preset took 13 minutes on 2 cores, 64 would take
+/// about an hour.
 const MAX_DAGGER_ROUNDS: u64 = 64;
 /// Sub-steps, PGS and stabilization iterations: the grasp proof's sweeps went to 16 sub-steps.
 const MAX_SOLVER_ITERATIONS: usize = 64;
