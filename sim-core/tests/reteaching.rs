@@ -8,12 +8,8 @@ use kinevo_sim::experiment::TaskKind;
 use kinevo_sim::reteaching::{SubTask, reteach};
 use kinevo_sim::teaching::{demonstration_set, teach};
 
-/// Grasping with the thesis' trial length, few demonstrations and few LM iterations. Seed 5: its
-/// watched trials fail the grasp first, which the correcting teacher mends (2 of 2) with the
-/// unpatched rapier and with kinevo's patch (vendor/README.md) alike. Seed 3, taken before, failed
-/// the reach first with one and the lift with the other, and a lift is rarely mended from a
-/// 2-demonstration network (1 of 36 tries over seeds 1-12, both builds; 36 of 46 otherwise).
-const GRASP: &str = "name = \"alt\"\nseed = 5\n[task]\nkind = \"grasp\"\n\
+/// Grasping with the thesis' trial length, few demonstrations and few LM iterations.
+const GRASP: &str = "name = \"alt\"\nseed = 3\n[task]\nkind = \"grasp\"\n\
                      [teaching]\ndemonstrations = 2\nmax_iterations = 5\n\
                      [evolution]\nmode = \"combined\"\ninit = \"zero\"\ngenerations = 10\n\
                      alternate = { every = 2, watch = 2, demonstrations = 2, iterations = 3 }\n\
