@@ -5,7 +5,7 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
 
-use tokio::sync::{broadcast, watch};
+use tokio::sync::{broadcast, oneshot, watch};
 
 use crate::run::Run;
 use crate::views::GenerationSummary;
@@ -27,20 +27,33 @@ struct Shared {
     /// back in the queue): a lease call that found nothing waits on it rather than sending its
     /// worker to sleep.
     work: watch::Sender<u64>,
+    /// Never sent: dropped with the last handle, after `run` (fields drop in order), so its
+    /// receiver learns that the run, and with it the run directory's lock, is let go.
+    _released: oneshot::Sender<()>,
 }
 
 impl MasterHandle {
     pub fn new(run: Run) -> Self {
+        Self::with_release_signal(run).0
+    }
+
+    /// [`MasterHandle::new`], with a receiver that resolves once the last clone of the handle
+    /// is dropped and the run with it: a stopping server waits on it, so that the run
+    /// directory is unlocked (and can be resumed) by the time `stop` returns.
+    pub(crate) fn with_release_signal(run: Run) -> (Self, oneshot::Receiver<()>) {
         let finished = watch::Sender::new(run.is_finished());
-        MasterHandle {
+        let (released, on_release) = oneshot::channel();
+        let handle = MasterHandle {
             shared: Arc::new(Shared {
                 run: Mutex::new(run),
                 generations: broadcast::Sender::new(64),
                 finished,
                 closing: watch::Sender::new(false),
                 work: watch::Sender::new(0),
+                _released: released,
             }),
-        }
+        };
+        (handle, on_release)
     }
 
     /// Locks the run. Callers keep the guard for a plain synchronous call and drop it before

@@ -176,6 +176,7 @@ pub struct RunningMaster {
     shutdown: Option<oneshot::Sender<()>>,
     server: JoinHandle<Result<(), tonic::transport::Error>>,
     grace: Duration,
+    released: oneshot::Receiver<()>,
 }
 
 impl RunningMaster {
@@ -210,7 +211,7 @@ impl RunningMaster {
         let listener = TcpListener::bind(listen).await?;
         let addr = listener.local_addr()?;
         std::fs::write(&addr_file, format!("{addr}\n"))?;
-        let handle = MasterHandle::new(run);
+        let (handle, released) = MasterHandle::with_release_signal(run);
         let (tx, rx) = oneshot::channel::<()>();
         let grace = config.shutdown_grace;
         let server = tokio::spawn(serve(listener, handle.clone(), config, async {
@@ -222,6 +223,7 @@ impl RunningMaster {
             shutdown: Some(tx),
             server,
             grace,
+            released,
         })
     }
 
@@ -233,22 +235,42 @@ impl RunningMaster {
     /// Stops serving and waits for the server to end: open calls get the shutdown grace to
     /// finish, then their connections are dropped. Everything a resume needs is on disk:
     /// checkpoints are written as each generation finishes.
-    pub async fn stop(mut self) -> Result<(), tonic::transport::Error> {
-        self.handle.close();
-        if let Some(tx) = self.shutdown.take() {
+    pub async fn stop(self) -> Result<(), tonic::transport::Error> {
+        let RunningMaster {
+            handle,
+            shutdown,
+            mut server,
+            grace,
+            released,
+            ..
+        } = self;
+        handle.close();
+        if let Some(tx) = shutdown {
             let _ = tx.send(());
         }
-        match tokio::time::timeout(self.grace, &mut self.server).await {
+        let served = match tokio::time::timeout(grace, &mut server).await {
             Ok(Ok(result)) => result,
             Ok(Err(join)) => panic!("the gRPC server task panicked: {join}"),
             Err(_) => {
                 tracing::warn!(
                     "connections still open {} s after shutdown began: dropping them",
-                    self.grace.as_secs_f64()
+                    grace.as_secs_f64()
                 );
-                self.server.abort();
+                server.abort();
                 Ok(())
             }
+        };
+        // The server can end a moment before the tasks it spawned (a session's, a watcher's)
+        // drop their handles: wait for the run itself to be dropped, so that a resume right
+        // after `stop` finds the run directory unlocked.
+        drop(handle);
+        if tokio::time::timeout(grace, released).await.is_err() {
+            tracing::warn!(
+                "the run is still held {} s after the server stopped: its directory stays \
+                 locked until whoever holds a handle to it lets go",
+                grace.as_secs_f64()
+            );
         }
+        served
     }
 }

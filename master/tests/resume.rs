@@ -250,6 +250,38 @@ async fn a_truncated_or_bit_flipped_checkpoint_is_skipped_for_the_previous_one()
     }
 }
 
+/// `stop` returns only once the run is let go: a resume straight after it never finds the run
+/// directory still locked by the master that just stopped (its connection and session tasks
+/// used to hold the run a moment longer than the server they belonged to).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stopped_master_leaves_its_run_directory_unlocked_for_an_immediate_resume() {
+    for attempt in 0..50 {
+        let dir = tempfile::tempdir().unwrap();
+        let master = start(experiment(PARENTS, GENERATIONS), dir.path(), LEASE).await;
+        let mut finished = master.handle.subscribe();
+        let workers: Vec<_> = (0..2)
+            .map(|i| tokio::spawn(stand_in_worker(master.url(), format!("w{i}"))))
+            .collect();
+        finished.recv().await.unwrap();
+        // Workers lost mid-call, as in a crash: their connections close while the master stops.
+        for w in &workers {
+            w.abort();
+        }
+        master.stop().await.unwrap();
+        let resumed = Run::resume(
+            experiment(PARENTS, GENERATIONS),
+            None,
+            dir.path(),
+            options(LEASE),
+        );
+        assert!(
+            resumed.is_ok(),
+            "attempt {attempt}: {}",
+            resumed.err().map(|e| e.to_string()).unwrap_or_default()
+        );
+    }
+}
+
 #[test]
 fn a_second_start_in_the_same_directory_is_refused() {
     let dir = tempfile::tempdir().unwrap();

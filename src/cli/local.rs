@@ -63,9 +63,8 @@ pub async fn run_locally(run: Run, workers: usize, service: &ServiceArgs) -> any
         )));
     }
     let progress = tokio::spawn(report_progress(master.handle.clone(), generations));
-    let handle = master.handle.clone();
     let interrupted = tokio::select! {
-        () = handle.finished() => None,
+        () = master.handle.finished() => None,
         signal = terminate() => Some(signal),
     };
     let _ = stop_tx.send(());

@@ -89,9 +89,8 @@ async fn serve_until_done(
         &hash[..12],
         dir.display()
     );
-    let handle = master.handle.clone();
     tokio::select! {
-        () = handle.finished() => {
+        () = master.handle.finished() => {
             tracing::info!("run finished; serving {}s more so workers hear it", linger.as_secs());
             tokio::select! {
                 () = tokio::time::sleep(linger) => {}
