@@ -398,9 +398,17 @@ impl Network {
     /// joint scale, mapped from the arm joints' intervals back to their whole ranges, so that
     /// outputs mean the same with either scale. Allocates nothing.
     pub fn forward(&mut self, inputs: &[f64], outputs: &mut [f64]) {
+        self.forward_hidden(inputs, 0..self.shape.kinesthetic_hidden);
+        self.forward_outputs(outputs);
+    }
+
+    /// The first half of [`Network::forward`]: the inputs as the hidden units see them, the
+    /// activations of the kinesthetic hidden units `units` (the others keep theirs) and of the
+    /// whole genetic group. A fit that shares the hidden units out among threads computes each
+    /// thread's own.
+    pub(crate) fn forward_hidden(&mut self, inputs: &[f64], units: std::ops::Range<usize>) {
         let s = self.shape;
         debug_assert_eq!(inputs.len(), s.inputs);
-        debug_assert_eq!(outputs.len(), s.outputs);
         let inputs = if self.rescales_inputs() {
             self.scaled_input.copy_from_slice(inputs);
             if let Some(scale) = &self.joint_scale {
@@ -416,10 +424,29 @@ impl Network {
         } else {
             inputs
         };
-        hidden_layer(&self.kinesthetic, s.inputs, inputs, &mut self.hidden_k);
+        hidden_layer(
+            &self.kinesthetic,
+            s.inputs,
+            inputs,
+            &mut self.hidden_k,
+            units,
+        );
         if !self.genetic_silent {
-            hidden_layer(&self.genetic, s.inputs, inputs, &mut self.hidden_g);
+            hidden_layer(
+                &self.genetic,
+                s.inputs,
+                inputs,
+                &mut self.hidden_g,
+                0..s.genetic_hidden,
+            );
         }
+    }
+
+    /// The second half of [`Network::forward`]: the outputs from the hidden activations as they
+    /// stand.
+    pub(crate) fn forward_outputs(&mut self, outputs: &mut [f64]) {
+        let s = self.shape;
+        debug_assert_eq!(outputs.len(), s.outputs);
         let k_out = &self.kinesthetic[(s.inputs + 1) * s.kinesthetic_hidden..];
         let g_out = &self.genetic[(s.inputs + 1) * s.genetic_hidden..];
         let bias = if s.output_bias_in_genetic {
@@ -492,16 +519,37 @@ impl Network {
     pub fn kinesthetic_hidden(&self) -> &[f64] {
         &self.hidden_k
     }
+
+    /// Both groups' hidden activations, to be set for [`Network::forward_outputs`]: a fit that
+    /// computes a batch's hidden units first and its outputs after keeps each pair's.
+    pub(crate) fn hidden_mut(&mut self) -> (&mut [f64], &mut [f64]) {
+        (&mut self.hidden_k, &mut self.hidden_g)
+    }
+
+    /// The genetic group's hidden activations of the last forward pass.
+    pub(crate) fn genetic_hidden(&self) -> &[f64] {
+        &self.hidden_g
+    }
 }
 
-fn hidden_layer(weights: &[f64], inputs_len: usize, inputs: &[f64], hidden: &mut [f64]) {
+/// The activations of hidden units `units` of a group (row-major, one row of input weights and a
+/// bias per unit).
+fn hidden_layer(
+    weights: &[f64],
+    inputs_len: usize,
+    inputs: &[f64],
+    hidden: &mut [f64],
+    units: std::ops::Range<usize>,
+) {
     let stride = inputs_len + 1;
+    let first = units.start;
     for_each_dot(
-        weights,
+        &weights[first * stride..],
         stride,
-        hidden.len(),
+        units.len(),
         &inputs[..inputs_len],
-        |h, sum| {
+        |j, sum| {
+            let h = first + j;
             hidden[h] = sigmoid(weights[h * stride + inputs_len] + sum);
         },
     );

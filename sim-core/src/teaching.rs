@@ -233,11 +233,13 @@ pub fn teach(
     progress(TeachingProgress::Fitting {
         jacobian: [data.len() * shape.outputs, shape.fitted_weights()],
     });
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let fit = fit_kinesthetic(
         experiment,
         &mut network,
         &data,
         None,
+        threads,
         |iteration, mse, lambda| {
             progress(TeachingProgress::Iteration {
                 iteration,
@@ -255,13 +257,19 @@ pub fn teach(
         data = crate::dagger::label_demonstrations(experiment, dagger);
     }
     if let Some(dagger) = &config.dagger {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         for round in 0..dagger.rounds {
             let added = crate::dagger::label_rollouts(experiment, &network, round, dagger, threads);
             let pairs_added = added.len();
             data.inputs.extend(added.inputs);
             data.targets.extend(added.targets);
-            let refit = fit_kinesthetic(experiment, &mut network, &data, Some(round), |_, _, _| {});
+            let refit = fit_kinesthetic(
+                experiment,
+                &mut network,
+                &data,
+                Some(round),
+                threads,
+                |_, _, _| {},
+            );
             jacobian_shape = refit.jacobian_shape;
             let closed_loop = evaluate_network(
                 experiment,
@@ -319,12 +327,14 @@ pub fn teach(
 
 /// One fit of the kinesthetic weights, from those in force, by the experiment's fitter: the first
 /// fit (`round` `None`: `max_iterations`, or `[teaching.adam] epochs`) or DAgger round `round`'s
-/// re-fit (`[teaching.dagger] iterations`, or `round_epochs`).
+/// re-fit (`[teaching.dagger] iterations`, or `round_epochs`). Adam shares its batches out
+/// among `threads` threads, to the same bits.
 fn fit_kinesthetic(
     experiment: &crate::Experiment,
     network: &mut crate::network::Network,
     data: &crate::training::Dataset,
     round: Option<u32>,
+    threads: usize,
     progress: impl FnMut(usize, f64, f64),
 ) -> crate::training::Fit {
     use crate::experiment::Fitter;
@@ -356,7 +366,7 @@ fn fit_kinesthetic(
                 u32::MAX - 6,
                 round.map_or(0, |r| r + 1),
             );
-            crate::training::adam(network, data, &adam, epochs, seed, progress)
+            crate::training::adam(network, data, &adam, epochs, seed, threads, progress)
         }
     }
 }

@@ -6,6 +6,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use std::sync::atomic::{AtomicU64, AtomicUsize};
+
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -304,6 +306,7 @@ pub fn levenberg_marquardt(
 /// fitted kinesthetic weights to `grad`, and returns that error. The same derivatives as
 /// [`jacobian`]'s rows, summed against the residuals (`∂/∂w = −2 Σ_o e_o J_o`) without
 /// storing them: what a first-order fit needs.
+#[cfg(test)]
 fn add_gradient(
     network: &mut Network,
     x: &[f64],
@@ -312,41 +315,59 @@ fn add_gradient(
     delta: &mut [f64],
     grad: &mut [f64],
 ) -> f64 {
+    let k = network.shape().kinesthetic_hidden;
+    network.forward(x, y);
+    let x = network.scaled_input(x).to_vec();
+    let h = network.kinesthetic_hidden().to_vec();
+    back_propagate(network, &x, &h, target, y, 0..k, delta, grad)
+}
+
+/// Back-propagation of one pair's squared error after its forward pass: adds to `grad` the
+/// derivatives for every output weight and bias (when the group owns them) and for the input
+/// weights and biases of hidden units `units`; returns the pair's squared error. `x` is the
+/// input the hidden units saw, `hidden` their activations, `y` the outputs. Each weight's
+/// gradient gets one product per pair, so a fit that shares the units out among threads adds,
+/// weight by weight, exactly what one thread would.
+#[allow(clippy::too_many_arguments)] // one pair's forward state; a struct would only rename it
+fn back_propagate(
+    network: &Network,
+    x: &[f64],
+    hidden: &[f64],
+    target: &[f64],
+    y: &[f64],
+    units: std::ops::Range<usize>,
+    delta: &mut [f64],
+    grad: &mut [f64],
+) -> f64 {
     let s = *network.shape();
     let (d, k, o) = (s.inputs, s.kinesthetic_hidden, s.outputs);
     let hidden_out = (d + 1) * k;
     let bias_at = hidden_out + k * o;
-    network.forward(x, y);
-    let network = &*network;
-    // Element by element, as slices zipped: each weight's gradient gets the same one product per
-    // pair as before, and the loops vectorise.
+    // Element by element, as slices zipped: the loops vectorise.
     let (grad_in, rest) = grad.split_at_mut(hidden_out);
     let (grad_out, grad_bias) = rest.split_at_mut(k * o);
-    let h = network.kinesthetic_hidden();
     let w_out = &network.kinesthetic()[hidden_out..bias_at];
     let mut sse = 0.0;
+    let delta = &mut delta[units.clone()];
     delta.fill(0.0);
     for out in 0..o {
         let e = target[out] - y[out];
         sse += e * e;
         let sig = network.output_sigmoid(out, y[out]);
         let g = -2.0 * e * network.output_span(out) * sig * (1.0 - sig);
-        let row = out * k..(out + 1) * k;
-        for (((gw, dh), &hv), &wv) in grad_out[row.clone()]
-            .iter_mut()
-            .zip(delta.iter_mut())
-            .zip(h)
-            .zip(&w_out[row])
-        {
+        for (gw, &hv) in grad_out[out * k..(out + 1) * k].iter_mut().zip(hidden) {
             *gw += g * hv;
+        }
+        let row = out * k + units.start..out * k + units.end;
+        for (dh, &wv) in delta.iter_mut().zip(&w_out[row]) {
             *dh += g * wv;
         }
         if !s.output_bias_in_genetic {
             grad_bias[out] += g;
         }
     }
-    let x = network.scaled_input(x);
-    for ((row, &dh), &hv) in grad_in.chunks_exact_mut(d + 1).zip(delta.iter()).zip(h) {
+    let rows = grad_in[units.start * (d + 1)..units.end * (d + 1)].chunks_exact_mut(d + 1);
+    for ((row, &dh), &hv) in rows.zip(delta.iter()).zip(&hidden[units]) {
         let g = dh * hv * (1.0 - hv);
         for (gw, &xv) in row[..d].iter_mut().zip(x) {
             *gw += g * xv;
@@ -361,19 +382,19 @@ fn add_gradient(
 /// `batch` pairs, the step size falling from `learning_rate` to a hundredth of it along a cosine.
 /// Levenberg–Marquardt's cost grows with the square of the weights (its `JᵀJ`); Adam's only
 /// linearly, which is what lets a wider kinesthetic group be fitted to DAgger's growing data in
-/// seconds. Deterministic: one thread, a seeded order.
+/// seconds.
+///
+/// The pairs of each batch are shared out among up to `threads` threads ([`adam_lane`]); the fit
+/// is the same to the bit on any number of them, as it is for a given seed.
 pub fn adam(
     network: &mut Network,
     data: &Dataset,
     config: &crate::experiment::AdamConfig,
     epochs: usize,
     seed: u64,
+    threads: usize,
     mut progress: impl FnMut(usize, f64, f64),
 ) -> Fit {
-    use rand::seq::SliceRandom;
-    const BETA1: f64 = 0.9;
-    const BETA2: f64 = 0.999;
-    const EPSILON: f64 = 1e-8;
     let shape = *network.shape();
     let n = shape.fitted_weights();
     let mut fit = Fit {
@@ -403,33 +424,201 @@ pub fn adam(
                 .collect()
         })
         .collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut order: Vec<usize> = (0..data.len()).collect();
+    let lanes = threads
+        .min(shape.kinesthetic_hidden / UNITS_PER_LANE)
+        .max(1);
+    let shared = LaneShare::new(&shape, config.batch.max(1), lanes);
+    let fit_data = FitData {
+        inputs: &standard,
+        targets: &data.targets,
+        config,
+        epochs,
+        seed,
+    };
+    let helpers: Vec<Vec<f64>> = std::thread::scope(|scope| {
+        let helpers: Vec<_> = (1..lanes)
+            .map(|lane| {
+                let mut copy = network.clone();
+                let (shared, fit_data) = (&shared, &fit_data);
+                scope.spawn(move || {
+                    let _guard = shared.barrier.poison_on_panic();
+                    adam_lane(lane, &mut copy, fit_data, shared, |_, _, _| {});
+                    copy.kinesthetic().to_vec()
+                })
+            })
+            .collect();
+        {
+            let _guard = shared.barrier.poison_on_panic();
+            adam_lane(0, network, &fit_data, &shared, |epoch, running, rate| {
+                fit.mse.push(running);
+                fit.lambda.push(rate);
+                progress(epoch, running, rate);
+            });
+        }
+        helpers
+            .into_iter()
+            .map(|h| h.join().expect("a fitting lane panicked"))
+            .collect()
+    });
+    // Each lane ends with the last word on its own units' input weights.
+    for (lane, weights) in helpers.iter().enumerate() {
+        let range = shared.owned(lane + 1);
+        network.kinesthetic_mut()[range.clone()].copy_from_slice(&weights[range]);
+    }
+    fold_standardisation(network, &mean, &spread, Fold::Out);
+    if let Some(last) = fit.mse.last_mut() {
+        *last = mse(network, data);
+    }
+    fit
+}
+
+/// The fewest hidden units worth a thread of their own in an Adam fit: a lane with fewer spends
+/// more on meeting the others every batch than it computes (32 units in 2 lanes fit 1.4× faster
+/// than in one on a 2-core EPYC).
+const UNITS_PER_LANE: usize = 8;
+
+/// What every lane of an Adam fit reads: the standardised pairs and the schedule.
+struct FitData<'a> {
+    inputs: &'a [Vec<f64>],
+    targets: &'a [Vec<f64>],
+    config: &'a crate::experiment::AdamConfig,
+    epochs: usize,
+    seed: u64,
+}
+
+/// How the lanes of an Adam fit share the kinesthetic hidden units out, and what they pass each
+/// other batch by batch: each lane's hidden activations for every pair of the batch, in one of
+/// two buffers by the batch's parity, so that one barrier per batch is enough. The output
+/// weights every lane updates itself, to the same bits: passing them would cost this machine's
+/// cores more than computing them twice.
+struct LaneShare {
+    shape: NetworkShape,
+    /// Where lane j's units start; the last entry is the unit count.
+    bounds: Vec<usize>,
+    /// Per parity, per batch slot, every unit's activation.
+    hidden: [Vec<AtomicU64>; 2],
+    barrier: SpinBarrier,
+}
+
+impl LaneShare {
+    fn new(shape: &NetworkShape, batch: usize, lanes: usize) -> LaneShare {
+        let zeros = |len: usize| (0..len).map(|_| AtomicU64::new(0)).collect::<Vec<_>>();
+        let k = shape.kinesthetic_hidden;
+        LaneShare {
+            shape: *shape,
+            bounds: (0..=lanes).map(|j| j * k / lanes).collect(),
+            hidden: [zeros(batch * k), zeros(batch * k)],
+            barrier: SpinBarrier::new(lanes),
+        }
+    }
+
+    fn lanes(&self) -> usize {
+        self.bounds.len() - 1
+    }
+
+    fn units(&self, lane: usize) -> std::ops::Range<usize> {
+        self.bounds[lane]..self.bounds[lane + 1]
+    }
+
+    /// The input weights and biases of lane `lane`'s units: the part of the fit only it
+    /// updates.
+    fn owned(&self, lane: usize) -> std::ops::Range<usize> {
+        let stride = self.shape.inputs + 1;
+        let units = self.units(lane);
+        units.start * stride..units.end * stride
+    }
+}
+
+/// Lane `lane` of an Adam fit, on its own copy of the network. Every lane walks the same
+/// seeded schedule and, of every batch, computes its own hidden units' activations for all the
+/// pairs, trades them for the other lanes', computes all the outputs, and back-propagates into
+/// its own units' input weights and every output weight. Every weight's gradient is summed in
+/// pair order and every activation computed as one thread computes it, so the fit has the same
+/// bits on any number of lanes. Lane 0 hears each epoch's running error and step size.
+fn adam_lane(
+    lane: usize,
+    network: &mut Network,
+    data: &FitData<'_>,
+    shared: &LaneShare,
+    mut on_epoch: impl FnMut(usize, f64, f64),
+) {
+    use rand::seq::SliceRandom;
+    const BETA1: f64 = 0.9;
+    const BETA2: f64 = 0.999;
+    const EPSILON: f64 = 1e-8;
+    let shape = *network.shape();
+    let (d, k, o) = (shape.inputs, shape.kinesthetic_hidden, shape.outputs);
+    let n = shape.fitted_weights();
+    let hidden_out = (d + 1) * k;
+    let lanes = shared.lanes();
+    let units = shared.units(lane);
+    // Its units' input weights, and every output weight and bias.
+    let updated = [shared.owned(lane), hidden_out..n];
+    let others: Vec<_> = (0..lanes)
+        .filter(|&j| j != lane)
+        .map(|j| shared.units(j))
+        .collect();
+    let config = data.config;
+    let batch = config.batch.max(1);
+    let mut rng = ChaCha8Rng::seed_from_u64(data.seed);
+    let mut order: Vec<usize> = (0..data.inputs.len()).collect();
     let (mut m, mut v) = (vec![0.0; n], vec![0.0; n]);
     let mut grad = vec![0.0; n];
-    let mut y = vec![0.0; shape.outputs];
-    let mut delta = vec![0.0; shape.kinesthetic_hidden];
-    let batch = config.batch.max(1);
-    let steps_per_epoch = data.len().div_ceil(batch);
-    let total = (epochs * steps_per_epoch).max(1) as f64;
+    let mut y = vec![0.0; o];
+    let mut delta = vec![0.0; k];
+    // Per batch slot: the inputs the hidden units saw, and both groups' activations.
+    let mut seen = vec![vec![0.0; d]; batch];
+    let mut hidden = vec![vec![0.0; k]; batch];
+    let mut genetic = vec![vec![0.0; shape.genetic_hidden]; batch];
+    let steps_per_epoch = order.len().div_ceil(batch);
+    let total = (data.epochs * steps_per_epoch).max(1) as f64;
     let mut t = 0u64;
-    for epoch in 1..=epochs {
+    for epoch in 1..=data.epochs {
         order.shuffle(&mut rng);
         let mut sse = 0.0;
         let mut rate = config.learning_rate;
         for chunk in order.chunks(batch) {
-            grad.iter_mut().for_each(|g| *g = 0.0);
-            for &p in chunk {
-                sse += add_gradient(
+            let parity = (t % 2) as usize;
+            for (slot, &p) in chunk.iter().enumerate() {
+                network.forward_hidden(&data.inputs[p], units.clone());
+                seen[slot].copy_from_slice(network.scaled_input(&data.inputs[p]));
+                hidden[slot][units.clone()]
+                    .copy_from_slice(&network.kinesthetic_hidden()[units.clone()]);
+                genetic[slot].copy_from_slice(network.genetic_hidden());
+            }
+            if lanes > 1 {
+                let to_hidden = &shared.hidden[parity];
+                for (slot, h) in hidden[..chunk.len()].iter().enumerate() {
+                    let row = &to_hidden[slot * k..(slot + 1) * k];
+                    publish(&row[units.clone()], &h[units.clone()]);
+                }
+                shared.barrier.wait();
+                for (slot, h) in hidden[..chunk.len()].iter_mut().enumerate() {
+                    let row = &to_hidden[slot * k..(slot + 1) * k];
+                    for other in &others {
+                        read(&mut h[other.clone()], &row[other.clone()]);
+                    }
+                }
+            }
+            grad.fill(0.0);
+            for (slot, &p) in chunk.iter().enumerate() {
+                let (hk, hg) = network.hidden_mut();
+                hk.copy_from_slice(&hidden[slot]);
+                hg.copy_from_slice(&genetic[slot]);
+                network.forward_outputs(&mut y);
+                let error = back_propagate(
                     network,
-                    &standard[p],
+                    &seen[slot],
+                    &hidden[slot],
                     &data.targets[p],
-                    &mut y,
+                    &y,
+                    units.clone(),
                     &mut delta,
                     &mut grad,
                 );
+                sse += error;
             }
-            let scale = 1.0 / (chunk.len() * shape.outputs) as f64;
+            let scale = 1.0 / (chunk.len() * o) as f64;
             let progress_share = t as f64 / total;
             rate = config.learning_rate
                 * (0.01
@@ -441,25 +630,100 @@ pub fn adam(
                 1.0 - crate::float::pow(BETA1, t as f64),
                 1.0 - crate::float::pow(BETA2, t as f64),
             );
-            let w = &mut network.kinesthetic_mut()[..n];
-            for (((w, m), v), &g) in w.iter_mut().zip(&mut m).zip(&mut v).zip(&grad) {
-                let g = g * scale;
-                *m = BETA1 * *m + (1.0 - BETA1) * g;
-                *v = BETA2 * *v + (1.0 - BETA2) * g * g;
-                *w -= rate * (*m / c1) / ((*v / c2).sqrt() + EPSILON);
+            let w = network.kinesthetic_mut();
+            for range in &updated {
+                let r = range.clone();
+                for (((w, m), v), &g) in w[r.clone()]
+                    .iter_mut()
+                    .zip(&mut m[r.clone()])
+                    .zip(&mut v[r.clone()])
+                    .zip(&grad[r])
+                {
+                    let g = g * scale;
+                    *m = BETA1 * *m + (1.0 - BETA1) * g;
+                    *v = BETA2 * *v + (1.0 - BETA2) * g * g;
+                    *w -= rate * (*m / c1) / ((*v / c2).sqrt() + EPSILON);
+                }
             }
         }
         // The epoch's running error (weights moving within it), cheaper than another pass.
-        let running = sse / (data.len() * shape.outputs) as f64;
-        fit.mse.push(running);
-        fit.lambda.push(rate);
-        progress(epoch, running, rate);
+        on_epoch(epoch, sse / (order.len() * o) as f64, rate);
     }
-    fold_standardisation(network, &mean, &spread, Fold::Out);
-    if let Some(last) = fit.mse.last_mut() {
-        *last = mse(network, data);
+}
+
+/// Stores `values` for another lane to [`read`] after the next barrier.
+fn publish(to: &[AtomicU64], values: &[f64]) {
+    for (to, v) in to.iter().zip(values) {
+        to.store(v.to_bits(), std::sync::atomic::Ordering::Relaxed);
     }
-    fit
+}
+
+/// What another lane [`publish`]ed before the last barrier.
+fn read(values: &mut [f64], from: &[AtomicU64]) {
+    for (v, from) in values.iter_mut().zip(from) {
+        *v = f64::from_bits(from.load(std::sync::atomic::Ordering::Relaxed));
+    }
+}
+
+/// A barrier for the lanes of one fit, which meet twice per batch — every few microseconds,
+/// too often to sleep and be woken (`std::sync::Barrier`'s futex costs about as much as a
+/// batch): a lane that arrives early spins, then yields, until the last one arrives. A lane
+/// that panics poisons it, so that the others panic too instead of waiting for ever.
+struct SpinBarrier {
+    lanes: usize,
+    arrived: AtomicUsize,
+    generation: AtomicUsize,
+    poisoned: std::sync::atomic::AtomicBool,
+}
+
+impl SpinBarrier {
+    fn new(lanes: usize) -> SpinBarrier {
+        SpinBarrier {
+            lanes,
+            arrived: AtomicUsize::new(0),
+            generation: AtomicUsize::new(0),
+            poisoned: std::sync::atomic::AtomicBool::new(false),
+        }
+    }
+
+    fn wait(&self) {
+        use std::sync::atomic::Ordering::{AcqRel, Acquire, Relaxed, Release};
+        let generation = self.generation.load(Acquire);
+        if self.arrived.fetch_add(1, AcqRel) + 1 == self.lanes {
+            self.arrived.store(0, Relaxed);
+            self.generation.fetch_add(1, Release);
+            return;
+        }
+        let mut spins = 0u32;
+        while self.generation.load(Acquire) == generation {
+            assert!(
+                !self.poisoned.load(Relaxed),
+                "another lane of the fit panicked"
+            );
+            if spins < 1 << 14 {
+                spins += 1;
+                std::hint::spin_loop();
+            } else {
+                // More lanes than free cores: let the one we wait for run.
+                std::thread::yield_now();
+            }
+        }
+    }
+
+    /// Poisons the barrier if dropped while its thread unwinds.
+    fn poison_on_panic(&self) -> impl Drop + '_ {
+        struct Guard<'a>(&'a SpinBarrier);
+        impl Drop for Guard<'_> {
+            fn drop(&mut self) {
+                if std::thread::panicking() {
+                    self.0
+                        .poisoned
+                        .store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+        }
+        Guard(self)
+    }
 }
 
 /// Each input's mean and standard deviation over the pairs (a spread of at least 10⁻³, so that
@@ -804,6 +1068,40 @@ mod tests {
         }
     }
 
+    /// The fit shares each batch's hidden units out among threads; the weights, and every
+    /// epoch's error, come out the same to the bit on any number of them — also where the last
+    /// batch is short and the units do not divide evenly.
+    #[test]
+    fn adam_gives_the_same_bits_on_one_two_and_three_threads() {
+        let shape = NetworkShape {
+            kinesthetic_hidden: 26,
+            ..small_shape()
+        };
+        let mut target = network(small_shape(), 3);
+        let data = synthetic(&mut target, 203);
+        let config = crate::experiment::AdamConfig::default();
+        let fit_on = |threads: usize| {
+            let mut net = network(shape, 4);
+            let fit = adam(&mut net, &data, &config, 40, 7, threads, |_, _, _| {});
+            (net.kinesthetic().to_vec(), fit.mse)
+        };
+        let one = fit_on(1);
+        for threads in [2, 3] {
+            let many = fit_on(threads);
+            let same = one
+                .0
+                .iter()
+                .zip(&many.0)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+                && one
+                    .1
+                    .iter()
+                    .zip(&many.1)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "{threads} threads fitted other bits than one");
+        }
+    }
+
     #[test]
     fn adam_fits_a_known_network_touching_only_kinesthetic_weights_and_repeats_itself() {
         let shape = NetworkShape {
@@ -815,7 +1113,7 @@ mod tests {
         let config = crate::experiment::AdamConfig::default();
         let fit_with = |seed: u64| {
             let mut net = network(shape, 4);
-            let fit = adam(&mut net, &data, &config, 300, seed, |_, _, _| {});
+            let fit = adam(&mut net, &data, &config, 300, seed, 1, |_, _, _| {});
             (net, fit)
         };
         let (net, fit) = fit_with(1);
