@@ -327,8 +327,8 @@ pub fn teach(
 
 /// One fit of the kinesthetic weights, from those in force, by the experiment's fitter: the first
 /// fit (`round` `None`: `max_iterations`, or `[teaching.adam] epochs`) or DAgger round `round`'s
-/// re-fit (`[teaching.dagger] iterations`, or `round_epochs`). Adam shares its batches out
-/// among `threads` threads, to the same bits.
+/// re-fit (`[teaching.dagger] iterations`, or `round_epochs`). Adam shares the hidden units
+/// out among `threads` threads, to the same bits.
 fn fit_kinesthetic(
     experiment: &crate::Experiment,
     network: &mut crate::network::Network,

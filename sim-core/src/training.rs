@@ -302,26 +302,6 @@ pub fn levenberg_marquardt(
     fit
 }
 
-/// Adds the gradient of one pair's squared error, `Σ (target − output)²`, with respect to the
-/// fitted kinesthetic weights to `grad`, and returns that error. The same derivatives as
-/// [`jacobian`]'s rows, summed against the residuals (`∂/∂w = −2 Σ_o e_o J_o`) without
-/// storing them: what a first-order fit needs.
-#[cfg(test)]
-fn add_gradient(
-    network: &mut Network,
-    x: &[f64],
-    target: &[f64],
-    y: &mut [f64],
-    delta: &mut [f64],
-    grad: &mut [f64],
-) -> f64 {
-    let k = network.shape().kinesthetic_hidden;
-    network.forward(x, y);
-    let x = network.scaled_input(x).to_vec();
-    let h = network.kinesthetic_hidden().to_vec();
-    back_propagate(network, &x, &h, target, y, 0..k, delta, grad)
-}
-
 /// Back-propagation of one pair's squared error after its forward pass: adds to `grad` the
 /// derivatives for every output weight and bias (when the group owns them) and for the input
 /// weights and biases of hidden units `units`; returns the pair's squared error. `x` is the
@@ -384,8 +364,8 @@ fn back_propagate(
 /// linearly, which is what lets a wider kinesthetic group be fitted to DAgger's growing data in
 /// seconds.
 ///
-/// The pairs of each batch are shared out among up to `threads` threads ([`adam_lane`]); the fit
-/// is the same to the bit on any number of them, as it is for a given seed.
+/// The hidden units are shared out among up to `threads` threads ([`adam_lane`]); the fit is the
+/// same to the bit on any number of them, as it is for a given seed.
 pub fn adam(
     network: &mut Network,
     data: &Dataset,
@@ -436,6 +416,9 @@ pub fn adam(
         seed,
     };
     let helpers: Vec<Vec<f64>> = std::thread::scope(|scope| {
+        // Taken before the helpers start: if one cannot be spawned, the unwinding poisons the
+        // barrier, and the helpers already waiting on it stop instead of spinning for ever.
+        let _guard = shared.barrier.poison_on_panic();
         let helpers: Vec<_> = (1..lanes)
             .map(|lane| {
                 let mut copy = network.clone();
@@ -447,14 +430,11 @@ pub fn adam(
                 })
             })
             .collect();
-        {
-            let _guard = shared.barrier.poison_on_panic();
-            adam_lane(0, network, &fit_data, &shared, |epoch, running, rate| {
-                fit.mse.push(running);
-                fit.lambda.push(rate);
-                progress(epoch, running, rate);
-            });
-        }
+        adam_lane(0, network, &fit_data, &shared, |epoch, running, rate| {
+            fit.mse.push(running);
+            fit.lambda.push(rate);
+            progress(epoch, running, rate);
+        });
         helpers
             .into_iter()
             .map(|h| h.join().expect("a fitting lane panicked"))
@@ -472,9 +452,10 @@ pub fn adam(
     fit
 }
 
-/// The fewest hidden units worth a thread of their own in an Adam fit: a lane with fewer spends
-/// more on meeting the others every batch than it computes (32 units in 2 lanes fit 1.4× faster
-/// than in one on a 2-core EPYC).
+/// The fewest hidden units given a thread of their own in an Adam fit, so that a lane computes
+/// more than it spends meeting the others every batch. Measured only at 16 units a lane (32
+/// units in 2 lanes fit 1.4× faster than in one on a 2-core EPYC); 8 is a guess at where that
+/// stops paying.
 const UNITS_PER_LANE: usize = 8;
 
 /// What every lane of an Adam fit reads: the standardised pairs and the schedule.
@@ -507,7 +488,12 @@ impl LaneShare {
         LaneShare {
             shape: *shape,
             bounds: (0..=lanes).map(|j| j * k / lanes).collect(),
-            hidden: [zeros(batch * k), zeros(batch * k)],
+            // One lane trades nothing.
+            hidden: if lanes > 1 {
+                [zeros(batch * k), zeros(batch * k)]
+            } else {
+                [Vec::new(), Vec::new()]
+            },
             barrier: SpinBarrier::new(lanes),
         }
     }
@@ -665,7 +651,7 @@ fn read(values: &mut [f64], from: &[AtomicU64]) {
     }
 }
 
-/// A barrier for the lanes of one fit, which meet twice per batch — every few microseconds,
+/// A barrier for the lanes of one fit, which meet once per batch — every few microseconds,
 /// too often to sleep and be woken (`std::sync::Barrier`'s futex costs about as much as a
 /// batch): a lane that arrives early spins, then yields, until the last one arrives. A lane
 /// that panics poisons it, so that the others panic too instead of waiting for ever.
@@ -868,6 +854,125 @@ mod tests {
             pair.copy_from_slice(&[0.2, 0.45]);
         }
         Network::new(shape, w, vec![0.0; shape.genetic_weights()]).unwrap()
+    }
+
+    /// Adds the gradient of one pair's squared error, `Σ (target − output)²`, with respect to the
+    /// fitted kinesthetic weights to `grad`, and returns that error. The same derivatives as
+    /// [`jacobian`]'s rows, summed against the residuals (`∂/∂w = −2 Σ_o e_o J_o`) without
+    /// storing them: what a first-order fit needs.
+    fn add_gradient(
+        network: &mut Network,
+        x: &[f64],
+        target: &[f64],
+        y: &mut [f64],
+        delta: &mut [f64],
+        grad: &mut [f64],
+    ) -> f64 {
+        let k = network.shape().kinesthetic_hidden;
+        network.forward(x, y);
+        let x = network.scaled_input(x).to_vec();
+        let h = network.kinesthetic_hidden().to_vec();
+        back_propagate(network, &x, &h, target, y, 0..k, delta, grad)
+    }
+
+    /// The fit as it was on one thread before the lanes (a074193^), pair by pair through
+    /// [`Network::forward`] and [`add_gradient`]: the oracle the lanes must match to the bit.
+    fn one_thread_adam(
+        network: &mut Network,
+        data: &Dataset,
+        config: &crate::experiment::AdamConfig,
+        epochs: usize,
+        seed: u64,
+    ) -> Fit {
+        use rand::seq::SliceRandom;
+        const BETA1: f64 = 0.9;
+        const BETA2: f64 = 0.999;
+        const EPSILON: f64 = 1e-8;
+        let shape = *network.shape();
+        let n = shape.fitted_weights();
+        let mut fit = Fit {
+            mse: vec![mse(network, data)],
+            lambda: vec![config.learning_rate],
+            attempts: Vec::new(),
+            jacobian_shape: [data.len() * shape.outputs, n],
+        };
+        if data.is_empty() {
+            return fit;
+        }
+        // Adam's steps are per weight; with inputs in [0, 1] that barely vary (a joint's share of
+        // its range, an image offset near 0.5) the error surface is badly conditioned along them.
+        // The fit runs on inputs standardised by the pairs' own mean and spread, and the affine map
+        // is folded into the input weights and biases before and after — the same network, written
+        // in better coordinates.
+        let d = shape.inputs;
+        let (mean, spread) = input_statistics(data, d);
+        fold_standardisation(network, &mean, &spread, Fold::In);
+        let standard: Vec<Vec<f64>> = data
+            .inputs
+            .iter()
+            .map(|x| {
+                x.iter()
+                    .zip(mean.iter().zip(&spread))
+                    .map(|(v, (m, s))| (v - m) / s)
+                    .collect()
+            })
+            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut order: Vec<usize> = (0..data.len()).collect();
+        let (mut m, mut v) = (vec![0.0; n], vec![0.0; n]);
+        let mut grad = vec![0.0; n];
+        let mut y = vec![0.0; shape.outputs];
+        let mut delta = vec![0.0; shape.kinesthetic_hidden];
+        let batch = config.batch.max(1);
+        let steps_per_epoch = data.len().div_ceil(batch);
+        let total = (epochs * steps_per_epoch).max(1) as f64;
+        let mut t = 0u64;
+        for _ in 0..epochs {
+            order.shuffle(&mut rng);
+            let mut sse = 0.0;
+            let mut rate = config.learning_rate;
+            for chunk in order.chunks(batch) {
+                grad.iter_mut().for_each(|g| *g = 0.0);
+                for &p in chunk {
+                    sse += add_gradient(
+                        network,
+                        &standard[p],
+                        &data.targets[p],
+                        &mut y,
+                        &mut delta,
+                        &mut grad,
+                    );
+                }
+                let scale = 1.0 / (chunk.len() * shape.outputs) as f64;
+                let progress_share = t as f64 / total;
+                rate = config.learning_rate
+                    * (0.01
+                        + 0.99
+                            * 0.5
+                            * (1.0 + crate::float::cos(std::f64::consts::PI * progress_share)));
+                t += 1;
+                let (c1, c2) = (
+                    1.0 - crate::float::pow(BETA1, t as f64),
+                    1.0 - crate::float::pow(BETA2, t as f64),
+                );
+                let w = &mut network.kinesthetic_mut()[..n];
+                for (((w, m), v), &g) in w.iter_mut().zip(&mut m).zip(&mut v).zip(&grad) {
+                    let g = g * scale;
+                    *m = BETA1 * *m + (1.0 - BETA1) * g;
+                    *v = BETA2 * *v + (1.0 - BETA2) * g * g;
+                    *w -= rate * (*m / c1) / ((*v / c2).sqrt() + EPSILON);
+                }
+            }
+            // The epoch's running error (weights moving within it), cheaper than another pass.
+            let running = sse / (data.len() * shape.outputs) as f64;
+            fit.mse.push(running);
+            fit.lambda.push(rate);
+        }
+        fold_standardisation(network, &mean, &spread, Fold::Out);
+        if let Some(last) = fit.mse.last_mut() {
+            *last = mse(network, data);
+        }
+        fit
     }
 
     fn network(shape: NetworkShape, seed: u64) -> Network {
@@ -1080,25 +1185,48 @@ mod tests {
         let mut target = network(small_shape(), 3);
         let data = synthetic(&mut target, 203);
         let config = crate::experiment::AdamConfig::default();
-        let fit_on = |threads: usize| {
-            let mut net = network(shape, 4);
-            let fit = adam(&mut net, &data, &config, 40, 7, threads, |_, _, _| {});
-            (net.kinesthetic().to_vec(), fit.mse)
-        };
-        let one = fit_on(1);
-        for threads in [2, 3] {
-            let many = fit_on(threads);
+        // A genetic group that is not silent adds its own activations to every output.
+        let genetic: Vec<f64> = (0..shape.genetic_weights())
+            .map(|i| 0.01 * (i % 7) as f64 - 0.03)
+            .collect();
+        for genetic in [vec![0.0; shape.genetic_weights()], genetic] {
+            let fit_on = |threads: usize| {
+                let mut net =
+                    Network::new(shape, nguyen_widrow(&shape, 4), genetic.clone()).unwrap();
+                let fit = adam(&mut net, &data, &config, 40, 7, threads, |_, _, _| {});
+                (net.kinesthetic().to_vec(), fit.mse)
+            };
+            let one = fit_on(1);
+            let mut net = Network::new(shape, nguyen_widrow(&shape, 4), genetic.clone()).unwrap();
+            let oracle = one_thread_adam(&mut net, &data, &config, 40, 7);
             let same = one
                 .0
                 .iter()
-                .zip(&many.0)
+                .zip(net.kinesthetic())
                 .all(|(a, b)| a.to_bits() == b.to_bits())
                 && one
                     .1
                     .iter()
-                    .zip(&many.1)
+                    .zip(&oracle.mse)
                     .all(|(a, b)| a.to_bits() == b.to_bits());
-            assert!(same, "{threads} threads fitted other bits than one");
+            assert!(
+                same,
+                "one thread fitted other bits than the fit before the lanes"
+            );
+            for threads in [2, 3] {
+                let many = fit_on(threads);
+                let same = one
+                    .0
+                    .iter()
+                    .zip(&many.0)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+                    && one
+                        .1
+                        .iter()
+                        .zip(&many.1)
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "{threads} threads fitted other bits than one");
+            }
         }
     }
 
