@@ -686,11 +686,13 @@ impl SpinBarrier {
                 !self.poisoned.load(Relaxed),
                 "another lane of the fit panicked"
             );
-            if spins < 1 << 14 {
+            // About 10–50 µs of spinning: the other lanes of a batch arrive within a few µs
+            // when each has a core. Past that they are likely waiting for one (a busy machine),
+            // and spinning would only keep them off it.
+            if spins < 1 << 10 {
                 spins += 1;
                 std::hint::spin_loop();
             } else {
-                // More lanes than free cores: let the one we wait for run.
                 std::thread::yield_now();
             }
         }
