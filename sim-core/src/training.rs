@@ -386,24 +386,7 @@ pub fn adam(
     if data.is_empty() {
         return fit;
     }
-    // Adam's steps are per weight; with inputs in [0, 1] that barely vary (a joint's share of
-    // its range, an image offset near 0.5) the error surface is badly conditioned along them.
-    // The fit runs on inputs standardised by the pairs' own mean and spread, and the affine map
-    // is folded into the input weights and biases before and after — the same network, written
-    // in better coordinates.
-    let d = shape.inputs;
-    let (mean, spread) = input_statistics(data, d);
-    fold_standardisation(network, &mean, &spread, Fold::In);
-    let standard: Vec<Vec<f64>> = data
-        .inputs
-        .iter()
-        .map(|x| {
-            x.iter()
-                .zip(mean.iter().zip(&spread))
-                .map(|(v, (m, s))| (v - m) / s)
-                .collect()
-        })
-        .collect();
+    let (mean, spread, standard) = standardise(network, data);
     let lanes = threads
         .min(shape.kinesthetic_hidden / UNITS_PER_LANE)
         .max(1);
@@ -714,6 +697,27 @@ impl SpinBarrier {
     }
 }
 
+/// Adam's steps are per weight; with inputs in [0, 1] that barely vary (a joint's share of its
+/// range, an image offset near 0.5) the error surface is badly conditioned along them. The fit
+/// runs on inputs standardised by the pairs' own mean and spread, and the affine map is folded
+/// into the input weights and biases before (here) and after (`Fold::Out`) — the same network,
+/// written in better coordinates. Returns the mean, the spread and the standardised inputs.
+fn standardise(network: &mut Network, data: &Dataset) -> (Vec<f64>, Vec<f64>, Vec<Vec<f64>>) {
+    let (mean, spread) = input_statistics(data, network.shape().inputs);
+    fold_standardisation(network, &mean, &spread, Fold::In);
+    let standard = data
+        .inputs
+        .iter()
+        .map(|x| {
+            x.iter()
+                .zip(mean.iter().zip(&spread))
+                .map(|(v, (m, s))| (v - m) / s)
+                .collect()
+        })
+        .collect();
+    (mean, spread, standard)
+}
+
 /// Each input's mean and standard deviation over the pairs (a spread of at least 10⁻³, so that
 /// an input that never varies is left as it is).
 fn input_statistics(data: &Dataset, d: usize) -> (Vec<f64>, Vec<f64>) {
@@ -901,24 +905,7 @@ mod tests {
         if data.is_empty() {
             return fit;
         }
-        // Adam's steps are per weight; with inputs in [0, 1] that barely vary (a joint's share of
-        // its range, an image offset near 0.5) the error surface is badly conditioned along them.
-        // The fit runs on inputs standardised by the pairs' own mean and spread, and the affine map
-        // is folded into the input weights and biases before and after — the same network, written
-        // in better coordinates.
-        let d = shape.inputs;
-        let (mean, spread) = input_statistics(data, d);
-        fold_standardisation(network, &mean, &spread, Fold::In);
-        let standard: Vec<Vec<f64>> = data
-            .inputs
-            .iter()
-            .map(|x| {
-                x.iter()
-                    .zip(mean.iter().zip(&spread))
-                    .map(|(v, (m, s))| (v - m) / s)
-                    .collect()
-            })
-            .collect();
+        let (mean, spread, standard) = standardise(network, data);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut order: Vec<usize> = (0..data.len()).collect();
         let (mut m, mut v) = (vec![0.0; n], vec![0.0; n]);
