@@ -228,14 +228,15 @@ fn move_teaching_with_the_clock_gives_the_same_teaching_file_and_history_with_on
 }
 
 /// The move task's levers beyond the thesis for its teaching and evolution: noise in the DAgger
-/// rollouts (`rollout_noise`), small mutations that move a tenth of the genes (`[evolution.small]
+/// rollouts (`rollout_noise`), the fit's outputs weighted by their labels' spread
+/// (`output_weights = "spread"`), small mutations that move a tenth of the genes (`[evolution.small]
 /// rate`), parents ranked by all their trials (`parent_fitness = "lifetime"`, whose lifetimes
 /// the resume must find in the checkpoint) and the best named by its lower bound (`best =
 /// "lower_bound"`): the teaching file and the history are the same with one worker or two and
 /// after a resume.
 const MOVE_BEYOND: &str = "name = \"e2e-move-beyond\"\nseed = 5\n[task]\nkind = \"move\"\n\
                     [teaching]\ndemonstrations = 2\nfitter = \"adam\"\n\
-                    [teaching.adam]\nepochs = 20\nround_epochs = 5\n\
+                    [teaching.adam]\nepochs = 20\nround_epochs = 5\noutput_weights = \"spread\"\n\
                     [teaching.dagger]\nrounds = 1\nrollouts = 2\nlabel_every = 40\n\
                     horizon = 30\nfinger_anticipation = 10\nkeep = \"best\"\nscore_placements = 3\ngrip_weight = 2\nrelabel_demonstrations = true\nrollout_noise = 0.02\n\
                     [network]\nfinger_input = true\nclock_input = true\n\

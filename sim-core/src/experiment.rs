@@ -880,6 +880,40 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn the_fit_s_output_weights_are_written_only_when_not_equal_and_a_wrong_one_is_named() {
+        let adam = "name = \"t\"\n[task]\nkind = \"grasp\"\n[teaching]\nfitter = \"adam\"\n\
+                    [teaching.adam]\nepochs = 10\n[fitness]\nformula = \"dist\"\n";
+        let e = Experiment::from_toml_str(adam).unwrap();
+        assert_eq!(
+            e.teaching.adam.as_ref().unwrap().output_weights,
+            OutputWeights::Equal
+        );
+        assert!(!e.to_toml().contains("output_weights"), "{}", e.to_toml());
+        let with = Experiment::from_toml_str(&adam.replace(
+            "epochs = 10\n",
+            "epochs = 10\noutput_weights = \"spread\"\n",
+        ))
+        .unwrap();
+        assert_eq!(
+            with.teaching.adam.as_ref().unwrap().output_weights,
+            OutputWeights::Spread
+        );
+        assert_ne!(e.content_hash(&[]), with.content_hash(&[]));
+        assert_eq!(Experiment::from_toml_str(&with.to_toml()).unwrap(), with);
+        let err = Experiment::from_toml_str(&adam.replace(
+            "epochs = 10\n",
+            "epochs = 10\noutput_weights = \"variance\"\n",
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("output_weights") || err.contains("variance"),
+            "{err}"
+        );
+        assert!(err.contains("equal") && err.contains("spread"), "{err}");
+    }
+
+    #[test]
     fn the_small_mutation_rate_the_parent_fitness_the_best_pick_and_the_rollout_noise_are_written_only_when_set()
      {
         let e = minimal("grasp", "combined");

@@ -12,6 +12,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::demonstration::Demonstration;
+use crate::experiment::OutputWeights;
 use crate::network::{ARM_OUTPUTS, Network, NetworkShape, arm_output_target};
 use crate::phase::phase_code;
 
@@ -315,6 +316,7 @@ fn back_propagate(
     hidden: &[f64],
     target: &[f64],
     y: &[f64],
+    weights: &[f64],
     units: std::ops::Range<usize>,
     delta: &mut [f64],
     grad: &mut [f64],
@@ -334,7 +336,8 @@ fn back_propagate(
         let e = target[out] - y[out];
         sse += e * e;
         let sig = network.output_sigmoid(out, y[out]);
-        let g = -2.0 * e * network.output_span(out) * sig * (1.0 - sig);
+        // A weight of 1 leaves the product's bits as they are.
+        let g = -2.0 * e * network.output_span(out) * sig * (1.0 - sig) * weights[out];
         for (gw, &hv) in grad_out[out * k..(out + 1) * k].iter_mut().zip(hidden) {
             *gw += g * hv;
         }
@@ -387,6 +390,7 @@ pub fn adam(
         return fit;
     }
     let (mean, spread, standard) = standardise(network, data);
+    let weights = output_weights(config.output_weights, data, shape.outputs);
     let lanes = threads
         .min(shape.kinesthetic_hidden / UNITS_PER_LANE)
         .max(1);
@@ -394,6 +398,7 @@ pub fn adam(
     let fit_data = FitData {
         inputs: &standard,
         targets: &data.targets,
+        weights: &weights,
         config,
         epochs,
         seed,
@@ -445,6 +450,8 @@ const UNITS_PER_LANE: usize = 8;
 struct FitData<'a> {
     inputs: &'a [Vec<f64>],
     targets: &'a [Vec<f64>],
+    /// Each output's weight in the loss (`[teaching.adam] output_weights`).
+    weights: &'a [f64],
     config: &'a crate::experiment::AdamConfig,
     epochs: usize,
     seed: u64,
@@ -581,6 +588,7 @@ fn adam_lane(
                     &hidden[slot],
                     &data.targets[p],
                     &y,
+                    data.weights,
                     units.clone(),
                     &mut delta,
                     &mut grad,
@@ -696,6 +704,40 @@ impl SpinBarrier {
         Guard(self)
     }
 }
+
+/// Each output's weight in an Adam fit's loss ([`OutputWeights`]): all 1, or the inverse of the
+/// variance of its labels over `data`, each spread at least [`LEAST_TARGET_SPREAD`], scaled to a
+/// mean of 1.
+fn output_weights(rule: OutputWeights, data: &Dataset, outputs: usize) -> Vec<f64> {
+    match rule {
+        OutputWeights::Equal => vec![1.0; outputs],
+        OutputWeights::Spread => {
+            let n = data.len().max(1) as f64;
+            let mut mean = vec![0.0; outputs];
+            for t in &data.targets {
+                for (m, v) in mean.iter_mut().zip(t) {
+                    *m += v / n;
+                }
+            }
+            let mut var = vec![0.0; outputs];
+            for t in &data.targets {
+                for ((s, v), m) in var.iter_mut().zip(t).zip(&mean) {
+                    *s += (v - m) * (v - m) / n;
+                }
+            }
+            let inverse: Vec<f64> = var
+                .iter()
+                .map(|v| 1.0 / v.max(LEAST_TARGET_SPREAD * LEAST_TARGET_SPREAD))
+                .collect();
+            let scale = outputs as f64 / inverse.iter().sum::<f64>();
+            inverse.iter().map(|w| w * scale).collect()
+        }
+    }
+}
+
+/// The least spread of an output's labels that `output_weights = "spread"` weights by: 1 % of
+/// the output's range, so that an output whose labels hardly move is not made the whole loss.
+const LEAST_TARGET_SPREAD: f64 = 0.01;
 
 /// Adam's steps are per weight; with inputs in [0, 1] that barely vary (a joint's share of its
 /// range, an image offset near 0.5) the error surface is badly conditioned along them. The fit
@@ -878,7 +920,8 @@ mod tests {
         network.forward(x, y);
         let x = network.scaled_input(x).to_vec();
         let h = network.kinesthetic_hidden().to_vec();
-        back_propagate(network, &x, &h, target, y, 0..k, delta, grad)
+        let weights = vec![1.0; y.len()];
+        back_propagate(network, &x, &h, target, y, &weights, 0..k, delta, grad)
     }
 
     /// The fit as it was on one thread before the lanes (a074193^), pair by pair through
@@ -1173,50 +1216,124 @@ mod tests {
         };
         let mut target = network(small_shape(), 3);
         let data = synthetic(&mut target, 203);
-        let config = crate::experiment::AdamConfig::default();
+        let equal = crate::experiment::AdamConfig::default();
+        let spread = crate::experiment::AdamConfig {
+            output_weights: OutputWeights::Spread,
+            ..equal.clone()
+        };
         // A genetic group that is not silent adds its own activations to every output.
         let genetic: Vec<f64> = (0..shape.genetic_weights())
             .map(|i| 0.01 * (i % 7) as f64 - 0.03)
             .collect();
         for genetic in [vec![0.0; shape.genetic_weights()], genetic] {
-            let fit_on = |threads: usize| {
-                let mut net =
-                    Network::new(shape, nguyen_widrow(&shape, 4), genetic.clone()).unwrap();
-                let fit = adam(&mut net, &data, &config, 40, 7, threads, |_, _, _| {});
-                (net.kinesthetic().to_vec(), fit.mse)
-            };
-            let one = fit_on(1);
-            let mut net = Network::new(shape, nguyen_widrow(&shape, 4), genetic.clone()).unwrap();
-            let oracle = one_thread_adam(&mut net, &data, &config, 40, 7);
-            let same = one
-                .0
-                .iter()
-                .zip(net.kinesthetic())
-                .all(|(a, b)| a.to_bits() == b.to_bits())
-                && one
-                    .1
-                    .iter()
-                    .zip(&oracle.mse)
-                    .all(|(a, b)| a.to_bits() == b.to_bits());
-            assert!(
-                same,
-                "one thread fitted other bits than the fit before the lanes"
-            );
-            for threads in [2, 3] {
-                let many = fit_on(threads);
-                let same = one
-                    .0
-                    .iter()
-                    .zip(&many.0)
-                    .all(|(a, b)| a.to_bits() == b.to_bits())
-                    && one
-                        .1
+            for config in [&equal, &spread] {
+                let fit_on = |threads: usize| {
+                    let mut net =
+                        Network::new(shape, nguyen_widrow(&shape, 4), genetic.clone()).unwrap();
+                    let fit = adam(&mut net, &data, config, 40, 7, threads, |_, _, _| {});
+                    (net.kinesthetic().to_vec(), fit.mse)
+                };
+                let one = fit_on(1);
+                if config.output_weights == OutputWeights::Equal {
+                    let mut net =
+                        Network::new(shape, nguyen_widrow(&shape, 4), genetic.clone()).unwrap();
+                    let oracle = one_thread_adam(&mut net, &data, config, 40, 7);
+                    let same = one
+                        .0
                         .iter()
-                        .zip(&many.1)
-                        .all(|(a, b)| a.to_bits() == b.to_bits());
-                assert!(same, "{threads} threads fitted other bits than one");
+                        .zip(net.kinesthetic())
+                        .all(|(a, b)| a.to_bits() == b.to_bits())
+                        && one
+                            .1
+                            .iter()
+                            .zip(&oracle.mse)
+                            .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(
+                        same,
+                        "one thread fitted other bits than the fit before the lanes"
+                    );
+                }
+                for threads in [2, 3] {
+                    let many = fit_on(threads);
+                    let same = one
+                        .0
+                        .iter()
+                        .zip(&many.0)
+                        .all(|(a, b)| a.to_bits() == b.to_bits())
+                        && one
+                            .1
+                            .iter()
+                            .zip(&many.1)
+                            .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "{threads} threads fitted other bits than one");
+                }
             }
         }
+    }
+
+    #[test]
+    fn spread_output_weights_are_the_inverse_label_variances_with_a_mean_of_one() {
+        let data = Dataset {
+            inputs: vec![vec![0.0]; 4],
+            // Output 0 spreads 0.2 (variance 0.04), output 1 0.1 (0.01), output 2 not at all.
+            targets: vec![
+                vec![0.3, 0.4, 0.5],
+                vec![0.7, 0.6, 0.5],
+                vec![0.3, 0.4, 0.5],
+                vec![0.7, 0.6, 0.5],
+            ],
+        };
+        assert_eq!(output_weights(OutputWeights::Equal, &data, 3), [1.0; 3]);
+        let w = output_weights(OutputWeights::Spread, &data, 3);
+        // Inverse variances 25, 100 and (floored at a spread of 0.01) 10,000.
+        let inverse = [25.0, 100.0, 10_000.0];
+        let scale = 3.0 / inverse.iter().sum::<f64>();
+        for (w, i) in w.iter().zip(inverse) {
+            assert!((w - i * scale).abs() < 1e-9, "{w} against {}", i * scale);
+        }
+    }
+
+    #[test]
+    fn spread_output_weights_fit_an_output_whose_labels_move_little_more_closely() {
+        let shape = NetworkShape {
+            kinesthetic_hidden: 6,
+            ..small_shape()
+        };
+        // Output 0 spans most of its range, output 1 a tenth of it, as the finger's open and
+        // closed beside an arm joint's few per cent.
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut data = Dataset::default();
+        for _ in 0..300 {
+            let x: Vec<f64> = (0..SENSOR_INPUTS).map(|_| rng.random()).collect();
+            data.targets
+                .push(vec![0.1 + 0.8 * x[0] * x[2], 0.45 + 0.1 * x[1] * x[3]]);
+            data.inputs.push(x);
+        }
+        let output_mse = |config: &crate::experiment::AdamConfig| {
+            let mut net = network(shape, 4);
+            adam(&mut net, &data, config, 60, 7, 1, |_, _, _| {});
+            let mut y = vec![0.0; 2];
+            let mut sums = [0.0; 2];
+            for (x, t) in data.inputs.iter().zip(&data.targets) {
+                net.forward(x, &mut y);
+                for k in 0..2 {
+                    sums[k] += (y[k] - t[k]).powi(2);
+                }
+            }
+            sums
+        };
+        let equal = crate::experiment::AdamConfig::default();
+        let spread = crate::experiment::AdamConfig {
+            output_weights: OutputWeights::Spread,
+            ..equal.clone()
+        };
+        let (e, s) = (output_mse(&equal), output_mse(&spread));
+        assert!(
+            s[1] < 0.5 * e[1],
+            "the narrow output's error: {:.3e} weighted by spread, {:.3e} with equal weights",
+            s[1],
+            e[1]
+        );
     }
 
     #[test]

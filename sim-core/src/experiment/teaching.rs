@@ -99,6 +99,36 @@ pub struct AdamConfig {
     /// The first step size; it falls along a cosine to a hundredth of this by the fit's end.
     #[serde(default = "defaults::adam_learning_rate")]
     pub learning_rate: f64,
+    /// How the outputs' squared errors are weighted in the loss (not in the thesis when
+    /// `"spread"`; see [`OutputWeights`]). Default `"equal"`. Left out of the canonical text when
+    /// equal, so the content hash of every experiment without it is what it was before it
+    /// existed.
+    #[serde(default, skip_serializing_if = "OutputWeights::is_equal")]
+    pub output_weights: OutputWeights,
+}
+
+/// `[teaching.adam] output_weights`: the weight of each output's squared error in the fit's loss.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputWeights {
+    /// Every output alike: the thesis' least squares, as Levenberg–Marquardt fits it.
+    #[default]
+    Equal,
+    /// Each output's squared error divided by its labels' variance over the pairs fitted (its
+    /// spread at least 1 % of the output's range), the weights scaled to a mean of 1: the fit
+    /// as if every output's targets were standardised, as its inputs are. The finger command's
+    /// labels jump between open and closed (variance about 0.24) while an arm joint's move a few
+    /// per cent of its range (variances 10⁻³–10⁻²), so with equal weights the finger's misses at
+    /// its switches are most of the loss (on a taught move network's fresh labels, 2·10⁻² against
+    /// about 10⁻⁴ per arm joint) and the shared hidden units are spent on them, not on the
+    /// centimetre of palm position that loses the ball.
+    Spread,
+}
+
+impl OutputWeights {
+    fn is_equal(&self) -> bool {
+        *self == OutputWeights::Equal
+    }
 }
 
 impl Default for AdamConfig {
@@ -108,6 +138,7 @@ impl Default for AdamConfig {
             round_epochs: defaults::adam_round_epochs(),
             batch: defaults::adam_batch(),
             learning_rate: defaults::adam_learning_rate(),
+            output_weights: OutputWeights::Equal,
         }
     }
 }
