@@ -712,19 +712,7 @@ fn output_weights(rule: OutputWeights, data: &Dataset, outputs: usize) -> Vec<f6
     match rule {
         OutputWeights::Equal => vec![1.0; outputs],
         OutputWeights::Spread => {
-            let n = data.len().max(1) as f64;
-            let mut mean = vec![0.0; outputs];
-            for t in &data.targets {
-                for (m, v) in mean.iter_mut().zip(t) {
-                    *m += v / n;
-                }
-            }
-            let mut var = vec![0.0; outputs];
-            for t in &data.targets {
-                for ((s, v), m) in var.iter_mut().zip(t).zip(&mean) {
-                    *s += (v - m) * (v - m) / n;
-                }
-            }
+            let (_, var) = column_moments(&data.targets, outputs);
             let inverse: Vec<f64> = var
                 .iter()
                 .map(|v| 1.0 / v.max(LEAST_TARGET_SPREAD * LEAST_TARGET_SPREAD))
@@ -763,21 +751,27 @@ fn standardise(network: &mut Network, data: &Dataset) -> (Vec<f64>, Vec<f64>, Ve
 /// Each input's mean and standard deviation over the pairs (a spread of at least 10⁻³, so that
 /// an input that never varies is left as it is).
 fn input_statistics(data: &Dataset, d: usize) -> (Vec<f64>, Vec<f64>) {
-    let n = data.len().max(1) as f64;
+    let (mean, var) = column_moments(&data.inputs, d);
+    let spread = var.iter().map(|v| v.sqrt().max(1e-3)).collect();
+    (mean, spread)
+}
+
+/// The mean and variance of each of the first `d` columns of `rows`.
+fn column_moments(rows: &[Vec<f64>], d: usize) -> (Vec<f64>, Vec<f64>) {
+    let n = rows.len().max(1) as f64;
     let mut mean = vec![0.0; d];
-    for x in &data.inputs {
+    for x in rows {
         for (m, v) in mean.iter_mut().zip(x) {
             *m += v / n;
         }
     }
     let mut var = vec![0.0; d];
-    for x in &data.inputs {
+    for x in rows {
         for ((s, v), m) in var.iter_mut().zip(x).zip(&mean) {
             *s += (v - m) * (v - m) / n;
         }
     }
-    let spread = var.iter().map(|v| v.sqrt().max(1e-3)).collect();
-    (mean, spread)
+    (mean, var)
 }
 
 /// Which way [`fold_standardisation`] rewrites the input weights.
