@@ -410,16 +410,9 @@ impl Network {
         let s = self.shape;
         debug_assert_eq!(inputs.len(), s.inputs);
         let inputs = if self.rescales_inputs() {
-            self.scaled_input.copy_from_slice(inputs);
-            if let Some(scale) = &self.joint_scale {
-                for (x, &(low, span)) in self.scaled_input[ARM_INPUTS].iter_mut().zip(scale) {
-                    *x = (*x - low) / span;
-                }
-            }
-            let gain = f64::from(s.image_gain);
-            for x in &mut self.scaled_input[IMAGE_INPUTS] {
-                *x = (0.5 + gain * (*x - 0.5)).clamp(0.0, 1.0);
-            }
+            let mut scaled = std::mem::take(&mut self.scaled_input);
+            self.scale_inputs(inputs, &mut scaled);
+            self.scaled_input = scaled;
             &self.scaled_input
         } else {
             inputs
@@ -439,6 +432,69 @@ impl Network {
                 &mut self.hidden_g,
                 0..s.genetic_hidden,
             );
+        }
+    }
+
+    /// `inputs` as the hidden units see them, into `scaled`, for a network that
+    /// [rescales](Network::rescales_inputs) them: with a demonstrated joint scale the arm joints
+    /// scaled to their intervals, the image inputs amplified by the image gain.
+    pub(crate) fn scale_inputs(&self, inputs: &[f64], scaled: &mut [f64]) {
+        scaled.copy_from_slice(inputs);
+        if let Some(scale) = &self.joint_scale {
+            for (x, &(low, span)) in scaled[ARM_INPUTS].iter_mut().zip(scale) {
+                *x = (*x - low) / span;
+            }
+        }
+        // Also at a gain of 1 when the joints are scaled (as it always was: 0.5 + (x − 0.5) need
+        // not be x to the bit).
+        let gain = f64::from(self.shape.image_gain);
+        for x in &mut scaled[IMAGE_INPUTS] {
+            *x = (0.5 + gain * (*x - 0.5)).clamp(0.0, 1.0);
+        }
+    }
+
+    /// Whether every genetic weight is zero, so that the group adds nothing to any output.
+    pub(crate) fn genetic_silent(&self) -> bool {
+        self.genetic_silent
+    }
+
+    /// The genetic group's activations for the (scaled) inputs `scaled`, into `hidden`.
+    pub(crate) fn genetic_hidden_of(&self, scaled: &[f64], hidden: &mut [f64]) {
+        let s = self.shape;
+        hidden_layer(&self.genetic, s.inputs, scaled, hidden, 0..s.genetic_hidden);
+    }
+
+    /// Adds the genetic group's sum to each output's activation `activation`, as
+    /// [`Network::forward_outputs`] does after the kinesthetic group's.
+    pub(crate) fn add_genetic_sums(&self, genetic_hidden: &[f64], activation: &mut [f64]) {
+        let s = self.shape;
+        let g_out = &self.genetic[(s.inputs + 1) * s.genetic_hidden..];
+        for_each_dot(
+            g_out,
+            s.genetic_hidden,
+            s.outputs,
+            genetic_hidden,
+            |o, sum| activation[o] += sum,
+        );
+    }
+
+    /// The biases of the outputs (the kinesthetic group's, or in pure mode the genetic one's).
+    pub(crate) fn output_biases(&self) -> &[f64] {
+        let s = self.shape;
+        if s.output_bias_in_genetic {
+            &self.genetic[(s.inputs + 1) * s.genetic_hidden + s.genetic_hidden * s.outputs..]
+        } else {
+            &self.kinesthetic
+                [(s.inputs + 1) * s.kinesthetic_hidden + s.kinesthetic_hidden * s.outputs..]
+        }
+    }
+
+    /// Output `o`'s value for its sigmoid `sig`: with a demonstrated joint scale an arm joint's
+    /// is mapped from its interval back to its whole range.
+    pub(crate) fn output_value(&self, o: usize, sig: f64) -> f64 {
+        match self.joint_scale.and_then(|scale| scale.get(o).copied()) {
+            None => sig,
+            Some((low, span)) => low + span * sig,
         }
     }
 
@@ -495,7 +551,7 @@ impl Network {
 
     /// Whether the hidden units see other inputs than the sensors give: a demonstrated joint
     /// scale or an image gain.
-    fn rescales_inputs(&self) -> bool {
+    pub(crate) fn rescales_inputs(&self) -> bool {
         self.joint_scale.is_some() || self.shape.image_gain != 1
     }
 
@@ -518,17 +574,6 @@ impl Network {
     /// The kinesthetic hidden activations of the last forward pass (for back-propagation).
     pub fn kinesthetic_hidden(&self) -> &[f64] {
         &self.hidden_k
-    }
-
-    /// Both groups' hidden activations, to be set for [`Network::forward_outputs`]: a fit that
-    /// computes a batch's hidden units first and its outputs after keeps each pair's.
-    pub(crate) fn hidden_mut(&mut self) -> (&mut [f64], &mut [f64]) {
-        (&mut self.hidden_k, &mut self.hidden_g)
-    }
-
-    /// The genetic group's hidden activations of the last forward pass.
-    pub(crate) fn genetic_hidden(&self) -> &[f64] {
-        &self.hidden_g
     }
 }
 

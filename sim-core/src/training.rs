@@ -16,6 +16,8 @@ use crate::experiment::OutputWeights;
 use crate::network::{ARM_OUTPUTS, Network, NetworkShape, arm_output_target};
 use crate::phase::phase_code;
 
+mod adam_batch;
+
 /// Training pairs: inputs at t, the posture the network should command.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Dataset {
@@ -303,63 +305,6 @@ pub fn levenberg_marquardt(
     fit
 }
 
-/// Back-propagation of one pair's squared error after its forward pass: adds to `grad` the
-/// derivatives for every output weight and bias (when the group owns them) and for the input
-/// weights and biases of hidden units `units`; returns the pair's squared error. `x` is the
-/// input the hidden units saw, `hidden` their activations, `y` the outputs. Each weight's
-/// gradient gets one product per pair, so a fit that shares the units out among threads adds,
-/// weight by weight, exactly what one thread would.
-#[allow(clippy::too_many_arguments)] // one pair's forward state; a struct would only rename it
-fn back_propagate(
-    network: &Network,
-    x: &[f64],
-    hidden: &[f64],
-    target: &[f64],
-    y: &[f64],
-    weights: &[f64],
-    units: std::ops::Range<usize>,
-    delta: &mut [f64],
-    grad: &mut [f64],
-) -> f64 {
-    let s = *network.shape();
-    let (d, k, o) = (s.inputs, s.kinesthetic_hidden, s.outputs);
-    let hidden_out = (d + 1) * k;
-    let bias_at = hidden_out + k * o;
-    // Element by element, as slices zipped: the loops vectorise.
-    let (grad_in, rest) = grad.split_at_mut(hidden_out);
-    let (grad_out, grad_bias) = rest.split_at_mut(k * o);
-    let w_out = &network.kinesthetic()[hidden_out..bias_at];
-    let mut sse = 0.0;
-    let delta = &mut delta[units.clone()];
-    delta.fill(0.0);
-    for out in 0..o {
-        let e = target[out] - y[out];
-        sse += e * e;
-        let sig = network.output_sigmoid(out, y[out]);
-        // A weight of 1 leaves the product's bits as they are.
-        let g = -2.0 * e * network.output_span(out) * sig * (1.0 - sig) * weights[out];
-        for (gw, &hv) in grad_out[out * k..(out + 1) * k].iter_mut().zip(hidden) {
-            *gw += g * hv;
-        }
-        let row = out * k + units.start..out * k + units.end;
-        for (dh, &wv) in delta.iter_mut().zip(&w_out[row]) {
-            *dh += g * wv;
-        }
-        if !s.output_bias_in_genetic {
-            grad_bias[out] += g;
-        }
-    }
-    let rows = grad_in[units.start * (d + 1)..units.end * (d + 1)].chunks_exact_mut(d + 1);
-    for ((row, &dh), &hv) in rows.zip(delta.iter()).zip(&hidden[units]) {
-        let g = dh * hv * (1.0 - hv);
-        for (gw, &xv) in row[..d].iter_mut().zip(x) {
-            *gw += g * xv;
-        }
-        row[d] += g;
-    }
-    sse
-}
-
 /// Mini-batch Adam on the kinesthetic weights (`[teaching] fitter = "adam"`; Kingma & Ba 2015;
 /// not in the thesis): `epochs` passes over the pairs in an order shuffled by `seed`, batches of
 /// `batch` pairs, the step size falling from `learning_rate` to a hundredth of it along a cosine.
@@ -395,9 +340,11 @@ pub fn adam(
         .min(shape.kinesthetic_hidden / UNITS_PER_LANE)
         .max(1);
     let shared = LaneShare::new(&shape, config.batch.max(1), lanes);
+    // Each pair's inputs and labels in one row of two flat tables: a shuffled batch then reads
+    // one run of memory per pair, not a vector's header and then its elements.
     let fit_data = FitData {
-        inputs: &standard,
-        targets: &data.targets,
+        inputs: &standard.concat(),
+        targets: &data.targets.concat(),
         weights: &weights,
         config,
         epochs,
@@ -448,8 +395,10 @@ const UNITS_PER_LANE: usize = 8;
 
 /// What every lane of an Adam fit reads: the standardised pairs and the schedule.
 struct FitData<'a> {
-    inputs: &'a [Vec<f64>],
-    targets: &'a [Vec<f64>],
+    /// The standardised inputs, a row of `inputs` values per pair.
+    inputs: &'a [f64],
+    /// The labels, a row of `outputs` values per pair.
+    targets: &'a [f64],
     /// Each output's weight in the loss (`[teaching.adam] output_weights`).
     weights: &'a [f64],
     config: &'a crate::experiment::AdamConfig,
@@ -518,10 +467,8 @@ fn adam_lane(
     shared: &LaneShare,
     mut on_epoch: impl FnMut(usize, f64, f64),
 ) {
+    use adam_batch::{BETA1, BETA2};
     use rand::seq::SliceRandom;
-    const BETA1: f64 = 0.9;
-    const BETA2: f64 = 0.999;
-    const EPSILON: f64 = 1e-8;
     let shape = *network.shape();
     let (d, k, o) = (shape.inputs, shape.kinesthetic_hidden, shape.outputs);
     let n = shape.fitted_weights();
@@ -537,15 +484,12 @@ fn adam_lane(
     let config = data.config;
     let batch = config.batch.max(1);
     let mut rng = ChaCha8Rng::seed_from_u64(data.seed);
-    let mut order: Vec<usize> = (0..data.inputs.len()).collect();
+    let input = |p: usize| &data.inputs[p * d..(p + 1) * d];
+    let target = |p: usize| &data.targets[p * o..(p + 1) * o];
+    let mut order: Vec<usize> = (0..data.inputs.len() / d).collect();
     let (mut m, mut v) = (vec![0.0; n], vec![0.0; n]);
     let mut grad = vec![0.0; n];
-    let mut y = vec![0.0; o];
-    let mut delta = vec![0.0; k];
-    // Per batch slot: the inputs the hidden units saw, and both groups' activations.
-    let mut seen = vec![vec![0.0; d]; batch];
-    let mut hidden = vec![vec![0.0; k]; batch];
-    let mut genetic = vec![vec![0.0; shape.genetic_hidden]; batch];
+    let mut pairs = adam_batch::Batch::new(network, batch);
     let steps_per_epoch = order.len().div_ceil(batch);
     let total = (data.epochs * steps_per_epoch).max(1) as f64;
     let mut t = 0u64;
@@ -555,46 +499,32 @@ fn adam_lane(
         let mut rate = config.learning_rate;
         for chunk in order.chunks(batch) {
             let parity = (t % 2) as usize;
-            for (slot, &p) in chunk.iter().enumerate() {
-                network.forward_hidden(&data.inputs[p], units.clone());
-                seen[slot].copy_from_slice(network.scaled_input(&data.inputs[p]));
-                hidden[slot][units.clone()]
-                    .copy_from_slice(&network.kinesthetic_hidden()[units.clone()]);
-                genetic[slot].copy_from_slice(network.genetic_hidden());
-            }
+            pairs.load(network, chunk.iter().map(|&p| (input(p), target(p))));
+            pairs.forward_hidden(network, chunk.len(), units.clone());
             if lanes > 1 {
                 let to_hidden = &shared.hidden[parity];
-                for (slot, h) in hidden[..chunk.len()].iter().enumerate() {
+                for (slot, h) in pairs.hidden[..chunk.len()].iter().enumerate() {
                     let row = &to_hidden[slot * k..(slot + 1) * k];
                     publish(&row[units.clone()], &h[units.clone()]);
                 }
                 shared.barrier.wait();
-                for (slot, h) in hidden[..chunk.len()].iter_mut().enumerate() {
+                for (slot, h) in pairs.hidden[..chunk.len()].iter_mut().enumerate() {
                     let row = &to_hidden[slot * k..(slot + 1) * k];
                     for other in &others {
                         read(&mut h[other.clone()], &row[other.clone()]);
                     }
                 }
             }
+            pairs.forward_outputs(network, chunk.len());
             grad.fill(0.0);
-            for (slot, &p) in chunk.iter().enumerate() {
-                let (hk, hg) = network.hidden_mut();
-                hk.copy_from_slice(&hidden[slot]);
-                hg.copy_from_slice(&genetic[slot]);
-                network.forward_outputs(&mut y);
-                let error = back_propagate(
-                    network,
-                    &seen[slot],
-                    &hidden[slot],
-                    &data.targets[p],
-                    &y,
-                    data.weights,
-                    units.clone(),
-                    &mut delta,
-                    &mut grad,
-                );
-                sse += error;
-            }
+            pairs.back_propagate(
+                network,
+                chunk.len(),
+                data.weights,
+                units.clone(),
+                &mut grad,
+                &mut sse,
+            );
             let scale = 1.0 / (chunk.len() * o) as f64;
             let progress_share = t as f64 / total;
             rate = config.learning_rate
@@ -608,19 +538,21 @@ fn adam_lane(
                 1.0 - crate::float::pow(BETA2, t as f64),
             );
             let w = network.kinesthetic_mut();
+            let step = adam_batch::Step {
+                scale,
+                rate,
+                c1,
+                c2,
+            };
             for range in &updated {
                 let r = range.clone();
-                for (((w, m), v), &g) in w[r.clone()]
-                    .iter_mut()
-                    .zip(&mut m[r.clone()])
-                    .zip(&mut v[r.clone()])
-                    .zip(&grad[r])
-                {
-                    let g = g * scale;
-                    *m = BETA1 * *m + (1.0 - BETA1) * g;
-                    *v = BETA2 * *v + (1.0 - BETA2) * g * g;
-                    *w -= rate * (*m / c1) / ((*v / c2).sqrt() + EPSILON);
-                }
+                pairs.adam_step(
+                    &mut w[r.clone()],
+                    &mut m[r.clone()],
+                    &mut v[r.clone()],
+                    &grad[r],
+                    &step,
+                );
             }
         }
         // The epoch's running error (weights moving within it), cheaper than another pass.
@@ -896,6 +828,64 @@ mod tests {
             pair.copy_from_slice(&[0.2, 0.45]);
         }
         Network::new(shape, w, vec![0.0; shape.genetic_weights()]).unwrap()
+    }
+
+    /// Back-propagation of one pair's squared error after its forward pass, as the fit computed it
+    /// pair by pair before its batches (`adam_batch`) — the oracle they must match to the bit: adds to `grad` the
+    /// derivatives for every output weight and bias (when the group owns them) and for the input
+    /// weights and biases of hidden units `units`; returns the pair's squared error. `x` is the
+    /// input the hidden units saw, `hidden` their activations, `y` the outputs. Each weight's
+    /// gradient gets one product per pair, so a fit that shares the units out among threads adds,
+    /// weight by weight, exactly what one thread would.
+    #[allow(clippy::too_many_arguments)] // one pair's forward state; a struct would only rename it
+    fn back_propagate(
+        network: &Network,
+        x: &[f64],
+        hidden: &[f64],
+        target: &[f64],
+        y: &[f64],
+        weights: &[f64],
+        units: std::ops::Range<usize>,
+        delta: &mut [f64],
+        grad: &mut [f64],
+    ) -> f64 {
+        let s = *network.shape();
+        let (d, k, o) = (s.inputs, s.kinesthetic_hidden, s.outputs);
+        let hidden_out = (d + 1) * k;
+        let bias_at = hidden_out + k * o;
+        // Element by element, as slices zipped: the loops vectorise.
+        let (grad_in, rest) = grad.split_at_mut(hidden_out);
+        let (grad_out, grad_bias) = rest.split_at_mut(k * o);
+        let w_out = &network.kinesthetic()[hidden_out..bias_at];
+        let mut sse = 0.0;
+        let delta = &mut delta[units.clone()];
+        delta.fill(0.0);
+        for out in 0..o {
+            let e = target[out] - y[out];
+            sse += e * e;
+            let sig = network.output_sigmoid(out, y[out]);
+            // A weight of 1 leaves the product's bits as they are.
+            let g = -2.0 * e * network.output_span(out) * sig * (1.0 - sig) * weights[out];
+            for (gw, &hv) in grad_out[out * k..(out + 1) * k].iter_mut().zip(hidden) {
+                *gw += g * hv;
+            }
+            let row = out * k + units.start..out * k + units.end;
+            for (dh, &wv) in delta.iter_mut().zip(&w_out[row]) {
+                *dh += g * wv;
+            }
+            if !s.output_bias_in_genetic {
+                grad_bias[out] += g;
+            }
+        }
+        let rows = grad_in[units.start * (d + 1)..units.end * (d + 1)].chunks_exact_mut(d + 1);
+        for ((row, &dh), &hv) in rows.zip(delta.iter()).zip(&hidden[units]) {
+            let g = dh * hv * (1.0 - hv);
+            for (gw, &xv) in row[..d].iter_mut().zip(x) {
+                *gw += g * xv;
+            }
+            row[d] += g;
+        }
+        sse
     }
 
     /// Adds the gradient of one pair's squared error, `Σ (target − output)²`, with respect to the

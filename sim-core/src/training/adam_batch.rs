@@ -1,0 +1,376 @@
+//! One batch of an Adam fit, pair by pair in the arithmetic and the batch's pairs together in
+//! the loops: the forward pass of a lane's hidden units and of every output, and the
+//! back-propagation of the batch's squared errors. Every activation and every gradient gets the
+//! same IEEE 754 operations in the same order as a forward pass of one pair at a time
+//! ([`Network::forward`]) and its back-propagation: each sum from −0.0 in its inputs' order, each
+//! gradient added to pair by pair. Only the loops are turned, so that a batch's pairs (and a
+//! row's weights) sit side by side in vector registers, and the sigmoids of a batch go through
+//! [`exp_lanes`] together.
+
+use crate::float::exp_lanes;
+use crate::network::Network;
+
+/// Pairs computed side by side.
+const SLOTS: usize = 8;
+
+/// Adam's decay rates of the gradient's first and second moments, and the step's floor on their
+/// root (Kingma & Ba's defaults).
+pub(super) const BETA1: f64 = 0.9;
+pub(super) const BETA2: f64 = 0.999;
+const EPSILON: f64 = 1e-8;
+
+/// One Adam step's numbers: the gradient's scale (one over the batch's residuals), the step size
+/// and the moments' bias corrections 1 − β₁ᵗ, 1 − β₂ᵗ.
+#[derive(Clone, Copy)]
+pub(super) struct Step {
+    pub(super) scale: f64,
+    pub(super) rate: f64,
+    pub(super) c1: f64,
+    pub(super) c2: f64,
+}
+
+/// A lane's buffers for one batch: per pair of the batch, the inputs as the hidden units saw
+/// them, both groups' activations, the outputs and their error terms.
+pub(super) struct Batch {
+    pub(super) seen: Vec<Vec<f64>>,
+    pub(super) hidden: Vec<Vec<f64>>,
+    pub(super) genetic: Vec<Vec<f64>>,
+    labels: Vec<Vec<f64>>,
+    outputs: Vec<Vec<f64>>,
+    /// ∂(weighted squared error)/∂(output activation), per pair and output.
+    output_terms: Vec<Vec<f64>>,
+    /// Per pair, the back-propagated error of the lane's own hidden units.
+    delta: Vec<Vec<f64>>,
+    /// A group of `SLOTS` pairs' inputs (or hidden activations), one row per input (unit).
+    across: Vec<[f64; SLOTS]>,
+    /// Whether the CPU has AVX2, so that the kernels run in 4-value registers (the same bits:
+    /// no fused multiply-adds, only wider registers).
+    avx2: bool,
+}
+
+impl Batch {
+    pub(super) fn new(network: &Network, batch: usize) -> Batch {
+        let s = network.shape();
+        let rows = |width: usize| vec![vec![0.0; width]; batch];
+        Batch {
+            seen: rows(s.inputs),
+            hidden: rows(s.kinesthetic_hidden),
+            genetic: rows(s.genetic_hidden),
+            labels: rows(s.outputs),
+            outputs: rows(s.outputs),
+            output_terms: rows(s.outputs),
+            delta: rows(s.kinesthetic_hidden),
+            across: vec![[0.0; SLOTS]; s.inputs.max(s.kinesthetic_hidden)],
+            avx2: has_avx2(),
+        }
+    }
+
+    /// The batch's pairs, in slot order: `(standardised inputs, labels)`. The inputs are kept as
+    /// the hidden units see them, with the genetic group's activations. Both rows are read here,
+    /// together: in a shuffled order most miss the caches, and read side by side the misses
+    /// overlap.
+    pub(super) fn load<'a>(
+        &mut self,
+        network: &Network,
+        pairs: impl Iterator<Item = (&'a [f64], &'a [f64])>,
+    ) {
+        for (slot, (input, label)) in pairs.enumerate() {
+            self.labels[slot].copy_from_slice(label);
+            if network.rescales_inputs() {
+                network.scale_inputs(input, &mut self.seen[slot]);
+            } else {
+                self.seen[slot].copy_from_slice(input);
+            }
+            if !network.genetic_silent() {
+                network.genetic_hidden_of(&self.seen[slot], &mut self.genetic[slot]);
+            }
+        }
+    }
+
+    /// The activations of kinesthetic hidden units `units` for the first `pairs` slots.
+    pub(super) fn forward_hidden(
+        &mut self,
+        network: &Network,
+        pairs: usize,
+        units: std::ops::Range<usize>,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU was found to have AVX2.
+            #[allow(unsafe_code)]
+            return unsafe { self.forward_hidden_avx2(network, pairs, units) };
+        }
+        self.forward_hidden_portable(network, pairs, units)
+    }
+
+    /// [`Batch::forward_hidden`] compiled for AVX2: the same operations, four values to a register.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn forward_hidden_avx2(
+        &mut self,
+        network: &Network,
+        pairs: usize,
+        units: std::ops::Range<usize>,
+    ) {
+        self.forward_hidden_portable(network, pairs, units)
+    }
+
+    #[inline(always)]
+    fn forward_hidden_portable(
+        &mut self,
+        network: &Network,
+        pairs: usize,
+        units: std::ops::Range<usize>,
+    ) {
+        let d = network.shape().inputs;
+        let stride = d + 1;
+        let weights = network.kinesthetic();
+        for first in (0..pairs).step_by(SLOTS) {
+            let group = SLOTS.min(pairs - first);
+            for (slot, seen) in self.seen[first..first + group].iter().enumerate() {
+                for (row, &x) in self.across.iter_mut().zip(seen) {
+                    row[slot] = x;
+                }
+            }
+            for j in units.clone() {
+                let row = &weights[j * stride..j * stride + d];
+                let mut sum = [-0.0f64; SLOTS];
+                for (&w, x) in row.iter().zip(&self.across) {
+                    for (sum, &x) in sum.iter_mut().zip(x) {
+                        *sum += w * x;
+                    }
+                }
+                let bias = weights[j * stride + d];
+                let activation = sum.map(|sum| -(bias + sum));
+                let e = exp_lanes(activation);
+                for (slot, hidden) in self.hidden[first..first + group].iter_mut().enumerate() {
+                    hidden[j] = 1.0 / (1.0 + e[slot]);
+                }
+            }
+        }
+    }
+
+    /// Every output for the first `pairs` slots, from both groups' activations.
+    pub(super) fn forward_outputs(&mut self, network: &Network, pairs: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU was found to have AVX2.
+            #[allow(unsafe_code)]
+            return unsafe { self.forward_outputs_avx2(network, pairs) };
+        }
+        self.forward_outputs_portable(network, pairs)
+    }
+
+    /// [`Batch::forward_outputs`] compiled for AVX2: the same operations, four values to a register.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn forward_outputs_avx2(&mut self, network: &Network, pairs: usize) {
+        self.forward_outputs_portable(network, pairs)
+    }
+
+    #[inline(always)]
+    fn forward_outputs_portable(&mut self, network: &Network, pairs: usize) {
+        let s = *network.shape();
+        let (k, o) = (s.kinesthetic_hidden, s.outputs);
+        let start = (s.inputs + 1) * k;
+        let k_out = &network.kinesthetic()[start..start + k * o];
+        let bias = network.output_biases();
+        for first in (0..pairs).step_by(SLOTS) {
+            let group = SLOTS.min(pairs - first);
+            let slots = first..first + group;
+            for (slot, hidden) in self.hidden[slots.clone()].iter().enumerate() {
+                for (row, &h) in self.across.iter_mut().zip(hidden) {
+                    row[slot] = h;
+                }
+            }
+            for out in 0..o {
+                let mut sum = [-0.0f64; SLOTS];
+                for (&w, h) in k_out[out * k..(out + 1) * k].iter().zip(&self.across) {
+                    for (sum, &h) in sum.iter_mut().zip(h) {
+                        *sum += w * h;
+                    }
+                }
+                for (outputs, sum) in self.outputs[slots.clone()].iter_mut().zip(sum) {
+                    outputs[out] = bias[out] + sum;
+                }
+            }
+            if !network.genetic_silent() {
+                for (outputs, genetic) in self.outputs[slots.clone()]
+                    .iter_mut()
+                    .zip(&self.genetic[slots.clone()])
+                {
+                    network.add_genetic_sums(genetic, outputs);
+                }
+            }
+            for out in 0..o {
+                let mut activation = [0.0; SLOTS];
+                for (a, outputs) in activation.iter_mut().zip(&self.outputs[slots.clone()]) {
+                    *a = -outputs[out];
+                }
+                let e = exp_lanes(activation);
+                for (outputs, e) in self.outputs[slots.clone()].iter_mut().zip(e) {
+                    outputs[out] = network.output_value(out, 1.0 / (1.0 + e));
+                }
+            }
+        }
+    }
+
+    /// Back-propagates the first `pairs` slots' squared errors against their labels: adds to `grad` the derivatives for every output weight and bias (when the group
+    /// owns them) and for the input weights and biases of hidden units `units`, and each pair's
+    /// squared error to `sse`. `weights` are the outputs' weights in the loss.
+    #[allow(clippy::too_many_arguments)] // the batch's state and what it adds to
+    pub(super) fn back_propagate(
+        &mut self,
+        network: &Network,
+        pairs: usize,
+        weights: &[f64],
+        units: std::ops::Range<usize>,
+        grad: &mut [f64],
+        sse: &mut f64,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU was found to have AVX2.
+            #[allow(unsafe_code)]
+            return unsafe { self.back_propagate_avx2(network, pairs, weights, units, grad, sse) };
+        }
+        self.back_propagate_portable(network, pairs, weights, units, grad, sse)
+    }
+
+    /// [`Batch::back_propagate`] compiled for AVX2: the same operations, four values to a register.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn back_propagate_avx2(
+        &mut self,
+        network: &Network,
+        pairs: usize,
+        weights: &[f64],
+        units: std::ops::Range<usize>,
+        grad: &mut [f64],
+        sse: &mut f64,
+    ) {
+        self.back_propagate_portable(network, pairs, weights, units, grad, sse)
+    }
+
+    #[inline(always)]
+    fn back_propagate_portable(
+        &mut self,
+        network: &Network,
+        pairs: usize,
+        weights: &[f64],
+        units: std::ops::Range<usize>,
+        grad: &mut [f64],
+        sse: &mut f64,
+    ) {
+        let s = *network.shape();
+        let (d, k, o) = (s.inputs, s.kinesthetic_hidden, s.outputs);
+        let hidden_out = (d + 1) * k;
+        let bias_at = hidden_out + k * o;
+        let (grad_in, rest) = grad.split_at_mut(hidden_out);
+        let (grad_out, grad_bias) = rest.split_at_mut(k * o);
+        let w_out = &network.kinesthetic()[hidden_out..bias_at];
+        for ((target, y), terms) in self.labels[..pairs]
+            .iter()
+            .zip(&self.outputs)
+            .zip(self.output_terms.iter_mut())
+        {
+            let mut error = 0.0;
+            for out in 0..o {
+                let e = target[out] - y[out];
+                error += e * e;
+                let sig = network.output_sigmoid(out, y[out]);
+                // A weight of 1 leaves the product's bits as they are.
+                terms[out] = -2.0 * e * network.output_span(out) * sig * (1.0 - sig) * weights[out];
+            }
+            *sse += error;
+        }
+        let terms = &self.output_terms[..pairs];
+        let hidden = &self.hidden[..pairs];
+        for out in 0..o {
+            let row = &mut grad_out[out * k..(out + 1) * k];
+            for (terms, hidden) in terms.iter().zip(hidden) {
+                let g = terms[out];
+                for (gw, &h) in row.iter_mut().zip(hidden) {
+                    *gw += g * h;
+                }
+            }
+            if !s.output_bias_in_genetic {
+                for terms in terms {
+                    grad_bias[out] += terms[out];
+                }
+            }
+        }
+        for (delta, terms) in self.delta[..pairs].iter_mut().zip(terms) {
+            let delta = &mut delta[..units.len()];
+            delta.fill(0.0);
+            for (out, &g) in terms.iter().enumerate() {
+                let row = &w_out[out * k + units.start..out * k + units.end];
+                for (dh, &w) in delta.iter_mut().zip(row) {
+                    *dh += g * w;
+                }
+            }
+        }
+        for (u, j) in units.enumerate() {
+            let row = &mut grad_in[j * (d + 1)..(j + 1) * (d + 1)];
+            let (row, bias) = row.split_at_mut(d);
+            for ((delta, hidden), seen) in self.delta[..pairs].iter().zip(hidden).zip(&self.seen) {
+                let h = hidden[j];
+                let g = delta[u] * h * (1.0 - h);
+                for (gw, &x) in row.iter_mut().zip(seen) {
+                    *gw += g * x;
+                }
+                bias[0] += g;
+            }
+        }
+    }
+
+    /// One Adam step on weights `w`, with their moments `m` and `v`, from the batch's summed
+    /// gradient `grad`.
+    pub(super) fn adam_step(
+        &self,
+        w: &mut [f64],
+        m: &mut [f64],
+        v: &mut [f64],
+        grad: &[f64],
+        step: &Step,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU was found to have AVX2.
+            #[allow(unsafe_code)]
+            return unsafe { adam_step_avx2(w, m, v, grad, step) };
+        }
+        adam_step_portable(w, m, v, grad, step);
+    }
+}
+
+/// Whether this CPU has AVX2.
+pub(super) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// [`Batch::adam_step`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn adam_step_avx2(w: &mut [f64], m: &mut [f64], v: &mut [f64], grad: &[f64], step: &Step) {
+    adam_step_portable(w, m, v, grad, step);
+}
+
+#[inline(always)]
+fn adam_step_portable(w: &mut [f64], m: &mut [f64], v: &mut [f64], grad: &[f64], step: &Step) {
+    let Step {
+        scale,
+        rate,
+        c1,
+        c2,
+    } = *step;
+    for (((w, m), v), &g) in w.iter_mut().zip(m).zip(v).zip(grad) {
+        let g = g * scale;
+        *m = BETA1 * *m + (1.0 - BETA1) * g;
+        *v = BETA2 * *v + (1.0 - BETA2) * g * g;
+        *w -= rate * (*m / c1) / ((*v / c2).sqrt() + EPSILON);
+    }
+}
