@@ -374,3 +374,72 @@ fn adam_step_portable(w: &mut [f64], m: &mut [f64], v: &mut [f64], grad: &[f64],
         *w -= rate * (*m / c1) / ((*v / c2).sqrt() + EPSILON);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::NetworkShape;
+    use crate::training::nguyen_widrow;
+    use rand::{RngExt, SeedableRng};
+
+    /// Where the CPU has AVX2, its kernels give the bits of the portable ones (which a CPU
+    /// without it runs): a partial batch of pairs through every kernel and an Adam step.
+    #[test]
+    fn the_avx2_kernels_give_the_portable_kernels_bits() {
+        if !has_avx2() {
+            return;
+        }
+        let shape = NetworkShape {
+            kinesthetic_hidden: 13,
+            outputs: 10,
+            ..NetworkShape::of(&crate::experiment::tests::minimal("grasp", "combined"))
+        };
+        let network = Network::new(
+            shape,
+            nguyen_widrow(&shape, 2),
+            vec![0.0; shape.genetic_weights()],
+        )
+        .unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let pairs = 11;
+        let rows: Vec<(Vec<f64>, Vec<f64>)> = (0..pairs)
+            .map(|_| {
+                let x = (0..shape.inputs)
+                    .map(|_| rng.random_range(-2.0..2.0))
+                    .collect();
+                let t = (0..shape.outputs).map(|_| rng.random()).collect();
+                (x, t)
+            })
+            .collect();
+        let run = |avx2: bool| {
+            let mut batch = Batch::new(&network, pairs);
+            batch.avx2 = avx2;
+            batch.load(&network, rows.iter().map(|(x, t)| (&x[..], &t[..])));
+            batch.forward_hidden(&network, pairs, 0..shape.kinesthetic_hidden);
+            batch.forward_outputs(&network, pairs);
+            let n = shape.fitted_weights();
+            let (mut grad, mut sse) = (vec![0.0; n], 0.0);
+            let weights = vec![1.5; shape.outputs];
+            batch.back_propagate(&network, pairs, &weights, 2..9, &mut grad, &mut sse);
+            let mut w = network.kinesthetic()[..n].to_vec();
+            let (mut m, mut v) = (vec![0.1; n], vec![0.2; n]);
+            let step = Step {
+                scale: 0.3,
+                rate: 0.01,
+                c1: 0.5,
+                c2: 0.25,
+            };
+            batch.adam_step(&mut w, &mut m, &mut v, &grad, &step);
+            let mut bits: Vec<u64> = [w, m, v, grad, vec![sse]]
+                .concat()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect();
+            for row in batch.hidden.iter().chain(&batch.outputs) {
+                bits.extend(row.iter().map(|x| x.to_bits()));
+            }
+            bits
+        };
+        assert_eq!(run(true), run(false));
+    }
+}
