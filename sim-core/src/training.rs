@@ -375,10 +375,11 @@ pub fn adam(
             .map(|h| h.join().expect("a fitting lane panicked"))
             .collect()
     });
-    // Each lane ends with the last word on its own units' input weights.
+    // Each lane ends with the last word on its own units' input weights and its own outputs'.
     for (lane, weights) in helpers.iter().enumerate() {
-        let range = shared.owned(lane + 1);
-        network.kinesthetic_mut()[range.clone()].copy_from_slice(&weights[range]);
+        for range in shared.owned(lane + 1) {
+            network.kinesthetic_mut()[range.clone()].copy_from_slice(&weights[range]);
+        }
     }
     fold_standardisation(network, &mean, &spread, Fold::Out);
     if let Some(last) = fit.mse.last_mut() {
@@ -406,33 +407,47 @@ struct FitData<'a> {
     seed: u64,
 }
 
-/// How the lanes of an Adam fit share the kinesthetic hidden units out, and what they pass each
-/// other batch by batch: each lane's hidden activations for every pair of the batch, in one of
-/// two buffers by the batch's parity, so that one barrier per batch is enough. The output
-/// weights every lane updates itself, to the same bits: passing them would cost this machine's
-/// cores more than computing them twice.
+/// How the lanes of an Adam fit share the kinesthetic hidden units and the outputs out, and
+/// what they pass each other batch by batch: each lane's hidden activations, its outputs and
+/// their error terms for every pair of the batch, and its outputs' weights after the batch's
+/// step, each in one of two buffers by the batch's parity, so that two barriers per batch are
+/// enough (one after the activations, one after the outputs; a lane's new weights are read
+/// after the next batch's first).
 struct LaneShare {
     shape: NetworkShape,
     /// Where lane j's units start; the last entry is the unit count.
     bounds: Vec<usize>,
+    /// Where lane j's outputs start; the last entry is the output count.
+    output_bounds: Vec<usize>,
     /// Per parity, per batch slot, every unit's activation.
     hidden: [Vec<AtomicU64>; 2],
+    /// Per parity, per batch slot, every output and its error term.
+    outputs: [Vec<AtomicU64>; 2],
+    /// Per parity, every output weight and bias after the batch's step (each lane writes its
+    /// own outputs').
+    output_weights: [Vec<AtomicU64>; 2],
     barrier: SpinBarrier,
 }
 
 impl LaneShare {
     fn new(shape: &NetworkShape, batch: usize, lanes: usize) -> LaneShare {
         let zeros = |len: usize| (0..len).map(|_| AtomicU64::new(0)).collect::<Vec<_>>();
-        let k = shape.kinesthetic_hidden;
+        // One lane trades nothing.
+        let both = |len: usize| {
+            if lanes > 1 {
+                [zeros(len), zeros(len)]
+            } else {
+                [Vec::new(), Vec::new()]
+            }
+        };
+        let (k, o) = (shape.kinesthetic_hidden, shape.outputs);
         LaneShare {
             shape: *shape,
             bounds: (0..=lanes).map(|j| j * k / lanes).collect(),
-            // One lane trades nothing.
-            hidden: if lanes > 1 {
-                [zeros(batch * k), zeros(batch * k)]
-            } else {
-                [Vec::new(), Vec::new()]
-            },
+            output_bounds: (0..=lanes).map(|j| j * o / lanes).collect(),
+            hidden: both(batch * k),
+            outputs: both(batch * o * 2),
+            output_weights: both(k * o + o),
             barrier: SpinBarrier::new(lanes),
         }
     }
@@ -445,21 +460,47 @@ impl LaneShare {
         self.bounds[lane]..self.bounds[lane + 1]
     }
 
-    /// The input weights and biases of lane `lane`'s units: the part of the fit only it
-    /// updates.
-    fn owned(&self, lane: usize) -> std::ops::Range<usize> {
-        let stride = self.shape.inputs + 1;
+    fn outputs(&self, lane: usize) -> std::ops::Range<usize> {
+        self.output_bounds[lane]..self.output_bounds[lane + 1]
+    }
+
+    /// The weights only lane `lane` updates: its units' input weights and biases, its outputs'
+    /// weights, and its outputs' biases where the kinesthetic group has them.
+    fn owned(&self, lane: usize) -> [std::ops::Range<usize>; 3] {
+        let s = &self.shape;
+        let (stride, k) = (s.inputs + 1, s.kinesthetic_hidden);
         let units = self.units(lane);
-        units.start * stride..units.end * stride
+        let outs = self.outputs(lane);
+        let (rows, bias_at) = (stride * k, stride * k + k * s.outputs);
+        let biases = if s.output_bias_in_genetic {
+            0..0
+        } else {
+            bias_at + outs.start..bias_at + outs.end
+        };
+        [
+            units.start * stride..units.end * stride,
+            rows + outs.start * k..rows + outs.end * k,
+            biases,
+        ]
+    }
+
+    /// Where lane `lane`'s outputs' weights and biases sit in `output_weights`.
+    fn owned_output_weights(&self, lane: usize) -> [std::ops::Range<usize>; 2] {
+        let start = (self.shape.inputs + 1) * self.shape.kinesthetic_hidden;
+        let [_, rows, biases] = self.owned(lane);
+        let shift = |r: std::ops::Range<usize>| r.start - start..r.end - start;
+        [shift(rows), shift(biases)]
     }
 }
 
 /// Lane `lane` of an Adam fit, on its own copy of the network. Every lane walks the same
 /// seeded schedule and, of every batch, computes its own hidden units' activations for all the
-/// pairs, trades them for the other lanes', computes all the outputs, and back-propagates into
-/// its own units' input weights and every output weight. Every weight's gradient is summed in
-/// pair order and every activation computed as one thread computes it, so the fit has the same
-/// bits on any number of lanes. Lane 0 hears each epoch's running error and step size.
+/// pairs and trades them for the other lanes'; then its own outputs and their error terms, and
+/// trades those; then back-propagates into its own units' input weights and its own outputs'
+/// weights, steps them, and hands its outputs' new weights to the other lanes for the next
+/// batch. Every weight's gradient is summed in pair order and every activation computed as one
+/// thread computes it, so the fit has the same bits on any number of lanes. Lane 0 hears each
+/// epoch's running error and step size.
 fn adam_lane(
     lane: usize,
     network: &mut Network,
@@ -474,13 +515,9 @@ fn adam_lane(
     let n = shape.fitted_weights();
     let hidden_out = (d + 1) * k;
     let lanes = shared.lanes();
-    let units = shared.units(lane);
-    // Its units' input weights, and every output weight and bias.
-    let updated = [shared.owned(lane), hidden_out..n];
-    let others: Vec<_> = (0..lanes)
-        .filter(|&j| j != lane)
-        .map(|j| shared.units(j))
-        .collect();
+    let (units, outs) = (shared.units(lane), shared.outputs(lane));
+    let updated = shared.owned(lane);
+    let others: Vec<_> = (0..lanes).filter(|&j| j != lane).collect();
     let config = data.config;
     let batch = config.batch.max(1);
     let mut rng = ChaCha8Rng::seed_from_u64(data.seed);
@@ -499,33 +536,72 @@ fn adam_lane(
         let mut rate = config.learning_rate;
         for chunk in order.chunks(batch) {
             let parity = (t % 2) as usize;
+            let len = chunk.len();
             pairs.load(network, chunk.iter().map(|&p| (input(p), target(p))));
-            pairs.forward_hidden(network, chunk.len(), units.clone());
+            pairs.forward_hidden(network, len, units.clone());
             if lanes > 1 {
+                // Every unit's activations, and the other lanes' outputs' weights as the last
+                // batch's step left them.
                 let to_hidden = &shared.hidden[parity];
-                for (slot, h) in pairs.hidden[..chunk.len()].iter().enumerate() {
-                    let row = &to_hidden[slot * k..(slot + 1) * k];
-                    publish(&row[units.clone()], &h[units.clone()]);
+                for (slot, h) in pairs.hidden[..len].iter().enumerate() {
+                    publish(&to_hidden[slot * k..][units.clone()], &h[units.clone()]);
                 }
                 shared.barrier.wait();
-                for (slot, h) in pairs.hidden[..chunk.len()].iter_mut().enumerate() {
-                    let row = &to_hidden[slot * k..(slot + 1) * k];
-                    for other in &others {
-                        read(&mut h[other.clone()], &row[other.clone()]);
+                for (slot, h) in pairs.hidden[..len].iter_mut().enumerate() {
+                    for &j in &others {
+                        let theirs = shared.units(j);
+                        read(&mut h[theirs.clone()], &to_hidden[slot * k..][theirs]);
+                    }
+                }
+                if t > 0 {
+                    let last = &shared.output_weights[1 - parity];
+                    let w = &mut network.kinesthetic_mut()[hidden_out..];
+                    for &j in &others {
+                        for range in shared.owned_output_weights(j) {
+                            read(&mut w[range.clone()], &last[range]);
+                        }
                     }
                 }
             }
-            pairs.forward_outputs(network, chunk.len());
+            pairs.forward_outputs(network, len, outs.clone());
+            pairs.error_terms(network, len, data.weights, outs.clone());
+            if lanes > 1 {
+                // Every output and error term.
+                let to_outputs = &shared.outputs[parity];
+                for slot in 0..len {
+                    let row = &to_outputs[slot * 2 * o..(slot + 1) * 2 * o];
+                    publish(&row[outs.clone()], &pairs.outputs[slot][outs.clone()]);
+                    publish(
+                        &row[o..][outs.clone()],
+                        &pairs.output_terms[slot][outs.clone()],
+                    );
+                }
+                shared.barrier.wait();
+                for slot in 0..len {
+                    let row = &to_outputs[slot * 2 * o..(slot + 1) * 2 * o];
+                    for &j in &others {
+                        let theirs = shared.outputs(j);
+                        read(
+                            &mut pairs.outputs[slot][theirs.clone()],
+                            &row[theirs.clone()],
+                        );
+                        read(
+                            &mut pairs.output_terms[slot][theirs.clone()],
+                            &row[o..][theirs],
+                        );
+                    }
+                }
+            }
             grad.fill(0.0);
             pairs.back_propagate(
                 network,
-                chunk.len(),
-                data.weights,
+                len,
                 units.clone(),
+                outs.clone(),
                 &mut grad,
                 &mut sse,
             );
-            let scale = 1.0 / (chunk.len() * o) as f64;
+            let scale = 1.0 / (len * o) as f64;
             let progress_share = t as f64 / total;
             rate = config.learning_rate
                 * (0.01
@@ -553,6 +629,12 @@ fn adam_lane(
                     &grad[r],
                     &step,
                 );
+            }
+            if lanes > 1 {
+                let to_weights = &shared.output_weights[parity];
+                for range in shared.owned_output_weights(lane) {
+                    publish(&to_weights[range.clone()], &w[hidden_out..][range]);
+                }
             }
         }
         // The epoch's running error (weights moving within it), cheaper than another pass.

@@ -13,6 +13,10 @@ use crate::network::Network;
 /// Pairs computed side by side.
 const SLOTS: usize = 8;
 
+/// A lane's kinesthetic hidden units, and its outputs.
+type Units = std::ops::Range<usize>;
+type Outs = std::ops::Range<usize>;
+
 /// Adam's decay rates of the gradient's first and second moments, and the step's floor on their
 /// root (Kingma & Ba's defaults).
 pub(super) const BETA1: f64 = 0.9;
@@ -36,9 +40,9 @@ pub(super) struct Batch {
     pub(super) hidden: Vec<Vec<f64>>,
     pub(super) genetic: Vec<Vec<f64>>,
     labels: Vec<Vec<f64>>,
-    outputs: Vec<Vec<f64>>,
+    pub(super) outputs: Vec<Vec<f64>>,
     /// ∂(weighted squared error)/∂(output activation), per pair and output.
-    output_terms: Vec<Vec<f64>>,
+    pub(super) output_terms: Vec<Vec<f64>>,
     /// Per pair, the back-propagated error of the lane's own hidden units.
     delta: Vec<Vec<f64>>,
     /// A group of `SLOTS` pairs' inputs (or hidden activations), one row per input (unit).
@@ -150,26 +154,26 @@ impl Batch {
         }
     }
 
-    /// Every output for the first `pairs` slots, from both groups' activations.
-    pub(super) fn forward_outputs(&mut self, network: &Network, pairs: usize) {
+    /// Outputs `outs` for the first `pairs` slots, from both groups' activations.
+    pub(super) fn forward_outputs(&mut self, network: &Network, pairs: usize, outs: Outs) {
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
             // SAFETY: `avx2` is set only where the CPU was found to have AVX2.
             #[allow(unsafe_code)]
-            return unsafe { self.forward_outputs_avx2(network, pairs) };
+            return unsafe { self.forward_outputs_avx2(network, pairs, outs) };
         }
-        self.forward_outputs_portable(network, pairs)
+        self.forward_outputs_portable(network, pairs, outs)
     }
 
     /// [`Batch::forward_outputs`] compiled for AVX2: the same operations, four values to a register.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn forward_outputs_avx2(&mut self, network: &Network, pairs: usize) {
-        self.forward_outputs_portable(network, pairs)
+    fn forward_outputs_avx2(&mut self, network: &Network, pairs: usize, outs: Outs) {
+        self.forward_outputs_portable(network, pairs, outs)
     }
 
     #[inline(always)]
-    fn forward_outputs_portable(&mut self, network: &Network, pairs: usize) {
+    fn forward_outputs_portable(&mut self, network: &Network, pairs: usize, outs: Outs) {
         let s = *network.shape();
         let (k, o) = (s.kinesthetic_hidden, s.outputs);
         let start = (s.inputs + 1) * k;
@@ -183,7 +187,7 @@ impl Batch {
                     row[slot] = h;
                 }
             }
-            for out in 0..o {
+            for out in outs.clone() {
                 let mut sum = [-0.0f64; SLOTS];
                 for (&w, h) in k_out[out * k..(out + 1) * k].iter().zip(&self.across) {
                     for (sum, &h) in sum.iter_mut().zip(h) {
@@ -202,7 +206,7 @@ impl Batch {
                     network.add_genetic_sums(genetic, outputs);
                 }
             }
-            for out in 0..o {
+            for out in outs.clone() {
                 let mut activation = [0.0; SLOTS];
                 for (a, outputs) in activation.iter_mut().zip(&self.outputs[slots.clone()]) {
                     *a = -outputs[out];
@@ -215,16 +219,40 @@ impl Batch {
         }
     }
 
-    /// Back-propagates the first `pairs` slots' squared errors against their labels: adds to `grad` the derivatives for every output weight and bias (when the group
-    /// owns them) and for the input weights and biases of hidden units `units`, and each pair's
-    /// squared error to `sse`. `weights` are the outputs' weights in the loss.
-    #[allow(clippy::too_many_arguments)] // the batch's state and what it adds to
-    pub(super) fn back_propagate(
+    /// The error terms ∂(weighted squared error)/∂(output activation) of outputs `outs` for the
+    /// first `pairs` slots, against their labels, from the outputs as they stand. `weights` are
+    /// the outputs' weights in the loss.
+    pub(super) fn error_terms(
         &mut self,
         network: &Network,
         pairs: usize,
         weights: &[f64],
-        units: std::ops::Range<usize>,
+        outs: Outs,
+    ) {
+        for ((target, y), terms) in self.labels[..pairs]
+            .iter()
+            .zip(&self.outputs)
+            .zip(self.output_terms.iter_mut())
+        {
+            for out in outs.clone() {
+                let e = target[out] - y[out];
+                let sig = network.output_sigmoid(out, y[out]);
+                // A weight of 1 leaves the product's bits as they are.
+                terms[out] = -2.0 * e * network.output_span(out) * sig * (1.0 - sig) * weights[out];
+            }
+        }
+    }
+
+    /// Back-propagates the first `pairs` slots' squared errors, from every output and error
+    /// term: adds to `grad` the derivatives for the weights and biases (when the group owns
+    /// them) of outputs `outs` and for the input weights and biases of hidden units `units`, and
+    /// each pair's squared error to `sse`.
+    pub(super) fn back_propagate(
+        &mut self,
+        network: &Network,
+        pairs: usize,
+        units: Units,
+        outs: Outs,
         grad: &mut [f64],
         sse: &mut f64,
     ) {
@@ -232,9 +260,9 @@ impl Batch {
         if self.avx2 {
             // SAFETY: `avx2` is set only where the CPU was found to have AVX2.
             #[allow(unsafe_code)]
-            return unsafe { self.back_propagate_avx2(network, pairs, weights, units, grad, sse) };
+            return unsafe { self.back_propagate_avx2(network, pairs, units, outs, grad, sse) };
         }
-        self.back_propagate_portable(network, pairs, weights, units, grad, sse)
+        self.back_propagate_portable(network, pairs, units, outs, grad, sse)
     }
 
     /// [`Batch::back_propagate`] compiled for AVX2: the same operations, four values to a register.
@@ -244,12 +272,12 @@ impl Batch {
         &mut self,
         network: &Network,
         pairs: usize,
-        weights: &[f64],
-        units: std::ops::Range<usize>,
+        units: Units,
+        outs: Outs,
         grad: &mut [f64],
         sse: &mut f64,
     ) {
-        self.back_propagate_portable(network, pairs, weights, units, grad, sse)
+        self.back_propagate_portable(network, pairs, units, outs, grad, sse)
     }
 
     #[inline(always)]
@@ -257,8 +285,8 @@ impl Batch {
         &mut self,
         network: &Network,
         pairs: usize,
-        weights: &[f64],
-        units: std::ops::Range<usize>,
+        units: Units,
+        outs: Outs,
         grad: &mut [f64],
         sse: &mut f64,
     ) {
@@ -269,24 +297,17 @@ impl Batch {
         let (grad_in, rest) = grad.split_at_mut(hidden_out);
         let (grad_out, grad_bias) = rest.split_at_mut(k * o);
         let w_out = &network.kinesthetic()[hidden_out..bias_at];
-        for ((target, y), terms) in self.labels[..pairs]
-            .iter()
-            .zip(&self.outputs)
-            .zip(self.output_terms.iter_mut())
-        {
+        for (target, y) in self.labels[..pairs].iter().zip(&self.outputs) {
             let mut error = 0.0;
-            for out in 0..o {
-                let e = target[out] - y[out];
+            for (t, y) in target.iter().zip(y) {
+                let e = t - y;
                 error += e * e;
-                let sig = network.output_sigmoid(out, y[out]);
-                // A weight of 1 leaves the product's bits as they are.
-                terms[out] = -2.0 * e * network.output_span(out) * sig * (1.0 - sig) * weights[out];
             }
             *sse += error;
         }
         let terms = &self.output_terms[..pairs];
         let hidden = &self.hidden[..pairs];
-        for out in 0..o {
+        for out in outs {
             let row = &mut grad_out[out * k..(out + 1) * k];
             for (terms, hidden) in terms.iter().zip(hidden) {
                 let g = terms[out];
@@ -416,11 +437,12 @@ mod tests {
             batch.avx2 = avx2;
             batch.load(&network, rows.iter().map(|(x, t)| (&x[..], &t[..])));
             batch.forward_hidden(&network, pairs, 0..shape.kinesthetic_hidden);
-            batch.forward_outputs(&network, pairs);
+            batch.forward_outputs(&network, pairs, 0..shape.outputs);
             let n = shape.fitted_weights();
             let (mut grad, mut sse) = (vec![0.0; n], 0.0);
             let weights = vec![1.5; shape.outputs];
-            batch.back_propagate(&network, pairs, &weights, 2..9, &mut grad, &mut sse);
+            batch.error_terms(&network, pairs, &weights, 0..shape.outputs);
+            batch.back_propagate(&network, pairs, 2..9, 3..7, &mut grad, &mut sse);
             let mut w = network.kinesthetic()[..n].to_vec();
             let (mut m, mut v) = (vec![0.1; n], vec![0.2; n]);
             let step = Step {
