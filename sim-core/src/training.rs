@@ -1274,6 +1274,43 @@ mod tests {
     /// The fit shares each batch's hidden units out among threads; the weights, and every
     /// epoch's error, come out the same to the bit on any number of them — also where the last
     /// batch is short and the units do not divide evenly.
+    /// With a demonstrated joint scale and amplified image inputs (the inputs rescaled before
+    /// the hidden units, the arm outputs mapped back from their intervals), the batched fit on
+    /// one and on two threads still has the bits of the fit computed pair by pair.
+    #[test]
+    fn adam_with_rescaled_inputs_and_outputs_has_the_pair_by_pair_fit_s_bits() {
+        let shape = NetworkShape {
+            kinesthetic_hidden: 17,
+            ..scaled_shape()
+        };
+        let mut target = scaled_network(shape, 5);
+        let data = synthetic(&mut target, 61);
+        let config = crate::experiment::AdamConfig {
+            batch: 5,
+            ..Default::default()
+        };
+        let mut oracle = scaled_network(shape, 6);
+        let expected = one_thread_adam(&mut oracle, &data, &config, 7, 3);
+        for threads in [1, 2] {
+            let mut net = scaled_network(shape, 6);
+            let fit = adam(&mut net, &data, &config, 7, 3, threads, |_, _, _| {});
+            let same = net
+                .kinesthetic()
+                .iter()
+                .zip(oracle.kinesthetic())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+                && fit
+                    .mse
+                    .iter()
+                    .zip(&expected.mse)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(
+                same,
+                "{threads} threads fitted other bits than pair by pair"
+            );
+        }
+    }
+
     #[test]
     fn adam_gives_the_same_bits_on_one_two_and_three_threads() {
         let shape = NetworkShape {
