@@ -1073,6 +1073,11 @@ mod tests {
         fit
     }
 
+    /// Whether `a` and `b` agree value by value to the bit (over the shorter of the two).
+    fn same_bits(a: &[f64], b: &[f64]) -> bool {
+        a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+
     fn network(shape: NetworkShape, seed: u64) -> Network {
         Network::new(
             shape,
@@ -1294,16 +1299,8 @@ mod tests {
         for threads in [1, 2] {
             let mut net = scaled_network(shape, 6);
             let fit = adam(&mut net, &data, &config, 7, 3, threads, |_, _, _| {});
-            let same = net
-                .kinesthetic()
-                .iter()
-                .zip(oracle.kinesthetic())
-                .all(|(a, b)| a.to_bits() == b.to_bits())
-                && fit
-                    .mse
-                    .iter()
-                    .zip(&expected.mse)
-                    .all(|(a, b)| a.to_bits() == b.to_bits());
+            let same = same_bits(net.kinesthetic(), oracle.kinesthetic())
+                && same_bits(&fit.mse, &expected.mse);
             assert!(
                 same,
                 "{threads} threads fitted other bits than pair by pair"
@@ -1341,16 +1338,8 @@ mod tests {
                     let mut net =
                         Network::new(shape, nguyen_widrow(&shape, 4), genetic.clone()).unwrap();
                     let oracle = one_thread_adam(&mut net, &data, config, 40, 7);
-                    let same = one
-                        .0
-                        .iter()
-                        .zip(net.kinesthetic())
-                        .all(|(a, b)| a.to_bits() == b.to_bits())
-                        && one
-                            .1
-                            .iter()
-                            .zip(&oracle.mse)
-                            .all(|(a, b)| a.to_bits() == b.to_bits());
+                    let same =
+                        same_bits(&one.0, net.kinesthetic()) && same_bits(&one.1, &oracle.mse);
                     assert!(
                         same,
                         "one thread fitted other bits than the fit before the lanes"
@@ -1358,16 +1347,7 @@ mod tests {
                 }
                 for threads in [2, 3] {
                     let many = fit_on(threads);
-                    let same = one
-                        .0
-                        .iter()
-                        .zip(&many.0)
-                        .all(|(a, b)| a.to_bits() == b.to_bits())
-                        && one
-                            .1
-                            .iter()
-                            .zip(&many.1)
-                            .all(|(a, b)| a.to_bits() == b.to_bits());
+                    let same = same_bits(&one.0, &many.0) && same_bits(&one.1, &many.1);
                     assert!(same, "{threads} threads fitted other bits than one");
                 }
             }

@@ -131,19 +131,9 @@ impl Batch {
         let weights = network.kinesthetic();
         for first in (0..pairs).step_by(SLOTS) {
             let group = SLOTS.min(pairs - first);
-            for (slot, seen) in self.seen[first..first + group].iter().enumerate() {
-                for (row, &x) in self.across.iter_mut().zip(seen) {
-                    row[slot] = x;
-                }
-            }
+            lay_across(&mut self.across, &self.seen[first..first + group]);
             for j in units.clone() {
-                let row = &weights[j * stride..j * stride + d];
-                let mut sum = [-0.0f64; SLOTS];
-                for (&w, x) in row.iter().zip(&self.across) {
-                    for (sum, &x) in sum.iter_mut().zip(x) {
-                        *sum += w * x;
-                    }
-                }
+                let sum = sums_across(&weights[j * stride..j * stride + d], &self.across);
                 let bias = weights[j * stride + d];
                 let activation = sum.map(|sum| -(bias + sum));
                 let e = exp_lanes(activation);
@@ -182,18 +172,9 @@ impl Batch {
         for first in (0..pairs).step_by(SLOTS) {
             let group = SLOTS.min(pairs - first);
             let slots = first..first + group;
-            for (slot, hidden) in self.hidden[slots.clone()].iter().enumerate() {
-                for (row, &h) in self.across.iter_mut().zip(hidden) {
-                    row[slot] = h;
-                }
-            }
+            lay_across(&mut self.across, &self.hidden[slots.clone()]);
             for out in outs.clone() {
-                let mut sum = [-0.0f64; SLOTS];
-                for (&w, h) in k_out[out * k..(out + 1) * k].iter().zip(&self.across) {
-                    for (sum, &h) in sum.iter_mut().zip(h) {
-                        *sum += w * h;
-                    }
-                }
+                let sum = sums_across(&k_out[out * k..(out + 1) * k], &self.across);
                 for (outputs, sum) in self.outputs[slots.clone()].iter_mut().zip(sum) {
                     outputs[out] = bias[out] + sum;
                 }
@@ -363,6 +344,29 @@ impl Batch {
         }
         adam_step_portable(w, m, v, grad, step);
     }
+}
+
+/// Lays up to [`SLOTS`] pairs' rows across: `across[i][slot]` is value `i` of row `slot`.
+#[inline(always)]
+fn lay_across(across: &mut [[f64; SLOTS]], rows: &[Vec<f64>]) {
+    for (slot, row) in rows.iter().enumerate() {
+        for (across, &x) in across.iter_mut().zip(row) {
+            across[slot] = x;
+        }
+    }
+}
+
+/// `Σᵢ weights[i]·across[i][slot]` for every slot, each sum from −0.0 in `i`'s order (the bits
+/// of `iter().sum()` of one pair's products).
+#[inline(always)]
+fn sums_across(weights: &[f64], across: &[[f64; SLOTS]]) -> [f64; SLOTS] {
+    let mut sum = [-0.0f64; SLOTS];
+    for (&w, x) in weights.iter().zip(across) {
+        for (sum, &x) in sum.iter_mut().zip(x) {
+            *sum += w * x;
+        }
+    }
+    sum
 }
 
 /// Whether this CPU has AVX2.
