@@ -171,11 +171,12 @@ pub fn run_trial_perturbed(
     let mut failure = None;
 
     for t in 0..steps {
-        sense(&scene, &mut neck, &contacts, &mut x);
+        // The encoders sensed are those the set points are offsets from: nothing moves between.
+        let reading = sense(&scene, &mut neck, &contacts, &mut x);
         shape.set_robot_inputs(&x, scene.commanded_closure(), clock(t, steps), &mut input);
         network.forward(&input, &mut y);
         perturb(t, &mut y);
-        let targets = arm_set_points(arm_offset, &y, &scene.arm_angles());
+        let targets = arm_set_points(arm_offset, &y, &reading.arm);
         scene.set_arm_targets(&targets);
         scene.set_finger_closure(if control > ARM_OUTPUTS {
             y[ARM_OUTPUTS]
