@@ -2,6 +2,8 @@
 //! first, then one offspring each), the trial schedule and the seeded RNG. It knows nothing of
 //! jobs, leases or files: [`crate::run::Run`] feeds it finished evaluations.
 
+use std::collections::HashMap;
+
 use kinevo_sim::experiment::{BestPick, Init, Mode, ParentFitness};
 use kinevo_sim::placement::placement_seed;
 use kinevo_sim::{Component, Experiment, NetworkShape};
@@ -203,6 +205,22 @@ impl Evolution {
     /// Parents first, then their offspring in the same order.
     pub fn candidates(&self) -> &[Candidate] {
         &self.candidates
+    }
+
+    /// Per candidate, the first earlier candidate with the same genes, if any: its *twin*, whose
+    /// trials on this generation's placements are its own, bit for bit (a trial depends on the
+    /// experiment, the genes and the placement alone), so that it need not be simulated again.
+    pub fn twins(&self) -> Vec<Option<u32>> {
+        let mut first: HashMap<&[u8], u32> = HashMap::with_capacity(self.candidates.len());
+        self.candidates
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let i = i as u32;
+                let t = *first.entry(c.genotype.0.as_slice()).or_insert(i);
+                (t != i).then_some(t)
+            })
+            .collect()
     }
 
     /// Trials per individual this generation.
@@ -487,6 +505,36 @@ mod tests {
                 ]
             })
             .collect()
+    }
+
+    #[test]
+    fn a_twin_is_a_later_candidate_with_an_earlier_ones_genes() {
+        let zero_start = Experiment::from_toml_str(
+            "name = \"t\"\nseed = 9\n[task]\nkind = \"grasp\"\n[evolution]\nmode = \"combined\"\n\
+             init = \"zero\"\nmutation = \"small\"\nparents = 4\n[fitness]\nformula = \"dist\"\n",
+        )
+        .unwrap();
+        let e = Evolution::new(&zero_start);
+        let twins = e.twins();
+        // The four initial parents are one genotype, run once.
+        assert_eq!(twins[..4], [None, Some(0), Some(0), Some(0)]);
+        for (c, twin) in twins.iter().enumerate() {
+            let genes = &e.candidates()[c].genotype;
+            match twin {
+                Some(t) => {
+                    assert!(*t < c as u32 && twins[*t as usize].is_none());
+                    assert_eq!(genes, &e.candidates()[*t as usize].genotype);
+                }
+                None => assert!(e.candidates()[..c].iter().all(|o| &o.genotype != genes)),
+            }
+        }
+        // Random genes: every candidate its own.
+        assert!(
+            Evolution::new(&experiment(""))
+                .twins()
+                .iter()
+                .all(Option::is_none)
+        );
     }
 
     #[test]

@@ -158,6 +158,14 @@ impl GenerationRecord {
 }
 
 impl GenerationRecord {
+    /// The candidates that were simulated: one per distinct genotype (a twin takes the trials of
+    /// the first candidate with its genes, `Evolution::twins`).
+    pub fn simulated(&self) -> usize {
+        let genes: std::collections::HashSet<&str> =
+            self.individuals.iter().map(|i| i.genes.as_str()).collect();
+        genes.len()
+    }
+
     /// Every candidate's fitness under `formula`, from the stored components alone (no
     /// simulation): the same computation the master made when the generation ran.
     pub fn rescore(&self, formula: &FitnessFormula) -> Vec<f64> {

@@ -4,6 +4,11 @@
 //! Leases expire: an expired job goes back to the queue. A report is accepted while its job is
 //! still open, whoever holds the lease (results are deterministic, so any copy is the same), and
 //! is ignored once the job is done: reports are idempotent by job id.
+//!
+//! A candidate whose genes are an earlier candidate's of the same generation (its *twin*: a
+//! parent kept twice by selection, or the initial parents of a zero start) is never handed out.
+//! Its trials are the same balls for the same network, so they are the twin's results, bit for
+//! bit; it is done, with a copy of them, when the twin's report is accepted.
 
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, VecDeque};
@@ -96,12 +101,11 @@ pub enum Leased {
 /// What happened to a report.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Reported {
-    Accepted,
+    /// Recorded; `twins` candidates with the same genes took its results.
+    Accepted { twins: usize },
     /// The job was already done; nothing changed. `mismatch`: the worker whose earlier result
     /// this one differs from, bit for bit.
-    Duplicate {
-        mismatch: Option<String>,
-    },
+    Duplicate { mismatch: Option<String> },
 }
 
 /// Why a renewal failed.
@@ -156,6 +160,8 @@ pub struct JobBoard {
     durations: Vec<Duration>,
     /// Whether stragglers' jobs are hedged.
     hedging: bool,
+    /// Per candidate, the earlier candidate whose results it takes ([`JobBoard::with_twins`]).
+    twin_of: Vec<Option<u32>>,
 }
 
 impl JobBoard {
@@ -174,7 +180,22 @@ impl JobBoard {
             expired: 0,
             durations: Vec::new(),
             hedging,
+            twin_of: vec![None; jobs],
         }
+    }
+
+    /// The same board where candidate `c` with `twin_of[c] = Some(t)` (`t < c`, itself no twin)
+    /// is not run but takes candidate `t`'s results ([`crate::evolution::Evolution::twins`]).
+    pub fn with_twins(mut self, twin_of: Vec<Option<u32>>) -> Self {
+        debug_assert_eq!(twin_of.len(), self.slots.len());
+        self.queue.retain(|&c| twin_of[c as usize].is_none());
+        self.twin_of = twin_of;
+        self
+    }
+
+    /// The jobs that run: every candidate but the twins.
+    pub fn runnable(&self) -> usize {
+        self.twin_of.iter().filter(|t| t.is_none()).count()
     }
 
     pub fn generation(&self) -> u32 {
@@ -434,12 +455,29 @@ impl JobBoard {
         if let Some(age) = self.lease_age(candidate, worker, now) {
             self.durations.push(age);
         }
+        let twins = self.complete_twins(candidate, &outcomes, worker);
         self.slots[candidate as usize] = Slot::Done {
             outcomes,
             by: worker.to_owned(),
         };
         self.done += 1;
-        Reported::Accepted
+        Reported::Accepted { twins }
+    }
+
+    /// Marks the open twins of `candidate` done with its `outcomes`; how many there were.
+    fn complete_twins(&mut self, candidate: u32, outcomes: &[TrialOutcome], by: &str) -> usize {
+        let mut completed = 0;
+        for c in 0..self.slots.len() {
+            if self.twin_of[c] == Some(candidate) && !matches!(self.slots[c], Slot::Done { .. }) {
+                self.slots[c] = Slot::Done {
+                    outcomes: outcomes.to_vec(),
+                    by: by.to_owned(),
+                };
+                self.done += 1;
+                completed += 1;
+            }
+        }
+        completed
     }
 
     /// Extends `worker`'s lease on `candidate` (or on its hedged copy); a lease that expired
@@ -522,12 +560,13 @@ impl JobBoard {
             .collect()
     }
 
-    /// Puts back a job reported before a restart (from a checkpoint).
+    /// Puts back a job reported before a restart (from a checkpoint), and its twins with it.
     pub fn restore(&mut self, candidate: u32, outcomes: Vec<TrialOutcome>) {
         let c = candidate as usize;
         if !matches!(self.slots[c], Slot::Done { .. }) {
             self.done += 1;
         }
+        self.complete_twins(candidate, &outcomes, "a checkpoint");
         self.slots[c] = Slot::Done {
             outcomes,
             by: "a checkpoint".into(),
@@ -579,10 +618,75 @@ mod tests {
         assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 0, .. }));
         assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 1, .. }));
         assert!(matches!(b.lease("b", t0), Leased::Wait(_)));
-        assert_eq!(b.report(0, "w", outcome(), t0), Reported::Accepted);
-        assert_eq!(b.report(1, "w", outcome(), t0), Reported::Accepted);
+        assert_eq!(
+            b.report(0, "w", outcome(), t0),
+            Reported::Accepted { twins: 0 }
+        );
+        assert_eq!(
+            b.report(1, "w", outcome(), t0),
+            Reported::Accepted { twins: 0 }
+        );
         assert_eq!(b.lease("b", t0), Leased::Drained);
         assert!(b.outcomes().is_some());
+    }
+
+    /// Outcomes a report of one trial could carry, told apart by their `dist`.
+    fn outcome_with_dist(dist: f64) -> Vec<TrialOutcome> {
+        let mut components = FitnessComponents::default();
+        components.set(kinevo_sim::Component::Dist, dist);
+        vec![TrialOutcome {
+            components,
+            failure: None,
+        }]
+    }
+
+    #[test]
+    fn a_twin_is_never_leased_and_is_done_with_a_copy_of_its_twins_results() {
+        let t0 = Instant::now();
+        // Candidates 2 and 3 have candidate 0's genes.
+        let mut b =
+            JobBoard::new(0, 4, LEASE, false).with_twins(vec![None, None, Some(0), Some(0)]);
+        assert_eq!(b.runnable(), 2);
+        assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 0, .. }));
+        assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 1, .. }));
+        assert!(matches!(b.lease("b", t0), Leased::Wait(_)));
+        assert!(!b.was_leased(2), "a twin's job never goes out");
+        assert_eq!(
+            b.counts_at(t0),
+            JobCounts {
+                done: 0,
+                leased: 2,
+                waiting: 2
+            }
+        );
+        assert_eq!(
+            b.report(0, "a", outcome_with_dist(0.25), t0),
+            Reported::Accepted { twins: 2 }
+        );
+        assert!(!b.is_complete());
+        assert_eq!(
+            b.report(1, "a", outcome_with_dist(0.75), t0),
+            Reported::Accepted { twins: 0 }
+        );
+        assert!(b.is_complete());
+        let dists: Vec<f64> = b
+            .outcomes()
+            .unwrap()
+            .iter()
+            .map(|o| o[0].components.get(kinevo_sim::Component::Dist))
+            .collect();
+        assert_eq!(dists, [0.25, 0.75, 0.25, 0.25]);
+    }
+
+    #[test]
+    fn a_restored_job_restores_its_twins_and_a_twin_restored_alone_is_not_done_twice() {
+        let mut b = JobBoard::new(0, 3, LEASE, false).with_twins(vec![None, Some(0), Some(0)]);
+        // A checkpoint of an older build: candidate 2 done on its own, candidate 0 not yet.
+        b.restore(2, outcome_with_dist(0.5));
+        assert_eq!(b.counts_at(Instant::now()).done, 1);
+        b.restore(0, outcome_with_dist(0.5));
+        assert!(b.is_complete());
+        assert_eq!(b.counts_at(Instant::now()).done, 3);
     }
 
     #[test]
@@ -599,7 +703,10 @@ mod tests {
             Leased::Job { candidate: 0, .. }
         ));
         assert_eq!(b.expired_leases(), 1);
-        assert_eq!(b.report(0, "w", outcome(), t0), Reported::Accepted);
+        assert_eq!(
+            b.report(0, "w", outcome(), t0),
+            Reported::Accepted { twins: 0 }
+        );
         assert_eq!(
             b.report(0, "w", outcome(), t0),
             Reported::Duplicate { mismatch: None }
@@ -635,7 +742,10 @@ mod tests {
         let mut b = JobBoard::new(0, 2, LEASE, false);
         b.lease("slow", t0);
         b.reclaim_expired(t0 + LEASE);
-        assert_eq!(b.report(0, "w", outcome(), t0), Reported::Accepted);
+        assert_eq!(
+            b.report(0, "w", outcome(), t0),
+            Reported::Accepted { twins: 0 }
+        );
         assert!(matches!(
             b.lease("x", t0 + LEASE),
             Leased::Job { candidate: 1, .. }

@@ -86,6 +86,18 @@ pub struct Run {
     teaching: Option<alternation::TeachingInFlight>,
 }
 
+/// The board of `evolution`'s generation: one job per candidate, but a candidate with the genes
+/// of an earlier one takes that one's results instead of running ([`Evolution::twins`]).
+fn board_for(evolution: &Evolution, options: &RunOptions) -> JobBoard {
+    JobBoard::new(
+        evolution.generation(),
+        evolution.candidates().len(),
+        options.lease,
+        options.hedging,
+    )
+    .with_twins(evolution.twins())
+}
+
 impl Run {
     pub fn experiment(&self) -> &Experiment {
         &self.experiment

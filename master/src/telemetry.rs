@@ -12,6 +12,7 @@ use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
 
 pub const EVALUATIONS: &str = "kinevo_evaluations_total";
 pub const TRIALS: &str = "kinevo_trials_total";
+pub const EVALUATIONS_SHARED: &str = "kinevo_evaluations_shared_total";
 pub const JOBS_LEASED: &str = "kinevo_jobs_leased_total";
 pub const JOBS_EXPIRED: &str = "kinevo_jobs_expired_total";
 pub const JOBS_REQUEUED: &str = "kinevo_jobs_requeued_total";
@@ -79,6 +80,10 @@ pub(crate) fn install_recorder() -> Result<PrometheusHandle, MetricsError> {
 fn describe() {
     describe_counter!(EVALUATIONS, "Individuals evaluated (accepted reports)");
     describe_counter!(TRIALS, "Trials simulated in accepted reports");
+    describe_counter!(
+        EVALUATIONS_SHARED,
+        "Individuals given the results of an earlier candidate with the same genes in the same generation, not simulated again"
+    );
     describe_counter!(JOBS_LEASED, "Jobs handed to workers");
     describe_counter!(
         JOBS_EXPIRED,
@@ -191,6 +196,13 @@ pub(crate) fn evaluation(trials: usize, since_lease: Option<Duration>) {
     counter!(TRIALS).increment(trials as u64);
     if let Some(d) = since_lease {
         histogram!(EVALUATION_SECONDS).record(d.as_secs_f64());
+    }
+}
+
+/// `twins` candidates took an accepted report's results (the same genes, the same placements).
+pub(crate) fn evaluations_shared(twins: usize) {
+    if twins > 0 {
+        counter!(EVALUATIONS_SHARED).increment(twins as u64);
     }
 }
 

@@ -194,7 +194,7 @@ async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) 
                 r.best_fitness,
                 r.mean_fitness,
                 r.trials_per_individual,
-                r.individuals.len() as f64 / s.wall_time_s.max(1e-9)
+                r.simulated() as f64 / s.wall_time_s.max(1e-9)
             ));
             continue;
         }
@@ -203,7 +203,8 @@ async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) 
         let done = r.generation + 1 - first;
         let per_generation = started.elapsed().as_secs_f64() / f64::from(done);
         let left = f64::from(generations.saturating_sub(r.generation + 1)) * per_generation;
-        let evaluations = (r.individuals.len() as f64) / s.wall_time_s.max(1e-9);
+        // Simulated evaluations: a generation's twins cost nothing.
+        let evaluations = r.simulated() as f64 / s.wall_time_s.max(1e-9);
         tracing::info!(
             "generation {}/{generations}: best {:.4} mean {:.4} worst {:.4} | {} trials | {:.1} evaluations/s | ETA {:.0} s",
             r.generation + 1,

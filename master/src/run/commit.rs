@@ -17,7 +17,6 @@ use super::Run;
 use crate::checkpoint::{Checkpoint, CheckpointStore, FinishedJob};
 use crate::error::RunError;
 use crate::history::GenerationSummary;
-use crate::job_board::JobBoard;
 use crate::run_dir::{HistoryWriter, TIMING_FILE};
 use crate::telemetry;
 
@@ -267,12 +266,7 @@ impl Run {
         self.generation_started = None;
         self.timings.push(wall_time_s);
         self.evolution = next;
-        self.board = JobBoard::new(
-            self.evolution.generation(),
-            self.evolution.candidates().len(),
-            self.options().lease,
-            self.options().hedging,
-        );
+        self.board = super::board_for(&self.evolution, self.options());
         let record = Arc::new(record);
         self.history.push(record.clone());
         self.start_teaching_if_due();

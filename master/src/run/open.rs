@@ -13,7 +13,6 @@ use crate::error::RunError;
 use crate::evolution::Evolution;
 use crate::formula::FitnessFormula;
 use crate::history::GenerationRecord;
-use crate::job_board::JobBoard;
 use crate::liveness::{Throughput, Workers};
 use crate::run_dir::{RunDirectory, stored_timings, teaching_phases_path};
 
@@ -202,12 +201,7 @@ impl Run {
             .map_or(&initial_kinesthetic, |p| &p.kinesthetic_weights)
             .clone();
         let definition = ExperimentDefinition::of(&experiment, in_force, &formula);
-        let board = JobBoard::new(
-            evolution.generation(),
-            evolution.candidates().len(),
-            options.lease,
-            options.hedging,
-        );
+        let board = super::board_for(&evolution, &options);
         Run {
             experiment,
             definition,

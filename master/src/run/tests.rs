@@ -335,3 +335,75 @@ fn a_worker_whose_last_session_closed_is_no_longer_connected() {
     run.session_closed("a", true);
     assert_eq!(run.status(t0).connected_workers, 1);
 }
+
+#[test]
+fn a_generation_runs_each_genotype_once_and_gives_its_twins_the_same_trials() {
+    use kinevo_sim::NetworkShape;
+    use kinevo_sim::teaching::{TEACHING_FORMAT, TeachingFile};
+
+    let dir = tempfile::tempdir().unwrap();
+    // A zero start: the three initial parents share one genotype.
+    let e = Experiment::from_toml_str(
+        "name = \"twins\"\nseed = 7\n[task]\nkind = \"grasp\"\n\
+         [evolution]\nmode = \"combined\"\ninit = \"zero\"\nmutation = \"small\"\nparents = 3\ngenerations = 2\n\
+         [evolution.trials]\ninitial = 2\nthresholds = []\n\
+         [fitness]\nformula = \"0.5*dist + 0.5*touch\"\n",
+    )
+    .unwrap();
+    let shape = NetworkShape::of(&e);
+    let teaching = TeachingFile {
+        format: TEACHING_FORMAT,
+        experiment: e.name.clone(),
+        shape,
+        kinesthetic_weights: vec![0.25; shape.kinesthetic_weights()],
+        mse_per_iteration: vec![],
+        jacobian_shape: [0, 0],
+        dataset_pairs: 0,
+        dagger_rounds: vec![],
+        kept_round: None,
+    };
+    let options = RunOptions {
+        lease: LEASE,
+        keep_checkpoints: 3,
+        hedging: false,
+        teacher: None,
+    };
+    let mut run = Run::create(e, Some(teaching), dir.path(), options).unwrap();
+    let hash = run.definition().hash.clone();
+    let t0 = Instant::now();
+    let jobs = match run.lease("w", &hash, 64, t0).unwrap().0 {
+        LeaseGrant::Jobs(jobs) => jobs,
+        other => panic!("expected jobs, got {other:?}"),
+    };
+    // Six candidates, four genotypes: parent 0 and the three offspring go out, parents 1 and 2
+    // (parent 0's genes) do not.
+    let leased: Vec<u32> = jobs.iter().map(|j| j.candidate).collect();
+    assert_eq!(leased, [0, 3, 4, 5]);
+    assert!(matches!(
+        run.lease("w", &hash, 64, t0).unwrap().0,
+        LeaseGrant::Wait(_)
+    ));
+    assert!(matches!(
+        run.report("w", &hash, JobId::new(0, 1), trials(&jobs[0], 0.5), t0),
+        Err(RunError::NeverLeased { .. })
+    ));
+    let mut committed = None;
+    for j in &jobs {
+        let value = 0.1 * f64::from(j.candidate + 1);
+        let (outcome, done) = run
+            .report("w", &hash, j.job_id, trials(j, value), t0)
+            .unwrap();
+        assert_eq!(outcome, ReportOutcome::Accepted);
+        committed = committed.or(done);
+    }
+    let record = committed
+        .expect("the four reports finish the generation")
+        .record;
+    let trials_of = |c: usize| &record.individuals[c].trials;
+    assert_eq!(record.individuals.len(), 6);
+    assert_eq!(record.simulated(), 4);
+    assert_eq!(trials_of(1), trials_of(0));
+    assert_eq!(trials_of(2), trials_of(0));
+    assert_eq!(trials_of(0)[0].components[0], 0.1);
+    assert_eq!(trials_of(3)[0].components[0], 0.1 * 4.0);
+}

@@ -58,9 +58,8 @@ impl Run {
             None
         };
         let fair_share = self
-            .evolution()
-            .candidates()
-            .len()
+            .board
+            .runnable()
             .div_ceil(self.workers.connected(now).max(1))
             .max(1);
         Ok((
@@ -220,9 +219,10 @@ impl Run {
                 }
                 (ReportOutcome::Duplicate, None)
             }
-            Reported::Accepted => {
+            Reported::Accepted { twins } => {
                 telemetry::report("accepted");
                 telemetry::evaluation(trials, held);
+                telemetry::evaluations_shared(twins);
                 self.throughput.record(now);
                 let finished = if self.board.is_complete() {
                     self.commit(now)
