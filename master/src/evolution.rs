@@ -207,9 +207,10 @@ impl Evolution {
         &self.candidates
     }
 
-    /// Per candidate, the first earlier candidate with the same genes, if any: its *twin*, whose
-    /// trials on this generation's placements are its own, bit for bit (a trial depends on the
-    /// experiment, the genes and the placement alone), so that it need not be simulated again.
+    /// Per candidate, the first earlier candidate with the same genes, if any (the candidate is
+    /// then a *twin*): its trials on this generation's placements are that one's, bit for bit (a
+    /// trial depends on the experiment, the genes and the placement alone), so that it need not
+    /// be simulated again.
     pub fn twins(&self) -> Vec<Option<u32>> {
         let mut first: HashMap<&[u8], u32> = HashMap::with_capacity(self.candidates.len());
         self.candidates

@@ -5,10 +5,11 @@
 //! still open, whoever holds the lease (results are deterministic, so any copy is the same), and
 //! is ignored once the job is done: reports are idempotent by job id.
 //!
-//! A candidate whose genes are an earlier candidate's of the same generation (its *twin*: a
+//! A candidate whose genes are an earlier candidate's of the same generation (a *twin*: a
 //! parent kept twice by selection, or the initial parents of a zero start) is never handed out.
-//! Its trials are the same balls for the same network, so they are the twin's results, bit for
-//! bit; it is done, with a copy of them, when the twin's report is accepted.
+//! Its trials are the same balls for the same network, so they are the earlier candidate's
+//! results, bit for bit; it is done, with a copy of them, when that candidate's report is
+//! accepted, and until then it counts as whatever that candidate's job is (waiting, leased).
 
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, VecDeque};
@@ -160,8 +161,11 @@ pub struct JobBoard {
     durations: Vec<Duration>,
     /// Whether stragglers' jobs are hedged.
     hedging: bool,
-    /// Per candidate, the earlier candidate whose results it takes ([`JobBoard::with_twins`]).
+    /// Per candidate, for a twin, the earlier candidate whose results it takes
+    /// ([`JobBoard::with_twins`]).
     twin_of: Vec<Option<u32>>,
+    /// The candidates that are no twins: the jobs that run.
+    runnable: usize,
 }
 
 impl JobBoard {
@@ -181,6 +185,7 @@ impl JobBoard {
             durations: Vec::new(),
             hedging,
             twin_of: vec![None; jobs],
+            runnable: jobs,
         }
     }
 
@@ -189,13 +194,14 @@ impl JobBoard {
     pub fn with_twins(mut self, twin_of: Vec<Option<u32>>) -> Self {
         debug_assert_eq!(twin_of.len(), self.slots.len());
         self.queue.retain(|&c| twin_of[c as usize].is_none());
+        self.runnable = twin_of.iter().filter(|t| t.is_none()).count();
         self.twin_of = twin_of;
         self
     }
 
     /// The jobs that run: every candidate but the twins.
     pub fn runnable(&self) -> usize {
-        self.twin_of.iter().filter(|t| t.is_none()).count()
+        self.runnable
     }
 
     pub fn generation(&self) -> u32 {
@@ -224,22 +230,19 @@ impl JobBoard {
     /// How many jobs are done, leased and waiting as of `now`: a lease that ran out counts as
     /// waiting (it is handed out again on the next lease call).
     pub fn counts_at(&self, now: Instant) -> JobCounts {
-        let expired = self
-            .slots
-            .iter()
-            .filter(|s| match s {
-                Slot::Leased { holder, hedge } => {
-                    holder.deadline <= now && hedge.as_ref().is_none_or(|h| h.deadline <= now)
+        // An open twin is counted as the job whose results it will take.
+        let leased = (0..self.slots.len())
+            .filter(|&c| {
+                let job = self.twin_of[c].map_or(c, |t| t as usize);
+                match &self.slots[job] {
+                    Slot::Leased { holder, hedge } => {
+                        holder.deadline > now || hedge.as_ref().is_some_and(|h| h.deadline > now)
+                    }
+                    _ => false,
                 }
-                _ => false,
             })
+            .filter(|&c| !matches!(self.slots[c], Slot::Done { .. }))
             .count();
-        let leased = self
-            .slots
-            .iter()
-            .filter(|s| matches!(s, Slot::Leased { .. }))
-            .count()
-            - expired;
         JobCounts {
             done: self.done,
             leased,
@@ -641,7 +644,7 @@ mod tests {
     }
 
     #[test]
-    fn a_twin_is_never_leased_and_is_done_with_a_copy_of_its_twins_results() {
+    fn a_twin_is_never_leased_and_is_done_with_a_copy_of_the_first_ones_results() {
         let t0 = Instant::now();
         // Candidates 2 and 3 have candidate 0's genes.
         let mut b =
@@ -651,13 +654,27 @@ mod tests {
         assert!(matches!(b.lease("a", t0), Leased::Job { candidate: 1, .. }));
         assert!(matches!(b.lease("b", t0), Leased::Wait(_)));
         assert!(!b.was_leased(2), "a twin's job never goes out");
+        // The twins count as candidate 0's job, leased.
         assert_eq!(
             b.counts_at(t0),
             JobCounts {
                 done: 0,
-                leased: 2,
-                waiting: 2
+                leased: 4,
+                waiting: 0
             }
+        );
+        assert_eq!(
+            b.counts_at(t0 + LEASE),
+            JobCounts {
+                done: 0,
+                leased: 0,
+                waiting: 4
+            }
+        );
+        assert_eq!(
+            b.renew(2, "a", t0),
+            Err(RenewRefused::NeverLeased),
+            "nobody holds a twin's job"
         );
         assert_eq!(
             b.report(0, "a", outcome_with_dist(0.25), t0),
@@ -680,6 +697,14 @@ mod tests {
 
     #[test]
     fn a_restored_job_restores_its_twins_and_a_twin_restored_alone_is_not_done_twice() {
+        // The order this build's checkpoints give: the first candidate, then its twins.
+        let mut b = JobBoard::new(0, 3, LEASE, false).with_twins(vec![None, Some(0), Some(0)]);
+        b.restore(0, outcome_with_dist(0.5));
+        assert!(b.is_complete());
+        b.restore(1, outcome_with_dist(0.5));
+        b.restore(2, outcome_with_dist(0.5));
+        assert_eq!(b.counts_at(Instant::now()).done, 3);
+
         let mut b = JobBoard::new(0, 3, LEASE, false).with_twins(vec![None, Some(0), Some(0)]);
         // A checkpoint of an older build: candidate 2 done on its own, candidate 0 not yet.
         b.restore(2, outcome_with_dist(0.5));

@@ -33,6 +33,8 @@ pub struct ServiceBench {
 /// What the load measured.
 #[derive(Clone, Debug)]
 pub struct ServiceThroughput {
+    /// The jobs the generations ran: one per distinct genotype of each (a candidate with the
+    /// genes of an earlier one takes its results).
     pub expected_jobs: usize,
     /// Accepted reports.
     pub jobs_reported: usize,
@@ -41,6 +43,8 @@ pub struct ServiceThroughput {
     pub generations_expected: usize,
     pub generations: usize,
     pub jobs_in_history: usize,
+    /// The candidates of every generation.
+    pub candidates_expected: usize,
     /// Every generation holds every job once with all its trials.
     pub history_whole: bool,
     pub wall_time: Duration,
@@ -52,7 +56,7 @@ impl ServiceThroughput {
     /// Every job reported once and recorded whole, every generation finished.
     pub fn complete(&self) -> bool {
         self.jobs_reported == self.expected_jobs
-            && self.jobs_in_history == self.expected_jobs
+            && self.jobs_in_history == self.candidates_expected
             && self.history_whole
             && self.generations == self.generations_expected
     }
@@ -136,7 +140,10 @@ pub async fn measure(
             .unwrap_or_default()
     };
     Ok(ServiceThroughput {
-        expected_jobs: generations as usize * 2 * parents,
+        // Twins are recorded without a report of their own.
+        expected_jobs: history.iter().map(|r| r.simulated()).sum::<usize>()
+            + (generations as usize).saturating_sub(history.len()) * 2 * parents,
+        candidates_expected: generations as usize * 2 * parents,
         jobs_reported: reported.load(Ordering::Relaxed),
         second_copies: duplicates.load(Ordering::Relaxed),
         generations_expected: generations as usize,

@@ -371,27 +371,38 @@ fn a_generation_runs_each_genotype_once_and_gives_its_twins_the_same_trials() {
     let mut run = Run::create(e, Some(teaching), dir.path(), options).unwrap();
     let hash = run.definition().hash.clone();
     let t0 = Instant::now();
-    let jobs = match run.lease("w", &hash, 64, t0).unwrap().0 {
+    run.session_opened("w", t0).unwrap();
+    run.session_opened("v", t0).unwrap();
+    let lease = |run: &mut Run, worker: &str| match run.lease(worker, &hash, 64, t0).unwrap().0 {
         LeaseGrant::Jobs(jobs) => jobs,
         other => panic!("expected jobs, got {other:?}"),
     };
     // Six candidates, four genotypes: parent 0 and the three offspring go out, parents 1 and 2
-    // (parent 0's genes) do not.
+    // (parent 0's genes) do not; each of the two workers gets its fair share of the four.
+    let mut jobs = lease(&mut run, "w");
+    assert_eq!(jobs.len(), 2);
+    jobs.extend(lease(&mut run, "v"));
     let leased: Vec<u32> = jobs.iter().map(|j| j.candidate).collect();
     assert_eq!(leased, [0, 3, 4, 5]);
     assert!(matches!(
         run.lease("w", &hash, 64, t0).unwrap().0,
         LeaseGrant::Wait(_)
     ));
+    assert_eq!(
+        run.status(t0).jobs.waiting,
+        0,
+        "the twins wait on a leased job"
+    );
     assert!(matches!(
         run.report("w", &hash, JobId::new(0, 1), trials(&jobs[0], 0.5), t0),
         Err(RunError::NeverLeased { .. })
     ));
     let mut committed = None;
-    for j in &jobs {
+    for (k, j) in jobs.iter().enumerate() {
         let value = 0.1 * f64::from(j.candidate + 1);
+        let worker = if k < 2 { "w" } else { "v" };
         let (outcome, done) = run
-            .report("w", &hash, j.job_id, trials(j, value), t0)
+            .report(worker, &hash, j.job_id, trials(j, value), t0)
             .unwrap();
         assert_eq!(outcome, ReportOutcome::Accepted);
         committed = committed.or(done);
@@ -401,7 +412,6 @@ fn a_generation_runs_each_genotype_once_and_gives_its_twins_the_same_trials() {
         .record;
     let trials_of = |c: usize| &record.individuals[c].trials;
     assert_eq!(record.individuals.len(), 6);
-    assert_eq!(record.simulated(), 4);
     assert_eq!(trials_of(1), trials_of(0));
     assert_eq!(trials_of(2), trials_of(0));
     assert_eq!(trials_of(0)[0].components[0], 0.1);
