@@ -170,6 +170,11 @@ pub fn summarise(name: &str, dir: &Path, history: &[GenerationRecord]) {
     }
 }
 
+/// A finished generation's simulated evaluations per second: its twins cost nothing.
+fn evaluations_per_second(record: &GenerationRecord, wall_time_s: f64) -> f64 {
+    record.simulated() as f64 / wall_time_s.max(1e-9)
+}
+
 /// Progress: a bar on a terminal, and one log line per finished generation (for SLURM and
 /// Kubernetes logs, where indicatif draws nothing).
 async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) {
@@ -194,7 +199,7 @@ async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) 
                 r.best_fitness,
                 r.mean_fitness,
                 r.trials_per_individual,
-                r.simulated() as f64 / s.wall_time_s.max(1e-9)
+                evaluations_per_second(r, s.wall_time_s)
             ));
             continue;
         }
@@ -203,8 +208,7 @@ async fn report_progress(handle: kinevo_master::MasterHandle, generations: u32) 
         let done = r.generation + 1 - first;
         let per_generation = started.elapsed().as_secs_f64() / f64::from(done);
         let left = f64::from(generations.saturating_sub(r.generation + 1)) * per_generation;
-        // Simulated evaluations: a generation's twins cost nothing.
-        let evaluations = r.simulated() as f64 / s.wall_time_s.max(1e-9);
+        let evaluations = evaluations_per_second(r, s.wall_time_s);
         tracing::info!(
             "generation {}/{generations}: best {:.4} mean {:.4} worst {:.4} | {} trials | {:.1} evaluations/s | ETA {:.0} s",
             r.generation + 1,
