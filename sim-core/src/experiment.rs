@@ -312,6 +312,12 @@ impl Experiment {
         if !non_negative(sc.friction) || !sc.table_top.is_finite() {
             return Err(self.invalid("scene.friction must be >= 0 and scene.table_top finite"));
         }
+        if sc.linearized_joint_substeps && sc.warmstart_joints {
+            return Err(self.invalid(
+                "scene.warmstart_joints needs scene.linearized_joint_substeps = false \
+                 (warm-started joint rows are rebuilt at every sub-step)",
+            ));
+        }
         if sc.solver_iterations == 0 || sc.pgs_iterations == 0 {
             return Err(
                 self.invalid("scene.solver_iterations and scene.pgs_iterations must be at least 1")
@@ -620,19 +626,22 @@ pub(crate) mod tests {
         assert!(err.contains("initial"), "{err}");
     }
 
-    /// rapier's two switches are written only when changed, so every file written before they
+    /// rapier's solver switches are written only when changed, so every file written before they
     /// existed reads back the same, and a changed one survives the round trip.
     #[test]
     fn the_solver_switches_are_written_only_when_changed() {
         let plain = minimal("grasp", "pure");
         let text = plain.to_toml();
         assert!(
-            !text.contains("stabilization_iterations") && !text.contains("warmstart_joints"),
+            !text.contains("stabilization_iterations")
+                && !text.contains("warmstart_joints")
+                && !text.contains("linearized_joint_substeps"),
             "{text}"
         );
         let mut changed = plain.clone();
         changed.scene.stabilization_iterations = 0;
         changed.scene.warmstart_joints = true;
+        changed.scene.linearized_joint_substeps = false;
         let back = Experiment::from_toml_str(&changed.to_toml()).unwrap();
         assert_eq!(back.scene, changed.scene);
     }
@@ -648,6 +657,11 @@ pub(crate) mod tests {
                 "stabilization_iterations",
             ),
             ("scene", "table_x = [0.1, -0.1]", "table_x"),
+            (
+                "scene",
+                "warmstart_joints = true",
+                "linearized_joint_substeps = false",
+            ),
             ("teaching", "anticipation = 400", "anticipation"),
             ("scene", "move_goal = [0.5, 0.0]", "move_goal"),
             ("evolution.trials", "thresholds = [0.5, nan]", "thresholds"),

@@ -104,7 +104,20 @@ fn scripted_grasp(config: &SceneConfig, ball_xy: [f64; 2], verbose: bool) -> (bo
 
 #[test]
 fn the_hand_holds_the_ball_in_every_area() {
-    let config = SceneConfig::default();
+    holds_in_every_area(&SceneConfig::default());
+}
+
+/// Upstream rapier's joints, every row rebuilt at every sub-step (the default moves the first
+/// sub-step's rows), hold it too: the physics that every result before 2026-12-24 ran on.
+#[test]
+fn the_hand_holds_the_ball_with_the_joint_rows_rebuilt_every_sub_step() {
+    holds_in_every_area(&SceneConfig {
+        linearized_joint_substeps: false,
+        ..SceneConfig::default()
+    });
+}
+
+fn holds_in_every_area(config: &SceneConfig) {
     let mut failures = Vec::new();
     for (k, area) in config.areas.iter().enumerate() {
         // Every corner and the centre.
@@ -113,7 +126,7 @@ fn the_hand_holds_the_ball_in_every_area() {
                 area[0] + fx * (area[1] - area[0]),
                 area[2] + fy * (area[3] - area[2]),
             ];
-            let (held, d, h) = scripted_grasp(&config, xy, std::env::var("VERBOSE").is_ok());
+            let (held, d, h) = scripted_grasp(config, xy, std::env::var("VERBOSE").is_ok());
             println!(
                 "area {k} at {xy:.3?}: held {held} (ball {d:.3} m from the palm, {h:.3} m above the table)"
             );
@@ -163,6 +176,7 @@ fn sweep_solver_settings() {
             pgs_iterations: pgs,
             stabilization_iterations: stabilization,
             warmstart_joints: warm,
+            linearized_joint_substeps: !warm,
             ..SceneConfig::default()
         };
         let t = std::time::Instant::now();

@@ -25,6 +25,16 @@ pub struct SceneConfig {
     /// files only when set.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub warmstart_joints: bool,
+    /// The joints' constraint rows built once a control step, at its first sub-step, and
+    /// moved along their Jacobians by the bodies' displacement at each later one (kinevo's
+    /// rapier patch, `linearized_joint_substeps`), as rapier already moves the contacts' rows.
+    /// `false` is upstream rapier: every joint's rows rebuilt from the new poses at every
+    /// sub-step. Default true: 11 % fewer instructions a grasp step, the grasp proof's 20
+    /// placements held either way, and the same taught networks hold as many held-out balls
+    /// (docs/physics.md#joint-rows-once-a-step). `warmstart_joints` needs it false (warm-started
+    /// rows are rebuilt at every sub-step). Written to files only when false.
+    #[serde(skip_serializing_if = "is_true")]
+    pub linearized_joint_substeps: bool,
     /// Friction of every contact (iCub_SIM used 1). Default 1.0.
     pub friction: f64,
     /// Ball diameter 0.07 m, mass 0.25 kg.
@@ -81,6 +91,7 @@ impl Default for SceneConfig {
             pgs_iterations: 3,
             stabilization_iterations: 1,
             warmstart_joints: false,
+            linearized_joint_substeps: true,
             friction: 1.0,
             ball_diameter: 0.07,
             ball_mass: 0.25,
@@ -104,6 +115,10 @@ impl Default for SceneConfig {
             finger_closure: 75.0,
         }
     }
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 fn is_one(n: &usize) -> bool {

@@ -15,6 +15,7 @@ impl Scene {
         ip.num_internal_pgs_iterations = config.pgs_iterations.max(1);
         ip.num_internal_stabilization_iterations = config.stabilization_iterations;
         ip.warmstart_joints = config.warmstart_joints;
+        ip.linearized_joint_substeps = config.linearized_joint_substeps;
         // CCD off: nothing here moves fast enough to tunnel (the ball falls 15 cm at most, onto a
         // 3 cm table or the floor), and its checks cost 3 % of a step.
         ip.max_ccd_substeps = 0;
