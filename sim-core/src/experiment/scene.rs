@@ -9,8 +9,9 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
     /// Physics sub-steps per 0.01 s control step (rapier's `num_solver_iterations`). Default 2.
-    /// Sub-steps are what a step costs (rapier rebuilds every joint's constraint rows in each);
-    /// PGS iterations are cheaper. The grasp proof's 20 placements held: 2 sub-steps × 3 PGS
+    /// Sub-steps are what a step costs (every one solves every row, and with
+    /// `linearized_joint_substeps = false` rebuilds every joint's rows too); PGS iterations are
+    /// cheaper. The grasp proof's 20 placements held: 2 sub-steps × 3 PGS
     /// iterations 20 (also at friction 0.9), 2 × 2 17 (16 re-measured on 2026-12-23), 3 × 2 20
     /// at 1.25× the cost, 1 × 6 none.
     pub solver_iterations: usize,
@@ -29,9 +30,9 @@ pub struct SceneConfig {
     /// moved along their Jacobians by the bodies' displacement at each later one (kinevo's
     /// rapier patch, `linearized_joint_substeps`), as rapier already moves the contacts' rows.
     /// `false` is upstream rapier: every joint's rows rebuilt from the new poses at every
-    /// sub-step. Default true: 11 % fewer instructions a grasp step, the grasp proof's 20
+    /// sub-step. Default true: about 10 % fewer instructions a grasp step, the grasp proof's 20
     /// placements held either way, and the same taught networks hold as many held-out balls
-    /// (docs/physics.md#joint-rows-once-a-step). `warmstart_joints` needs it false (warm-started
+    /// (docs/physics.md#joint-rows-once-a-step-a-rapier-patch). `warmstart_joints` needs it false (warm-started
     /// rows are rebuilt at every sub-step). Written to files only when false.
     #[serde(skip_serializing_if = "is_true")]
     pub linearized_joint_substeps: bool,
