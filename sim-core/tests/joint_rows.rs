@@ -61,7 +61,10 @@ fn moved_joint_rows_give_the_arm_of_rebuilt_ones() {
     assert!(travel > 0.1, "the swing moved the palm only {travel} m");
     let (moved_apart, finer_apart) = (apart(&moved, &rebuilt), apart(&finer, &rebuilt));
     // Measured 2026-12-24: 3.8 mm, against 13 mm for the extra PGS iteration.
-    assert!(moved_apart > 0.0, "linearized_joint_substeps changed nothing");
+    assert!(
+        moved_apart > 0.0,
+        "linearized_joint_substeps changed nothing"
+    );
     assert!(
         moved_apart < finer_apart / 2.0,
         "moved rows' palm path {moved_apart} m from the rebuilt one's; one more PGS iteration's \
