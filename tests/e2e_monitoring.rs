@@ -9,7 +9,8 @@
 
 mod support;
 
-use std::process::Stdio;
+use std::path::PathBuf;
+use std::process::{Child, Stdio};
 use std::time::Duration;
 
 use support::{
@@ -91,32 +92,63 @@ fn sample(text: &str, series: &str) -> Option<f64> {
         .ok()
 }
 
+/// A `kinevo master` serving `/metrics` on a free port, and that port: the port is found by
+/// binding and closing it, so another process may take it before the master binds it; the master
+/// then exits saying so, and a new port (and run directory) is tried. Its log goes to a file, so
+/// that any other early exit fails the test with the master's own words.
+fn start_master_with_metrics(
+    dir: &std::path::Path,
+    file: &std::path::Path,
+) -> (Child, String, PathBuf) {
+    for attempt in 0..3 {
+        let run_dir = dir.join(format!("run-{attempt}"));
+        let log_path = dir.join(format!("master-{attempt}.log"));
+        let metrics = {
+            let probe = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+            probe.local_addr().unwrap().to_string()
+        };
+        let mut master = kinevo()
+            .args([
+                "master",
+                "--listen",
+                "127.0.0.1:0",
+                "--linger-secs",
+                "5",
+                "--metrics",
+                &metrics,
+                "--experiment",
+            ])
+            .arg(file)
+            .arg("--run-dir")
+            .arg(&run_dir)
+            .stderr(std::fs::File::create(&log_path).unwrap())
+            .spawn()
+            .unwrap();
+        let up = wait_until(Duration::from_secs(60), || {
+            if let Some(status) = master.try_wait().unwrap() {
+                return Some(Err(status));
+            }
+            scrape(&metrics).map(|_| Ok(()))
+        });
+        match up {
+            Ok(()) => return (master, metrics, run_dir),
+            Err(status) => {
+                let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+                assert!(
+                    log.contains("--metrics"),
+                    "the master exited ({status}) before serving /metrics:\n{log}"
+                );
+            }
+        }
+    }
+    panic!("three free ports were taken before the master could bind them");
+}
+
 #[test]
 fn the_metrics_endpoint_scraped_during_a_run_carries_every_series_with_plausible_values() {
     let dir = tempfile::tempdir().unwrap();
     let file = write_experiment(dir.path());
-    let run_dir = dir.path().join("run");
-    let metrics = {
-        let probe = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-        probe.local_addr().unwrap().to_string()
-    };
-    let mut master = kinevo()
-        .args([
-            "master",
-            "--listen",
-            "127.0.0.1:0",
-            "--linger-secs",
-            "5",
-            "--metrics",
-            &metrics,
-            "--experiment",
-        ])
-        .arg(&file)
-        .arg("--run-dir")
-        .arg(&run_dir)
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let (mut master, metrics, run_dir) = start_master_with_metrics(dir.path(), &file);
     let addr = master_addr(&run_dir);
     let _workers = Processes(vec![start_worker(&addr)]);
     // Mid-run: a few generations in, not yet finished.
