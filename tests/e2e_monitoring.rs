@@ -94,12 +94,13 @@ fn sample(text: &str, series: &str) -> Option<f64> {
 
 /// A `kinevo master` serving `/metrics` on a free port, and that port: the port is found by
 /// binding and closing it, so another process may take it before the master binds it; the master
-/// then exits saying so, and a new port (and run directory) is tried. Its log goes to a file, so
-/// that any other early exit fails the test with the master's own words.
+/// then exits saying so, and a new port (and run directory) is tried. Its log goes to a file
+/// (returned last), so that any other early exit or a stall fails the test with the master's own
+/// words.
 fn start_master_with_metrics(
     dir: &std::path::Path,
     file: &std::path::Path,
-) -> (Child, String, PathBuf) {
+) -> (Child, String, PathBuf, PathBuf) {
     for attempt in 0..3 {
         let run_dir = dir.join(format!("run-{attempt}"));
         let log_path = dir.join(format!("master-{attempt}.log"));
@@ -131,7 +132,7 @@ fn start_master_with_metrics(
             scrape(&metrics).map(|_| Ok(()))
         });
         match up {
-            Ok(()) => return (master, metrics, run_dir),
+            Ok(()) => return (master, metrics, run_dir, log_path),
             Err(status) => {
                 let log = std::fs::read_to_string(&log_path).unwrap_or_default();
                 assert!(
@@ -148,13 +149,26 @@ fn start_master_with_metrics(
 fn the_metrics_endpoint_scraped_during_a_run_carries_every_series_with_plausible_values() {
     let dir = tempfile::tempdir().unwrap();
     let file = write_experiment(dir.path());
-    let (mut master, metrics, run_dir) = start_master_with_metrics(dir.path(), &file);
+    let (mut master, metrics, run_dir, log) = start_master_with_metrics(dir.path(), &file);
     let addr = master_addr(&run_dir);
     let _workers = Processes(vec![start_worker(&addr)]);
     // Mid-run: a few generations in, not yet finished.
-    let text = wait_until(Duration::from_secs(120), || {
-        scrape(&metrics).filter(|t| sample(t, "kinevo_generation").is_some_and(|g| g >= 2.0))
-    });
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    let text = loop {
+        let last = scrape(&metrics);
+        if let Some(t) = last
+            .as_ref()
+            .filter(|t| sample(t, "kinevo_generation").is_some_and(|g| g >= 2.0))
+        {
+            break t.clone();
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no generation 2 within 120 s; last scrape:\n{last:?}\nthe master's log:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
     for series in [
         "kinevo_evaluations_total",
         "kinevo_trials_total",
