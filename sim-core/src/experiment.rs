@@ -635,13 +635,15 @@ pub(crate) mod tests {
         assert!(
             !text.contains("stabilization_iterations")
                 && !text.contains("warmstart_joints")
-                && !text.contains("linearized_joint_substeps"),
+                && !text.contains("linearized_joint_substeps")
+                && !text.contains("flat_broad_phase"),
             "{text}"
         );
         let mut changed = plain.clone();
         changed.scene.stabilization_iterations = 0;
         changed.scene.warmstart_joints = true;
         changed.scene.linearized_joint_substeps = false;
+        changed.scene.flat_broad_phase = false;
         let back = Experiment::from_toml_str(&changed.to_toml()).unwrap();
         assert_eq!(back.scene, changed.scene);
     }

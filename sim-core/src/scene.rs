@@ -381,9 +381,12 @@ impl Scene {
             self.config.finger_stiffness as f32,
             self.config.finger_damping as f32,
         );
+        // Without waking the bodies, as `set_arm_targets` does: no robot body can sleep
+        // (`can_sleep(false)`), and a wake-up request is two hash-set inserts a joint, every
+        // step (1 % of a grasp step).
         for finger in &self.fingers {
             for &j in &finger.joints {
-                if let Some(joint) = self.world.impulse_joints.get_mut(j, true) {
+                if let Some(joint) = self.world.impulse_joints.get_mut(j, false) {
                     joint.data.set_motor_position(JointAxis::AngX, target, k, d);
                 }
             }

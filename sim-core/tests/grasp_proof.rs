@@ -108,11 +108,13 @@ fn the_hand_holds_the_ball_in_every_area() {
 }
 
 /// Upstream rapier's joints, every row rebuilt at every sub-step (the default moves the first
-/// sub-step's rows), hold it too: the physics that every result before 2026-12-24 ran on.
+/// sub-step's rows), and its BVH broad phase (the default's is flat) hold it too: the physics
+/// that every result before 2026-12-24 ran on.
 #[test]
-fn the_hand_holds_the_ball_with_the_joint_rows_rebuilt_every_sub_step() {
+fn the_hand_holds_the_ball_with_upstream_rapiers_joint_rows_and_broad_phase() {
     holds_in_every_area(&SceneConfig {
         linearized_joint_substeps: false,
+        flat_broad_phase: false,
         ..SceneConfig::default()
     });
 }

@@ -36,6 +36,14 @@ pub struct SceneConfig {
     /// rows are rebuilt at every sub-step). Written to files only when false.
     #[serde(skip_serializing_if = "is_true")]
     pub linearized_joint_substeps: bool,
+    /// The broad phase without a tree (kinevo's rapier patch, `BroadPhaseBvh::flat`): the pairs
+    /// the collision groups allow (the robot's ~20 colliders with the table and the ball, the
+    /// ball with the floor) are listed when a group changes and their AABBs tested every step.
+    /// `false` is upstream rapier's BVH, which keeps a tree of every collider up to date and
+    /// walks it for overlapping pairs, most of them the robot's own, which the groups then drop.
+    /// Written to files only when false.
+    #[serde(skip_serializing_if = "is_true")]
+    pub flat_broad_phase: bool,
     /// Friction of every contact (iCub_SIM used 1). Default 1.0.
     pub friction: f64,
     /// Ball diameter 0.07 m, mass 0.25 kg.
@@ -93,6 +101,7 @@ impl Default for SceneConfig {
             stabilization_iterations: 1,
             warmstart_joints: false,
             linearized_joint_substeps: true,
+            flat_broad_phase: true,
             friction: 1.0,
             ball_diameter: 0.07,
             ball_mass: 0.25,

@@ -8,6 +8,9 @@ impl Scene {
     /// (x, y) in the root frame.
     pub fn new(config: &SceneConfig, home: &[f64; ARM_DOF], ball_xy: [f64; 2]) -> Scene {
         let mut world = PhysicsWorld::new();
+        if config.flat_broad_phase {
+            world.broad_phase = BroadPhaseBvh::flat();
+        }
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         let ip = &mut world.integration_parameters;
         ip.dt = DT as f32;
