@@ -109,6 +109,39 @@ fn a_task_too_short_for_its_table_window_is_refused_at_start() {
     assert_one_clear_line(&master_with(&short_move).0, "task.steps");
 }
 
+/// A metrics port already in use stops the start before the teaching (which takes minutes for
+/// a DAgger preset): one clear line, and the run directory not even made.
+#[test]
+fn a_metrics_port_in_use_stops_the_start_before_any_teaching() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let dir = tempfile::tempdir().unwrap();
+    for command in [
+        &["master", "--listen", "127.0.0.1:0"][..],
+        &["run", "--workers", "1"][..],
+    ] {
+        let run_dir = dir.path().join(command[0]);
+        let out = kinevo()
+            .args(command)
+            .args([
+                "--metrics",
+                &addr,
+                "--experiment",
+                "reach-taught",
+                "--run-dir",
+            ])
+            .arg(&run_dir)
+            .output()
+            .unwrap();
+        assert_one_clear_line(&out, "--metrics");
+        assert!(
+            !run_dir.exists(),
+            "kinevo {}: the run directory was made, so the teaching began",
+            command[0]
+        );
+    }
+}
+
 #[test]
 fn a_missing_experiment_file_is_named() {
     let out = kinevo()

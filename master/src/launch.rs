@@ -108,16 +108,14 @@ pub fn no_teaching(
 /// How often the metrics' gauges are refreshed from the run.
 const SAMPLE_PERIOD: Duration = Duration::from_secs(1);
 
-/// Serves `/metrics` on `addr` and keeps the gauges of `handle`'s run fresh until the run is
-/// finished or the server closes. The endpoint holds its share of `config.max_connections`
-/// and closes a connection that has not sent its request within `config.handshake_timeout`, as
-/// the gRPC port does. Must be called inside the tokio runtime. A process serves one endpoint:
-/// the runs of a sweep, one after another, call this with the same address and share it.
-pub fn serve_metrics(
-    addr: SocketAddr,
-    handle: MasterHandle,
-    config: &ServiceConfig,
-) -> Result<(), MetricsError> {
+/// Binds `addr` and serves `/metrics` there, unless this process already does: the endpoint
+/// holds its share of `config.max_connections` and closes a connection that has not sent its
+/// request within `config.handshake_timeout`, as the gRPC port does. Until [`serve_metrics`]
+/// gives it a run, it serves the counters alone. Called before a run's teaching, so that a port
+/// in use fails the start at once rather than after minutes of teaching. Must be called inside
+/// the tokio runtime. A process serves one endpoint: the runs of a sweep, one after another,
+/// share it.
+pub fn open_metrics(addr: SocketAddr, config: &ServiceConfig) -> Result<(), MetricsError> {
     let recorder = telemetry::install_recorder()?;
     static SERVING: std::sync::Mutex<Option<SocketAddr>> = std::sync::Mutex::new(None);
     let mut serving = SERVING.lock().unwrap_or_else(|e| e.into_inner());
@@ -136,7 +134,19 @@ pub fn serve_metrics(
         );
         *serving = Some(addr);
     }
-    drop(serving);
+    Ok(())
+}
+
+/// Serves `/metrics` on `addr` ([`open_metrics`], if the process does not yet) and keeps the
+/// gauges of `handle`'s run fresh until the run is finished or the server closes. Must be called
+/// inside the tokio runtime.
+pub fn serve_metrics(
+    addr: SocketAddr,
+    handle: MasterHandle,
+    config: &ServiceConfig,
+) -> Result<(), MetricsError> {
+    open_metrics(addr, config)?;
+    let recorder = telemetry::install_recorder()?;
     let sample = move |handle: &MasterHandle| {
         // Histograms are kept in buckets only when the recorder's upkeep runs.
         recorder.run_upkeep();

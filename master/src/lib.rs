@@ -47,6 +47,6 @@ pub mod views;
 
 pub use error::RunError;
 pub use handle::MasterHandle;
-pub use launch::{RunningMaster, Start, no_teaching, open_run, serve_metrics};
+pub use launch::{RunningMaster, Start, no_teaching, open_metrics, open_run, serve_metrics};
 pub use run::{Run, RunOptions};
 pub use service::{ServiceConfig, TlsIdentity, serve};

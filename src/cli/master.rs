@@ -59,6 +59,7 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
             args.run_dir.display()
         ),
     };
+    args.service.open_metrics()?;
     let run = start(how, &args.run_dir, options).await?;
     serve_until_done(run, args.listen, &args.service, config).await
 }

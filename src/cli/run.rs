@@ -33,6 +33,7 @@ pub struct RunArgs {
 
 pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
+    args.service.open_metrics()?;
     let run = if args.resume {
         let dir = args
             .run_dir

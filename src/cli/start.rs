@@ -43,6 +43,17 @@ pub struct ServiceArgs {
 }
 
 impl ServiceArgs {
+    /// Binds the metrics port, when one was asked for, before anything is taught or opened: a
+    /// port in use then fails the start at once, not after the teaching.
+    pub fn open_metrics(&self) -> anyhow::Result<()> {
+        if let Some(addr) = self.metrics {
+            let config = self.service_config(kinevo_master::ServiceConfig::default())?;
+            kinevo_master::open_metrics(addr, &config)
+                .map_err(|e| anyhow::anyhow!("{e}; pick a free port with --metrics"))?;
+        }
+        Ok(())
+    }
+
     /// Starts the metrics endpoint, when one was asked for.
     pub fn serve_metrics(&self, handle: &kinevo_master::MasterHandle) -> anyhow::Result<()> {
         if let Some(addr) = self.metrics {

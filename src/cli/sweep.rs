@@ -93,6 +93,7 @@ pub async fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
         }
         planned.push((seed, experiment, experiment_dir, dir));
     }
+    args.service.open_metrics()?;
     let total = planned.len();
     for (k, (seed, experiment, experiment_dir, dir)) in planned.into_iter().enumerate() {
         let name = experiment.name.clone();
