@@ -138,8 +138,10 @@ fn the_flat_broad_phase_finds_the_contacts_the_bvh_finds() {
                 b.world.colliders[b.table].set_collision_groups(g);
             }
         }
-        // A ball added while the scene runs lands on the table that came back.
-        if step == 210 {
+        // A ball added while the table is off, above it: its pairs are listed without the
+        // table, which it reaches only after the table is back (step 200), so it lands on the
+        // table only if the groups' change lists its pair with the table again.
+        if step == 190 {
             flat.drop_ball(0.1, -0.1);
             bvh.drop_ball(0.1, -0.1);
         }

@@ -37,8 +37,9 @@ pub struct SceneConfig {
     #[serde(skip_serializing_if = "is_true")]
     pub linearized_joint_substeps: bool,
     /// The broad phase without a tree (kinevo's rapier patch, `BroadPhaseBvh::flat`): the pairs
-    /// the collision groups allow (the robot's ~20 colliders with the table and the ball, the
-    /// ball with the floor) are listed when a group changes and their AABBs tested every step.
+    /// the collision groups allow (the robot's 22 colliders with the table and the ball, the ball
+    /// with the table and the floor) are listed when a filter input changes (a group, as the
+    /// table window's) and their AABBs tested every step.
     /// `false` is upstream rapier's BVH, which keeps a tree of every collider up to date and
     /// walks it for overlapping pairs, most of them the robot's own, which the groups then drop.
     /// Written to files only when false.
