@@ -33,19 +33,21 @@ pub struct RunArgs {
 
 pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let options = args.service.options()?;
-    args.service.open_metrics()?;
     let run = if args.resume {
         let dir = args
             .run_dir
             .clone()
             .expect("clap requires --run-dir with --resume");
+        args.service.open_metrics()?;
         start(Start::Resume { experiment: None }, &dir, options).await?
     } else {
+        // The experiment first, as `master` and `sweep` do: a typo is the likelier mistake.
         let (experiment, dir) = requested_experiment(&args.experiment, &args.overrides)?;
         let run_dir = args
             .run_dir
             .clone()
             .unwrap_or_else(|| default_run_dir(&experiment.name));
+        args.service.open_metrics()?;
         start(Start::New { experiment, dir }, &run_dir, options).await?
     };
     let workers = args.workers.unwrap_or_else(super::default_threads);
