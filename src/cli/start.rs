@@ -42,14 +42,18 @@ pub struct ServiceArgs {
     pub handshake_timeout_secs: u64,
 }
 
+/// A metrics endpoint that cannot be served, as the user reads it.
+fn metrics_error(e: kinevo_master::telemetry::MetricsError) -> anyhow::Error {
+    anyhow::anyhow!("{e}; pick a free port with --metrics")
+}
+
 impl ServiceArgs {
     /// Binds the metrics port, when one was asked for, before anything is taught or opened: a
     /// port in use then fails the start at once, not after the teaching.
     pub fn open_metrics(&self) -> anyhow::Result<()> {
         if let Some(addr) = self.metrics {
             let config = self.service_config(kinevo_master::ServiceConfig::default())?;
-            kinevo_master::open_metrics(addr, &config)
-                .map_err(|e| anyhow::anyhow!("{e}; pick a free port with --metrics"))?;
+            kinevo_master::open_metrics(addr, &config).map_err(metrics_error)?;
         }
         Ok(())
     }
@@ -58,8 +62,7 @@ impl ServiceArgs {
     pub fn serve_metrics(&self, handle: &kinevo_master::MasterHandle) -> anyhow::Result<()> {
         if let Some(addr) = self.metrics {
             let config = self.service_config(kinevo_master::ServiceConfig::default())?;
-            kinevo_master::serve_metrics(addr, handle.clone(), &config)
-                .map_err(|e| anyhow::anyhow!("{e}; pick a free port with --metrics"))?;
+            kinevo_master::serve_metrics(addr, handle.clone(), &config).map_err(metrics_error)?;
             tracing::info!("metrics on http://{addr}/metrics");
         }
         Ok(())
