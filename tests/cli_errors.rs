@@ -1,6 +1,6 @@
 //! Bad input refused before anything starts: a spoilt or missing experiment file, a formula or
 //! a task that cannot run, neither an experiment nor `--resume`, zero threads, workers or jobs,
-//! a worker address that is not a URL: one clear line, and nothing written.
+//! a worker address that is not a URL, a port in use: one clear line, and nothing written.
 //!
 //! The `kinevo` binary as a user meets it: real processes, real files, real ports on loopback.
 
@@ -138,6 +138,37 @@ fn a_metrics_port_in_use_stops_the_start_before_any_teaching() {
             !run_dir.exists(),
             "kinevo {}: the run directory was made, so the teaching began",
             command[0]
+        );
+    }
+}
+
+/// So does a `--listen` port in use, or one the metrics took: `kinevo master` used to find out
+/// only when the run was open, after the teaching.
+#[test]
+fn a_listen_port_in_use_stops_the_master_before_any_teaching() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let taken = taken.local_addr().unwrap().to_string();
+    let free = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let metrics = free.local_addr().unwrap().to_string();
+    drop(free);
+    let dir = tempfile::tempdir().unwrap();
+    for (name, extra) in [
+        ("in-use", vec![]),
+        ("same-as-metrics", vec!["--metrics", metrics.as_str()]),
+    ] {
+        let listen = if extra.is_empty() { &taken } else { &metrics };
+        let run_dir = dir.path().join(name);
+        let out = kinevo()
+            .args(["master", "--listen", listen])
+            .args(&extra)
+            .args(["--experiment", "reach-taught", "--run-dir"])
+            .arg(&run_dir)
+            .output()
+            .unwrap();
+        assert_one_clear_line(&out, "--listen");
+        assert!(
+            !run_dir.exists(),
+            "{name}: the run directory was made, so the teaching began"
         );
     }
 }

@@ -62,6 +62,15 @@ pub enum RunError {
         checkpoint: String,
         experiment: String,
     },
+    #[error(
+        "the run in {} was last run by kinevo {recorded}, and this is kinevo {build}: another build may compute other bits, and the history would no longer be one build's; resume it with that build, or pass --allow-mixed-builds to go on with this one (builds.txt in the run directory lists every build that ran it)",
+        dir.display()
+    )]
+    OtherBuild {
+        dir: PathBuf,
+        recorded: String,
+        build: String,
+    },
     #[error("run directory {}: {message}", dir.display())]
     Damaged { dir: PathBuf, message: String },
     #[error(

@@ -1,6 +1,7 @@
 //! The run directory: what a run keeps on disk and how it is read back. `experiment.toml` (the
 //! resolved experiment), `teaching.json` (the kinesthetic weights), `history.jsonl` (one line
-//! per committed generation), `timing.jsonl` (their wall times), `checkpoints/` and `lock`;
+//! per committed generation), `timing.jsonl` (their wall times), `builds.txt` (the builds that
+//! ran it), `checkpoints/` and `lock`;
 //! `teaching-phases.jsonl` when teaching alternates with evolution, `master.addr` while a master
 //! serves it, and `fitness.svg` once the CLI has drawn it. A sweep keeps one run directory per
 //! seed, `seed-K`. Every such name is spelled here and only here.
@@ -39,12 +40,43 @@ pub const LOCK_FILE: &str = "lock";
 /// The file of every teaching phase's record with the weights it left, one JSON line each
 /// (`[evolution] alternate`).
 pub const TEACHING_PHASES_FILE: &str = "teaching-phases.jsonl";
+/// The builds that ran the run (`kinevo --version`), one line each, oldest first: the first
+/// started it, and one is added when a resume goes on with another (`--allow-mixed-builds`).
+pub const BUILDS_FILE: &str = "builds.txt";
 /// The address a serving master is bound to, for scripts and batch jobs.
 pub const MASTER_ADDR_FILE: &str = "master.addr";
 /// The fitness plot the CLI draws of a run by default (`kinevo plot`, `kinevo run`).
 pub const FITNESS_PLOT_FILE: &str = "fitness.svg";
 /// A sweep's run directories are named this, then the seed: `seed-K`.
 pub const SWEEP_RUN_PREFIX: &str = "seed-";
+
+/// The builds that ran the run in `dir` ([`BUILDS_FILE`]), oldest first; none for a run
+/// directory of a kinevo that recorded none.
+pub fn recorded_builds(dir: &Path) -> Result<Vec<String>, RunError> {
+    let path = dir.join(BUILDS_FILE);
+    match fs::read_to_string(&path) {
+        Ok(text) => Ok(text
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .map(str::to_owned)
+            .collect()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(e) => Err(io(&path)(e)),
+    }
+}
+
+/// Writes `recorded` and then `build` as the run's [`BUILDS_FILE`], whole or not at all.
+pub(crate) fn record_build(dir: &Path, recorded: &[String], build: &str) -> Result<(), RunError> {
+    let text: String = recorded
+        .iter()
+        .map(String::as_str)
+        .chain([build])
+        .map(|b| format!("{b}\n"))
+        .collect();
+    let path = dir.join(BUILDS_FILE);
+    write_atomically(&staging_path(dir, BUILDS_FILE), &path, text.as_bytes()).map_err(io(&path))
+}
 
 /// The history of the run in `dir`.
 pub fn history_path(dir: &Path) -> PathBuf {
@@ -189,6 +221,7 @@ impl RunDirectory {
         dir: &Path,
         experiment: &Experiment,
         teaching: Option<&TeachingFile>,
+        build: Option<&str>,
         keep_checkpoints: usize,
     ) -> Result<RunDirectory, RunError> {
         let checkpoints = checkpoint_store(dir, keep_checkpoints);
@@ -220,6 +253,9 @@ impl RunDirectory {
         for name in [HISTORY_FILE, TIMING_FILE] {
             let path = dir.join(name);
             fs::write(&path, b"").map_err(io(&path))?;
+        }
+        if let Some(build) = build {
+            record_build(dir, &[], build)?;
         }
         Ok(Self::assemble(dir, checkpoints, lock))
     }

@@ -87,6 +87,7 @@ pub async fn measure(
         keep_checkpoints: 2,
         hedging: bench.hedging,
         teacher: None,
+        ..RunOptions::default()
     };
     let start = Start::New {
         experiment,

@@ -9,6 +9,7 @@ use std::fs;
 use std::path::Path;
 use std::time::Duration;
 
+use kinevo_master::run_dir::BUILDS_FILE;
 use kinevo_master::{Run, RunningMaster};
 use support::*;
 
@@ -323,6 +324,82 @@ fn resume_with_another_experiment_is_refused_naming_both_hashes() {
     let b = experiment(PARENTS, GENERATIONS + 1).content_hash(&[]);
     let msg = err.to_string();
     assert!(msg.contains(&a) && msg.contains(&b), "{msg}");
+}
+
+/// A run is resumed by the build that ran it last: another build is refused in one line naming
+/// both, before any file changes, unless the user allows it; then it is recorded, and the next
+/// resume by it needs nothing more. A run directory that recorded no build takes the resuming one.
+#[test]
+fn a_run_is_resumed_only_by_the_build_that_ran_it_last() {
+    let dir = tempfile::tempdir().unwrap();
+    let by = |build: &str, allow: bool| kinevo_master::RunOptions {
+        build: Some(build.to_owned()),
+        allow_mixed_builds: allow,
+        ..options(LEASE)
+    };
+    let builds = || fs::read_to_string(dir.path().join(BUILDS_FILE)).unwrap();
+    let e = || experiment(PARENTS, GENERATIONS);
+    drop(
+        Run::create(
+            e(),
+            None,
+            dir.path(),
+            by("0.1.0+aaaa x86_64 release", false),
+        )
+        .unwrap(),
+    );
+    assert_eq!(builds(), "0.1.0+aaaa x86_64 release\n");
+    let checkpoints = newest_checkpoint(dir.path());
+
+    let err = Run::resume(
+        e(),
+        None,
+        dir.path(),
+        by("0.1.0+bbbb x86_64 release", false),
+    )
+    .map(|_| ())
+    .unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("kinevo 0.1.0+aaaa x86_64 release")
+            && msg.contains("kinevo 0.1.0+bbbb x86_64 release")
+            && msg.contains("--allow-mixed-builds")
+            && !msg.contains('\n'),
+        "{msg}"
+    );
+    assert_eq!(builds(), "0.1.0+aaaa x86_64 release\n");
+    assert_eq!(newest_checkpoint(dir.path()), checkpoints);
+
+    drop(Run::resume(e(), None, dir.path(), by("0.1.0+bbbb x86_64 release", true)).unwrap());
+    assert_eq!(
+        builds(),
+        "0.1.0+aaaa x86_64 release\n0.1.0+bbbb x86_64 release\n"
+    );
+    drop(
+        Run::resume(
+            e(),
+            None,
+            dir.path(),
+            by("0.1.0+bbbb x86_64 release", false),
+        )
+        .unwrap(),
+    );
+    assert_eq!(
+        builds(),
+        "0.1.0+aaaa x86_64 release\n0.1.0+bbbb x86_64 release\n"
+    );
+
+    fs::remove_file(dir.path().join(BUILDS_FILE)).unwrap();
+    drop(
+        Run::resume(
+            e(),
+            None,
+            dir.path(),
+            by("0.1.0+cccc x86_64 release", false),
+        )
+        .unwrap(),
+    );
+    assert_eq!(builds(), "0.1.0+cccc x86_64 release\n");
 }
 
 /// A history cut mid-line (its last generation half written) is resumed from the newest

@@ -60,6 +60,14 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
         ),
     };
     args.service.open_metrics()?;
+    // A port in use fails the start now, not after the teaching. The port is bound for good
+    // when the run is open; one taken in between still fails there.
+    std::net::TcpListener::bind(args.listen).map_err(|e| {
+        anyhow::anyhow!(
+            "cannot serve on {}: {e}; pick a free port with --listen",
+            args.listen
+        )
+    })?;
     let run = start(how, &args.run_dir, options).await?;
     serve_until_done(run, args.listen, &args.service, config).await
 }

@@ -28,7 +28,8 @@ pub struct ServiceArgs {
     #[arg(long, default_value_t = 5)]
     pub linger_secs: u64,
     /// Take workers of another kinevo build (`kinevo --version`) with a warning, instead of
-    /// refusing them: their results may differ in the last bit, and so the history.
+    /// refusing them, and resume a run last run by another build: their results may differ in
+    /// the last bit, and so the history.
     #[arg(long)]
     pub allow_mixed_builds: bool,
     /// Serve Prometheus metrics over HTTP on this address (e.g. 0.0.0.0:9090; scrape /metrics).
@@ -97,6 +98,8 @@ impl ServiceArgs {
             keep_checkpoints: self.keep_checkpoints,
             hedging: !self.no_hedging,
             teacher: Some(super::teaching::teacher()),
+            build: Some(super::BUILD.to_owned()),
+            allow_mixed_builds: self.allow_mixed_builds,
         })
     }
 }

@@ -1,5 +1,6 @@
 //! Opening a run: a new one in an empty directory, or a started one from its newest valid
-//! checkpoint, which must belong to the same experiment and fit it.
+//! checkpoint, which must belong to the same experiment and fit it, and be resumed by the build
+//! that ran it last (or one the user allows).
 
 use std::path::{Path, PathBuf};
 
@@ -14,7 +15,9 @@ use crate::evolution::Evolution;
 use crate::formula::FitnessFormula;
 use crate::history::GenerationRecord;
 use crate::liveness::{Throughput, Workers};
-use crate::run_dir::{RunDirectory, stored_timings, teaching_phases_path};
+use crate::run_dir::{
+    BUILDS_FILE, RunDirectory, record_build, recorded_builds, stored_timings, teaching_phases_path,
+};
 
 /// What resume found.
 #[derive(Clone, Debug)]
@@ -54,6 +57,41 @@ fn check_teacher(experiment: &Experiment, options: &RunOptions) -> Result<(), Ru
     Ok(())
 }
 
+/// Whether the build resuming the run in `dir` is the one that ran it last: `Ok(None)` when it
+/// is (or `options` names no build), `Ok(Some((recorded, build)))` when the resume goes on with
+/// another — allowed by `options.allow_mixed_builds`, or a run directory that recorded none —
+/// and `build` is to be added to `recorded`; refused otherwise, before any file is touched.
+fn check_build(
+    dir: &Path,
+    options: &RunOptions,
+) -> Result<Option<(Vec<String>, String)>, RunError> {
+    let Some(build) = &options.build else {
+        return Ok(None);
+    };
+    let recorded = recorded_builds(dir)?;
+    match recorded.last() {
+        Some(last) if last == build => return Ok(None),
+        Some(last) if !options.allow_mixed_builds => {
+            return Err(RunError::OtherBuild {
+                dir: dir.to_owned(),
+                recorded: last.clone(),
+                build: build.clone(),
+            });
+        }
+        Some(last) => tracing::warn!(
+            "the run in {} was last run by kinevo {last}; going on with kinevo {build} \
+             (--allow-mixed-builds): its results from here on may differ in the last bit",
+            dir.display()
+        ),
+        None => tracing::warn!(
+            "the run in {} records no build (it was started by a kinevo that kept no {BUILDS_FILE}); \
+             recording kinevo {build}",
+            dir.display()
+        ),
+    }
+    Ok(Some((recorded, build.clone())))
+}
+
 impl Run {
     /// Starts a new run in `dir` (created if needed); refuses a directory that already holds one.
     pub fn create(
@@ -68,6 +106,7 @@ impl Run {
             dir,
             &experiment,
             teaching.as_ref(),
+            options.build.as_deref(),
             options.keep_checkpoints,
         )?;
         let evolution = Evolution::new(&experiment);
@@ -97,6 +136,7 @@ impl Run {
         let formula = check_experiment(&experiment)?;
         check_teacher(&experiment, &options)?;
         let mut files = RunDirectory::open(dir, options.keep_checkpoints)?;
+        let new_build = check_build(dir, &options)?;
         // The generations the history holds whole; a history that cannot be read at all is
         // reported below, by the checkpoint's own reading of it.
         let complete = crate::history::read_history(&crate::run_dir::history_path(dir), None)
@@ -160,6 +200,9 @@ impl Run {
             .map_err(|e| damaged(e.to_string()))?;
         let timings = stored_timings(dir, ck.history_len as usize);
         files.rewrite_timings(&timings)?;
+        if let Some((recorded, build)) = new_build {
+            record_build(dir, &recorded, &build)?;
+        }
         let report = ResumeReport {
             checkpoint: restored.path.clone(),
             generation: state.generation,

@@ -16,6 +16,12 @@ pub struct RunOptions {
     pub hedging: bool,
     /// Runs the teaching phases of an alternating experiment (`[evolution] alternate`).
     pub teacher: Option<Teacher>,
+    /// The build running the run, as `kinevo --version` names it: recorded in the run directory
+    /// (`builds.txt`), and a resume by another build is refused unless `allow_mixed_builds`.
+    /// `None` records and checks nothing.
+    pub build: Option<String>,
+    /// Resume a run last run by another build, with a warning, instead of refusing it.
+    pub allow_mixed_builds: bool,
 }
 
 /// How long a worker may hold a job by default (`kinevo master --lease-secs`): a grasp job of 16
@@ -29,6 +35,8 @@ impl Default for RunOptions {
             keep_checkpoints: 3,
             hedging: true,
             teacher: None,
+            build: None,
+            allow_mixed_builds: false,
         }
     }
 }

@@ -30,6 +30,7 @@ fn new_run(dir: &Path, parents: usize, generations: u32) -> (Run, String) {
         keep_checkpoints: 3,
         hedging: false,
         teacher: None,
+        ..RunOptions::default()
     };
     let run = Run::create(experiment(parents, generations), None, dir, options).unwrap();
     let hash = run.definition().hash.clone();
@@ -367,6 +368,7 @@ fn a_generation_runs_each_genotype_once_and_gives_its_twins_the_same_trials() {
         keep_checkpoints: 3,
         hedging: false,
         teacher: None,
+        ..RunOptions::default()
     };
     let mut run = Run::create(e, Some(teaching), dir.path(), options).unwrap();
     let hash = run.definition().hash.clone();

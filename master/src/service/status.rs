@@ -33,6 +33,7 @@ impl From<RunError> for Status {
             | RunError::Locked { .. }
             | RunError::NothingToResume { .. }
             | RunError::ExperimentMismatch { .. }
+            | RunError::OtherBuild { .. }
             | RunError::Taught { .. } => Code::FailedPrecondition,
         };
         let mut status = Status::new(code, error.to_string());

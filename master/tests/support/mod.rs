@@ -30,6 +30,7 @@ pub fn options(lease: Duration) -> RunOptions {
         // The lease tests hold jobs on purpose; hedging is tested on its own.
         hedging: false,
         teacher: None,
+        ..RunOptions::default()
     }
 }
 

@@ -73,6 +73,7 @@ fn a_teaching_phase_makes_workers_wait_then_changes_only_the_kinesthetic_weights
         keep_checkpoints: 3,
         hedging: false,
         teacher: Some(test_teacher),
+        ..RunOptions::default()
     };
     let mut run = Run::create(
         e.clone(),
