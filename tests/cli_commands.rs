@@ -131,8 +131,9 @@ fn a_replay_with_the_cpus_maths_masked_equals_the_record_bit_for_bit() {
     }
 }
 
-/// `kinevo --version` names what determines the bits: version, commit, target, profile — the
-/// build a worker presents and a master insists on.
+/// `kinevo --version` names what determines the bits: version, commit, target (with the CPU level
+/// the code was compiled for, `+x86-64-v3` by `.cargo/config.toml`), profile — the build a worker
+/// presents and a master insists on.
 #[test]
 fn the_version_names_the_commit_target_and_profile() {
     let out = kinevo().arg("--version").output().unwrap();
@@ -148,6 +149,10 @@ fn the_version_names_the_commit_target_and_profile() {
         "{text}"
     );
     assert!(words[2].contains("linux"), "{text}");
+    if cfg!(all(target_arch = "x86_64", target_feature = "avx2")) {
+        // `+x86-64-v3`, or `+native-…` for a build for the machine's own CPU.
+        assert!(words[2].contains("-linux-gnu+"), "{text}");
+    }
     assert!(["debug", "release"].contains(&words[3]), "{text}");
 }
 

@@ -43,7 +43,10 @@ fn on_a_cpu_without_avx2_kinevo_says_so_in_one_line() {
         return;
     };
     assert_eq!(old.status.code(), Some(1), "{old:?}");
-    assert_one_clear_line(&old, "this CPU lacks avx, avx2, fma, bmi1, bmi2");
+    assert_one_clear_line(&old, "built for x86-64-v3 CPUs and this CPU lacks ");
+    for feature in ["avx, avx2, fma, bmi1, bmi2", "lzcnt, movbe"] {
+        assert_one_clear_line(&old, feature);
+    }
     assert_one_clear_line(
         &old,
         "RUSTFLAGS=\"-C target-cpu=native\" cargo build --release",

@@ -43,6 +43,8 @@ pub const TEACHING_PHASES_FILE: &str = "teaching-phases.jsonl";
 /// The builds that ran the run (`kinevo --version`), one line each, oldest first: the first
 /// started it, and one is added when a resume goes on with another (`--allow-mixed-builds`).
 pub const BUILDS_FILE: &str = "builds.txt";
+/// The first line of [`BUILDS_FILE`] in a run directory of a kinevo that recorded no build.
+pub const UNKNOWN_BUILD: &str = "unknown (started before kinevo kept builds.txt)";
 /// The address a serving master is bound to, for scripts and batch jobs.
 pub const MASTER_ADDR_FILE: &str = "master.addr";
 /// The fitness plot the CLI draws of a run by default (`kinevo plot`, `kinevo run`).

@@ -9,7 +9,7 @@ use std::fs;
 use std::path::Path;
 use std::time::Duration;
 
-use kinevo_master::run_dir::BUILDS_FILE;
+use kinevo_master::run_dir::{BUILDS_FILE, UNKNOWN_BUILD};
 use kinevo_master::{Run, RunningMaster};
 use support::*;
 
@@ -399,7 +399,30 @@ fn a_run_is_resumed_only_by_the_build_that_ran_it_last() {
         )
         .unwrap(),
     );
-    assert_eq!(builds(), "0.1.0+cccc x86_64 release\n");
+    assert_eq!(
+        builds(),
+        format!("{UNKNOWN_BUILD}\n0.1.0+cccc x86_64 release\n")
+    );
+}
+
+/// A finished run simulates nothing more, so any build opens it, and nothing is recorded: a
+/// sweep repeated after a rebuild walks past its finished seeds.
+#[tokio::test]
+async fn a_finished_run_is_opened_by_any_build() {
+    let dir = uninterrupted().await;
+    let builds = dir.path().join(BUILDS_FILE);
+    fs::write(&builds, "0.1.0+aaaa x86_64 release\n").unwrap();
+    let options = kinevo_master::RunOptions {
+        build: Some("0.1.0+bbbb x86_64 release".to_owned()),
+        ..options(LEASE)
+    };
+    let (run, _) =
+        Run::resume(experiment(PARENTS, GENERATIONS), None, dir.path(), options).unwrap();
+    assert!(run.is_finished());
+    assert_eq!(
+        fs::read_to_string(&builds).unwrap(),
+        "0.1.0+aaaa x86_64 release\n"
+    );
 }
 
 /// A history cut mid-line (its last generation half written) is resumed from the newest

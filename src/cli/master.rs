@@ -62,14 +62,14 @@ pub async fn master(args: MasterArgs) -> anyhow::Result<ExitCode> {
     args.service.open_metrics()?;
     // A port in use fails the start now, not after the teaching. The port is bound for good
     // when the run is open; one taken in between still fails there.
-    std::net::TcpListener::bind(args.listen).map_err(|e| {
-        anyhow::anyhow!(
-            "cannot serve on {}: {e}; pick a free port with --listen",
-            args.listen
-        )
-    })?;
+    std::net::TcpListener::bind(args.listen).map_err(|e| listen_error(args.listen, &e))?;
     let run = start(how, &args.run_dir, options).await?;
     serve_until_done(run, args.listen, &args.service, config).await
+}
+
+/// A `--listen` address that cannot be served, as the user reads it.
+fn listen_error(listen: SocketAddr, e: &std::io::Error) -> anyhow::Error {
+    anyhow::anyhow!("cannot serve on {listen}: {e}; pick a free port with --listen")
 }
 
 async fn serve_until_done(
@@ -88,6 +88,7 @@ async fn serve_until_done(
     let dir = run.run_dir().to_owned();
     let name = run.experiment().name.clone();
     let hash = run.definition().hash.clone();
+    // A TLS file that does not parse fails here too, so the message does not blame the port.
     let master = RunningMaster::start_with(run, listen, config)
         .await
         .with_context(|| format!("cannot serve on {listen}"))?;

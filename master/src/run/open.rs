@@ -16,7 +16,8 @@ use crate::formula::FitnessFormula;
 use crate::history::GenerationRecord;
 use crate::liveness::{Throughput, Workers};
 use crate::run_dir::{
-    BUILDS_FILE, RunDirectory, record_build, recorded_builds, stored_timings, teaching_phases_path,
+    BUILDS_FILE, RunDirectory, UNKNOWN_BUILD, record_build, recorded_builds, stored_timings,
+    teaching_phases_path,
 };
 
 /// What resume found.
@@ -57,39 +58,65 @@ fn check_teacher(experiment: &Experiment, options: &RunOptions) -> Result<(), Ru
     Ok(())
 }
 
-/// Whether the build resuming the run in `dir` is the one that ran it last: `Ok(None)` when it
-/// is (or `options` names no build), `Ok(Some((recorded, build)))` when the resume goes on with
-/// another — allowed by `options.allow_mixed_builds`, or a run directory that recorded none —
-/// and `build` is to be added to `recorded`; refused otherwise, before any file is touched.
-fn check_build(
-    dir: &Path,
-    options: &RunOptions,
-) -> Result<Option<(Vec<String>, String)>, RunError> {
+/// What a resume does with the run directory's [`BUILDS_FILE`].
+enum BuildRecord {
+    /// Nothing: the resuming build ran the run last, the run has nothing left to simulate, or
+    /// the options name no build.
+    Keep,
+    /// Append the resuming build to these, with a warning: another build, allowed by
+    /// `--allow-mixed-builds`.
+    Append(Vec<String>, String),
+    /// Write the file first: a run directory of a kinevo that kept none.
+    Start(String),
+}
+
+/// Whether `options.build` may resume the run in `dir`, whose checkpoint is `finished` or not:
+/// refused, before any file is touched, when another build ran it last and mixing is not
+/// allowed. A finished run simulates nothing more, so any build may open it (a sweep repeated
+/// after a rebuild walks its finished seeds).
+fn check_build(dir: &Path, options: &RunOptions, finished: bool) -> Result<BuildRecord, RunError> {
     let Some(build) = &options.build else {
-        return Ok(None);
+        return Ok(BuildRecord::Keep);
     };
+    if finished {
+        return Ok(BuildRecord::Keep);
+    }
     let recorded = recorded_builds(dir)?;
     match recorded.last() {
-        Some(last) if last == build => return Ok(None),
-        Some(last) if !options.allow_mixed_builds => {
-            return Err(RunError::OtherBuild {
-                dir: dir.to_owned(),
-                recorded: last.clone(),
-                build: build.clone(),
-            });
-        }
-        Some(last) => tracing::warn!(
-            "the run in {} was last run by kinevo {last}; going on with kinevo {build} \
-             (--allow-mixed-builds): its results from here on may differ in the last bit",
-            dir.display()
-        ),
-        None => tracing::warn!(
-            "the run in {} records no build (it was started by a kinevo that kept no {BUILDS_FILE}); \
-             recording kinevo {build}",
-            dir.display()
-        ),
+        None => Ok(BuildRecord::Start(build.clone())),
+        Some(last) if last == build => Ok(BuildRecord::Keep),
+        Some(last) if !options.allow_mixed_builds => Err(RunError::OtherBuild {
+            dir: dir.to_owned(),
+            recorded: last.clone(),
+            build: build.clone(),
+        }),
+        Some(_) => Ok(BuildRecord::Append(recorded, build.clone())),
     }
-    Ok(Some((recorded, build.clone())))
+}
+
+/// Writes what [`check_build`] decided, once the resume is sure to go on.
+fn record(dir: &Path, record: BuildRecord) -> Result<(), RunError> {
+    match record {
+        BuildRecord::Keep => Ok(()),
+        BuildRecord::Append(recorded, build) => {
+            tracing::warn!(
+                "the run in {} was last run by kinevo {}; going on with kinevo {build} \
+                 (--allow-mixed-builds, which also admits workers of other builds): its results \
+                 from here on may differ in the last bit",
+                dir.display(),
+                recorded.last().map_or("", String::as_str),
+            );
+            record_build(dir, &recorded, &build)
+        }
+        BuildRecord::Start(build) => {
+            tracing::warn!(
+                "the run in {} records no build (it was started by a kinevo that kept no \
+                 {BUILDS_FILE}); recording kinevo {build} as the one resuming it",
+                dir.display()
+            );
+            record_build(dir, &[UNKNOWN_BUILD.to_owned()], &build)
+        }
+    }
 }
 
 impl Run {
@@ -136,7 +163,6 @@ impl Run {
         let formula = check_experiment(&experiment)?;
         check_teacher(&experiment, &options)?;
         let mut files = RunDirectory::open(dir, options.keep_checkpoints)?;
-        let new_build = check_build(dir, &options)?;
         // The generations the history holds whole; a history that cannot be read at all is
         // reported below, by the checkpoint's own reading of it.
         let complete = crate::history::read_history(&crate::run_dir::history_path(dir), None)
@@ -175,6 +201,11 @@ impl Run {
                 restored.path.display()
             )));
         }
+        let builds = check_build(
+            dir,
+            &options,
+            state.generation >= experiment.evolution.generations,
+        )?;
         let evolution = Evolution::restore(&experiment, state);
         // Every finished job must fit the generation before any file is touched.
         let trials = evolution.trials_per_individual() as usize;
@@ -200,9 +231,7 @@ impl Run {
             .map_err(|e| damaged(e.to_string()))?;
         let timings = stored_timings(dir, ck.history_len as usize);
         files.rewrite_timings(&timings)?;
-        if let Some((recorded, build)) = new_build {
-            record_build(dir, &recorded, &build)?;
-        }
+        record(dir, builds)?;
         let report = ResumeReport {
             checkpoint: restored.path.clone(),
             generation: state.generation,
