@@ -251,14 +251,13 @@ impl Scene {
             let target = l.clamp(q[i]);
             let sp = &mut self.set_points[i];
             *sp += (target - *sp).clamp(-max_step, max_step);
-            let joint = self
-                .world
-                .impulse_joints
-                .get_mut(h, false)
-                .expect("arm joint");
-            joint
-                .data
-                .set_motor_position(JointAxis::AngX, *sp as f32, k, d);
+            // Without waking the bodies (none can sleep) or re-linking the joint's island (a
+            // motor cannot change it): kinevo's rapier patch, vendor/README.md item 11.
+            let set =
+                self.world
+                    .impulse_joints
+                    .set_motor_position(h, JointAxis::AngX, *sp as f32, k, d);
+            assert!(set, "arm joint");
         }
     }
 
@@ -381,14 +380,14 @@ impl Scene {
             self.config.finger_stiffness as f32,
             self.config.finger_damping as f32,
         );
-        // Without waking the bodies, as `set_arm_targets` does: no robot body can sleep
-        // (`can_sleep(false)`), and a wake-up request is two hash-set inserts a joint, every
-        // step (1 % of a grasp step).
+        // As `set_arm_targets` does: without waking the bodies (no robot body can sleep,
+        // `can_sleep(false)`, and a wake-up request is two hash-set inserts a joint, every step:
+        // 1 % of a grasp step) or re-linking the joints' island (1.4 %).
         for finger in &self.fingers {
             for &j in &finger.joints {
-                if let Some(joint) = self.world.impulse_joints.get_mut(j, false) {
-                    joint.data.set_motor_position(JointAxis::AngX, target, k, d);
-                }
+                self.world
+                    .impulse_joints
+                    .set_motor_position(j, JointAxis::AngX, target, k, d);
             }
         }
     }
