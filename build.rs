@@ -35,14 +35,15 @@ fn main() {
     let profile = std::env::var("PROFILE").unwrap_or_default();
     // The CPU the code was compiled for is part of the build: another level may compute other
     // bits (`x86_64-unknown-linux-gnu+x86-64-v3`; nothing added for the target's default CPU).
-    let cpu = match target_cpu() {
-        Some(cpu) if cpu == "native" => format!("+native-{:08x}", fnv1a(&target_features())),
+    let target_cpu = target_cpu();
+    let cpu = match target_cpu.as_deref() {
+        Some("native") => format!("+native-{:08x}", fnv1a(&target_features())),
         Some(cpu) => format!("+{cpu}"),
         None => String::new(),
     };
     println!("cargo:rerun-if-env-changed=CARGO_ENCODED_RUSTFLAGS");
     println!("cargo:rustc-env=KINEVO_BUILD={version}+{commit} {target}{cpu} {profile}");
-    cpu_check(target_cpu());
+    cpu_check(target_cpu.as_deref());
 }
 
 /// `-C target-cpu=…` of the rustflags cargo passes to rustc, if any (the last one wins).
@@ -86,7 +87,7 @@ const CHECKED_FEATURES: [&str; 18] = [
 /// `.cargo/config.toml`) links `src/cpu_check.c`: a constructor, compiled for baseline x86-64,
 /// that names the extensions the CPU lacks before `main` runs. Whole-archive, because nothing
 /// refers to it by name.
-fn cpu_check(cpu: Option<String>) {
+fn cpu_check(cpu: Option<&str>) {
     println!("cargo:rerun-if-changed=src/cpu_check.c");
     let arch = std::env::var("CARGO_CFG_TARGET_ARCH").unwrap_or_default();
     let features = target_features();
@@ -98,7 +99,7 @@ fn cpu_check(cpu: Option<String>) {
     if arch != "x86_64" || needed.is_empty() {
         return;
     }
-    let built_for = match cpu.as_deref() {
+    let built_for = match cpu {
         Some("native") | None => "the CPU it was built on".to_owned(),
         Some(cpu) => format!("{cpu} CPUs"),
     };

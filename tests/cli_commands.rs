@@ -161,16 +161,7 @@ fn the_version_names_the_commit_target_and_profile() {
 /// twice give the same count.
 #[test]
 fn bench_sim_count_reports_the_same_instructions_per_step_twice() {
-    if std::process::Command::new("valgrind")
-        .arg("--version")
-        .output()
-        .is_err()
-    {
-        assert!(
-            !std::env::var("KINEVO_CI").is_ok_and(|v| v == "1"),
-            "CI must have valgrind (.ci/run installs it)"
-        );
-        eprintln!("skipped: valgrind is not installed");
+    if !support::installed("valgrind", "valgrind") {
         return;
     }
     let count = || {

@@ -13,16 +13,7 @@ use support::assert_one_clear_line;
 
 /// `qemu-x86_64 -cpu MODEL kinevo --version`, or `None` where QEMU is not installed.
 fn kinevo_on(model: &str) -> Option<std::process::Output> {
-    if Command::new("qemu-x86_64")
-        .arg("--version")
-        .output()
-        .is_err()
-    {
-        assert!(
-            !std::env::var("KINEVO_CI").is_ok_and(|v| v == "1"),
-            "CI must have qemu-user (.ci/run installs it)"
-        );
-        eprintln!("skipped: qemu-x86_64 is not installed");
+    if !support::installed("qemu-x86_64", "qemu-user") {
         return None;
     }
     Some(

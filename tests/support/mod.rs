@@ -226,3 +226,17 @@ pub fn wait_for_file(path: &Path) -> String {
         std::thread::sleep(Duration::from_millis(50));
     }
 }
+
+/// Whether `program` runs (`program --version`). Missing, a test says it was skipped, but under
+/// `KINEVO_CI=1` (set by `.ci/run`, which installs `package`) a missing program is a failure.
+pub fn installed(program: &str, package: &str) -> bool {
+    if Command::new(program).arg("--version").output().is_ok() {
+        return true;
+    }
+    assert!(
+        !std::env::var("KINEVO_CI").is_ok_and(|v| v == "1"),
+        "CI must have {package} (.ci/run installs it)"
+    );
+    eprintln!("skipped: {program} is not installed");
+    false
+}
