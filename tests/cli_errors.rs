@@ -8,6 +8,7 @@
 
 mod support;
 
+use std::path::Path;
 use std::process::Output;
 
 use support::{GOOD, assert_one_clear_line};
@@ -109,6 +110,15 @@ fn a_task_too_short_for_its_table_window_is_refused_at_start() {
     assert_one_clear_line(&master_with(&short_move).0, "task.steps");
 }
 
+/// One clear line naming `flag`, and `run_dir` never made: the start stopped before the teaching.
+fn assert_stopped_before_teaching(out: &Output, flag: &str, run_dir: &Path, what: &str) {
+    assert_one_clear_line(out, flag);
+    assert!(
+        !run_dir.exists(),
+        "{what}: the run directory was made, so the teaching began"
+    );
+}
+
 /// A metrics port already in use stops the start before the teaching (which takes minutes for
 /// a DAgger preset): one clear line, and the run directory not even made.
 #[test]
@@ -133,11 +143,11 @@ fn a_metrics_port_in_use_stops_the_start_before_any_teaching() {
             .arg(&run_dir)
             .output()
             .unwrap();
-        assert_one_clear_line(&out, "--metrics");
-        assert!(
-            !run_dir.exists(),
-            "kinevo {}: the run directory was made, so the teaching began",
-            command[0]
+        assert_stopped_before_teaching(
+            &out,
+            "--metrics",
+            &run_dir,
+            &format!("kinevo {}", command[0]),
         );
     }
 }
@@ -165,11 +175,7 @@ fn a_listen_port_in_use_stops_the_master_before_any_teaching() {
             .arg(&run_dir)
             .output()
             .unwrap();
-        assert_one_clear_line(&out, "--listen");
-        assert!(
-            !run_dir.exists(),
-            "{name}: the run directory was made, so the teaching began"
-        );
+        assert_stopped_before_teaching(&out, "--listen", &run_dir, name);
     }
 }
 
